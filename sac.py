@@ -1,0 +1,469 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018), CleanRL-style, as a small importable class.
+
+Read top to bottom: the config, the replay buffer, the two networks, the agent (act / update /
+save / load).  Imports nothing of this project and knows nothing about ropes: observations are
+flat float vectors, actions live in [-1, 1]^act_dim (the environment scales them).
+
+Cheapness on a CPU core is a design goal (the learner competes with the simulator):
+  * the twin critics are one `QEnsemble` module, so both Q heads (and both targets) run in one
+    batched matmul per layer and are trained by one optimiser;
+  * the actor's loss back-propagates through the critics with their weights frozen, so no
+    weight gradients are computed for them there;
+  * the buffer samples with numpy fancy indexing straight into preallocated float32 arrays;
+  * no per-sample Python, no `.item()` inside the gradient step.
+
+Time-outs are not terminal: store `terminal=False` for a transition that ended an episode only
+because of a step limit, and it bootstraps from its next observation.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+CHECKPOINT_FORMAT = "knot-sac-v1"
+
+
+# ----------------------------------------------------------------------------------------------
+# Hyper-parameters
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class SACConfig:
+    """Every SAC hyper-parameter, in one place."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths, shared by the actor and each critic."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the (fused) twin critics."""
+    alpha_lr: float = 1e-3
+    """Adam learning rate of log(alpha), the entropy coefficient."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor: target <- (1 - tau) * target + tau * online, after every critic step."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    learning_starts: int = 100
+    """`update()` does nothing until the buffer holds this many transitions (the caller usually
+    acts with `random_action()` until then)."""
+    utd: float = 1.0
+    """Update-to-data ratio: critic gradient steps per environment step passed to `update()`.
+    Fractions accumulate (0.5 = one gradient step every second call)."""
+    policy_delay: int = 1
+    """Update the actor and alpha once every this many critic steps (TD3-style delay; 1 = SAC)."""
+    n_critics: int = 2
+    """Number of Q heads in the ensemble; the target uses the minimum over them."""
+    init_alpha: float = 1.0
+    """Initial entropy coefficient."""
+    autotune: bool = True
+    """Learn alpha so that the policy entropy tracks `target_entropy`; else alpha stays fixed."""
+    target_entropy: float | None = None
+    """Entropy target; None means -act_dim."""
+    log_std_min: float = -5.0
+    """Lower bound of the actor's log standard deviation (tanh-mapped into [min, max])."""
+    log_std_max: float = 2.0
+    """Upper bound of the actor's log standard deviation."""
+    critic_layernorm: bool = False
+    """LayerNorm after every hidden critic layer (DroQ-style critics)."""
+    critic_dropout: float = 0.0
+    """Dropout probability in every hidden critic layer, targets included (DroQ uses 0.01-0.1)."""
+    grad_clip: float | None = None
+    """Clip the actor's and the critics' gradient norms to this value; None = no clipping."""
+    bf16: bool = False
+    """Run the hidden-layer matmuls under CPU bfloat16 autocast (AMX). Master weights, losses,
+    output heads and optimiser state stay float32."""
+    torch_threads: int = 0
+    """If > 0, `torch.set_num_threads(torch_threads)` when the agent is built (process-wide)."""
+    device: str = "cpu"
+    """Torch device of the networks."""
+
+    def validate(self) -> "SACConfig":
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be a non-empty list of positive widths, got {self.hidden}")
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "utd"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.gamma <= 1:
+            raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
+        if not 0 < self.tau <= 1:
+            raise ValueError(f"tau must be in (0, 1], got {self.tau}")
+        if self.batch_size < 1 or self.policy_delay < 1 or self.n_critics < 1:
+            raise ValueError("batch_size, policy_delay and n_critics must be >= 1")
+        if not 0 <= self.critic_dropout < 1:
+            raise ValueError(f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
+        self.hidden = tuple(int(h) for h in self.hidden)
+        return self
+
+
+# ----------------------------------------------------------------------------------------------
+# Replay buffer
+# ----------------------------------------------------------------------------------------------
+class ReplayBuffer:
+    """A numpy ring buffer of (obs, act, rew, next_obs, terminal) transitions, float32.
+
+    `add` takes one transition or a batch (leading dimension), so relabelled (hindsight) copies
+    are added like any others.  `terminal` is 1 only for true terminal states; time-outs are 0.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int, seed: int = 0):
+        if obs_dim < 1 or act_dim < 1 or capacity < 1:
+            raise ValueError("obs_dim, act_dim and capacity must be >= 1")
+        self.obs_dim, self.act_dim, self.capacity = int(obs_dim), int(act_dim), int(capacity)
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.act = np.zeros((capacity, act_dim), np.float32)
+        self.rew = np.zeros(capacity, np.float32)
+        self.terminal = np.zeros(capacity, np.float32)
+        self.ptr = 0  # next slot to write
+        self.size = 0
+        self.rng = np.random.default_rng(seed)
+        self._out: dict[int, tuple[np.ndarray, ...]] = {}  # preallocated sample arrays per batch size
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, act, rew, next_obs, terminal) -> None:
+        obs = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
+        n = len(obs)
+        next_obs = np.asarray(next_obs, np.float32).reshape(n, self.obs_dim)
+        act = np.asarray(act, np.float32).reshape(n, self.act_dim)
+        rew = np.asarray(rew, np.float32).reshape(n)
+        terminal = np.asarray(terminal, np.float32).reshape(n)
+        if n > self.capacity:  # only the newest `capacity` survive anyway
+            obs, next_obs, act, rew, terminal = (x[-self.capacity:] for x in (obs, next_obs, act, rew, terminal))
+            n = self.capacity
+        idx = (self.ptr + np.arange(n)) % self.capacity
+        self.obs[idx], self.next_obs[idx], self.act[idx] = obs, next_obs, act
+        self.rew[idx], self.terminal[idx] = rew, terminal
+        self.ptr = int((self.ptr + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int) -> tuple[np.ndarray, ...]:
+        """Uniform minibatch (obs, act, rew, next_obs, terminal), with replacement.
+
+        The arrays are preallocated and reused: they are overwritten by the next `sample` call
+        of the same batch size (copy them if you keep them)."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        out = self._out.get(batch_size)
+        if out is None:
+            out = self._out[batch_size] = (
+                np.empty((batch_size, self.obs_dim), np.float32), np.empty((batch_size, self.act_dim), np.float32),
+                np.empty(batch_size, np.float32), np.empty((batch_size, self.obs_dim), np.float32),
+                np.empty(batch_size, np.float32))
+        for src, dst in zip((self.obs, self.act, self.rew, self.next_obs, self.terminal), out):
+            np.take(src, idx, axis=0, out=dst)
+        return out
+
+    def state_dict(self) -> dict:
+        n = self.size
+        return {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "capacity": self.capacity,
+                "ptr": self.ptr, "size": n, "rng": json.dumps(self.rng.bit_generator.state),
+                "obs": torch.from_numpy(self.obs[:n].copy()), "next_obs": torch.from_numpy(self.next_obs[:n].copy()),
+                "act": torch.from_numpy(self.act[:n].copy()), "rew": torch.from_numpy(self.rew[:n].copy()),
+                "terminal": torch.from_numpy(self.terminal[:n].copy())}
+
+    def load_state_dict(self, sd: dict) -> None:
+        if (sd["obs_dim"], sd["act_dim"], sd["capacity"]) != (self.obs_dim, self.act_dim, self.capacity):
+            raise ValueError(f"buffer shape mismatch: checkpoint has obs {sd['obs_dim']}, act {sd['act_dim']}, "
+                             f"capacity {sd['capacity']}; this buffer {self.obs_dim}, {self.act_dim}, {self.capacity}")
+        n = self.size = int(sd["size"])
+        self.ptr = int(sd["ptr"])
+        for name in ("obs", "next_obs", "act", "rew", "terminal"):
+            getattr(self, name)[:n] = sd[name].numpy()
+        self.rng.bit_generator.state = json.loads(sd["rng"])
+
+    @classmethod
+    def from_state_dict(cls, sd: dict) -> "ReplayBuffer":
+        buf = cls(sd["obs_dim"], sd["act_dim"], sd["capacity"])
+        buf.load_state_dict(sd)
+        return buf
+
+
+# ----------------------------------------------------------------------------------------------
+# Networks
+# ----------------------------------------------------------------------------------------------
+def _uniform_(t: torch.Tensor, fan_in: int) -> torch.Tensor:
+    """nn.Linear's default initialisation, U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
+    bound = 1.0 / math.sqrt(fan_in)
+    return nn.init.uniform_(t, -bound, bound)
+
+
+class Actor(nn.Module):
+    """MLP -> (mean, log_std) of a Gaussian; actions are tanh(sample), in [-1, 1]."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig):
+        super().__init__()
+        sizes = (obs_dim, *cfg.hidden)
+        self.body = nn.ModuleList(nn.Linear(i, o) for i, o in zip(sizes[:-1], sizes[1:]))
+        self.head = nn.Linear(sizes[-1], 2 * act_dim)  # mean and log_std in one matmul
+        self.log_std_min, self.log_std_max, self.bf16 = cfg.log_std_min, cfg.log_std_max, cfg.bf16
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = obs
+        with torch.autocast("cpu", torch.bfloat16, enabled=self.bf16):
+            for layer in self.body:
+                h = F.relu(layer(h))
+        mean, log_std = self.head(h.float()).chunk(2, dim=-1)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(log_std) + 1)
+        return mean, log_std
+
+    def sample(self, obs: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reparameterised action a = tanh(mean + std * eps) and its log-probability log pi(a|s)."""
+        mean, log_std = self(obs)
+        eps = torch.randn(mean.shape, generator=gen, device=mean.device)
+        u = mean + log_std.exp() * eps
+        # log N(u; mean, std) - log|d tanh(u)/du|, with log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))
+        log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)
+                    - 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
+        return torch.tanh(u), log_prob
+
+
+class QEnsemble(nn.Module):
+    """`n` independent Q(s, a) MLPs evaluated together: every layer is one batched matmul over
+    stacked weights (n, in, out).  forward(obs (B, o), act (B, a)) -> Q values (n, B)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig):
+        super().__init__()
+        n, sizes = cfg.n_critics, (obs_dim + act_dim, *cfg.hidden, 1)
+        self.weights = nn.ParameterList(_uniform_(nn.Parameter(torch.empty(n, i, o)), i) for i, o in zip(sizes[:-1], sizes[1:]))
+        self.biases = nn.ParameterList(_uniform_(nn.Parameter(torch.empty(n, 1, o)), i) for i, o in zip(sizes[:-1], sizes[1:]))
+        if cfg.critic_layernorm:  # per-head affine LayerNorm
+            self.ln_w = nn.ParameterList(nn.Parameter(torch.ones(n, 1, o)) for o in cfg.hidden)
+            self.ln_b = nn.ParameterList(nn.Parameter(torch.zeros(n, 1, o)) for o in cfg.hidden)
+        self.n, self.layernorm, self.dropout, self.bf16 = n, cfg.critic_layernorm, cfg.critic_dropout, cfg.bf16
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
+        x = torch.cat([obs, act], dim=-1)
+        h = x.unsqueeze(0).expand(self.n, *x.shape)  # (n, B, in), no copy
+        last = len(self.weights) - 1
+        with torch.autocast("cpu", torch.bfloat16, enabled=self.bf16):
+            for k in range(last):
+                h = torch.baddbmm(self.biases[k], h, self.weights[k])
+                if self.dropout > 0:  # dropout with our own generator, so training is reproducible
+                    keep = torch.empty_like(h).bernoulli_(1.0 - self.dropout, generator=gen)
+                    h = h * keep / (1.0 - self.dropout)
+                if self.layernorm:
+                    h = F.layer_norm(h, h.shape[-1:]) * self.ln_w[k] + self.ln_b[k]
+                h = F.relu(h)
+        return torch.baddbmm(self.biases[last], h.float(), self.weights[last]).squeeze(-1)
+
+
+# ----------------------------------------------------------------------------------------------
+# The agent
+# ----------------------------------------------------------------------------------------------
+class SAC:
+    """Soft Actor-Critic agent: `act`, `update(buffer)`, `save`, `SAC.load`."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig | None = None, seed: int = 0):
+        self.cfg = cfg = dataclasses.replace(cfg or SACConfig()).validate()
+        if obs_dim < 1 or act_dim < 1:
+            raise ValueError("obs_dim and act_dim must be >= 1")
+        if cfg.torch_threads > 0:
+            torch.set_num_threads(cfg.torch_threads)
+        self.obs_dim, self.act_dim, self.seed = int(obs_dim), int(act_dim), int(seed)
+        self.device = torch.device(cfg.device)
+        with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
+            torch.manual_seed(seed)
+            self.actor = Actor(obs_dim, act_dim, cfg).to(self.device)
+            self.critic = QEnsemble(obs_dim, act_dim, cfg).to(self.device)
+            self.critic_target = QEnsemble(obs_dim, act_dim, cfg).to(self.device)
+        self.gen = torch.Generator(self.device).manual_seed(seed)  # all sampling noise and dropout
+        self.np_rng = np.random.default_rng(seed)  # for random_action()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=True)
+        self.target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.n_updates = 0  # critic gradient steps taken
+        self.n_actor_updates = 0
+        self.utd_credit = 0.0  # fractional gradient steps owed (utd accumulation)
+
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.detach().exp())
+
+    # -- acting ---------------------------------------------------------------------------------
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Action(s) in [-1, 1] for obs (obs_dim,) or (B, obs_dim); same leading shape out."""
+        o = torch.as_tensor(np.asarray(obs, np.float32), device=self.device)
+        single = o.ndim == 1
+        o = o.reshape(-1, self.obs_dim)
+        if deterministic:
+            a = torch.tanh(self.actor(o)[0])
+        else:
+            a = self.actor.sample(o, self.gen)[0]
+        a = a.cpu().numpy()
+        return a[0] if single else a
+
+    def random_action(self, n: int | None = None) -> np.ndarray:
+        """Uniform random action(s) in [-1, 1] (before `learning_starts`)."""
+        shape = (self.act_dim,) if n is None else (n, self.act_dim)
+        return self.np_rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
+
+    # -- learning -------------------------------------------------------------------------------
+    def update(self, buffer: ReplayBuffer, env_steps: int = 1) -> dict:
+        """Credit `env_steps * utd` gradient steps and take the whole ones owed.
+
+        Returns the losses of the last step taken ({} when none was taken, e.g. before
+        `learning_starts`)."""
+        if len(buffer) < max(self.cfg.learning_starts, 1):
+            return {}
+        self.utd_credit += self.cfg.utd * env_steps
+        info = {}
+        while self.utd_credit >= 1.0:
+            self.utd_credit -= 1.0
+            info = self.gradient_step(buffer.sample(self.cfg.batch_size))
+        return info
+
+    def gradient_step(self, batch) -> dict:
+        """One critic step (+ actor and alpha step every `policy_delay`) + Polyak update."""
+        cfg, dev = self.cfg, self.device
+        obs, act, rew, next_obs, term = (torch.from_numpy(x).to(dev) for x in batch)
+        alpha = self.log_alpha.detach().exp()
+
+        # Critic: y = r + gamma (1 - terminal) (min_i Q'_i(s', a') - alpha log pi(a'|s')),  a' ~ pi(.|s')
+        with torch.no_grad():
+            next_act, next_logp = self.actor.sample(next_obs, self.gen)
+            q_next = self.critic_target(next_obs, next_act, self.gen).min(0).values - alpha * next_logp
+            y = rew + cfg.gamma * (1.0 - term) * q_next
+        q = self.critic(obs, act, self.gen)  # (n_critics, B)
+        critic_loss = (q - y).pow(2).mean(1).sum()  # sum over heads of each head's MSE
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        if cfg.grad_clip:
+            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        self.critic_opt.step()
+        self.n_updates += 1
+        info = {"critic_loss": critic_loss.detach(), "q": q.detach().mean()}
+
+        # Actor: minimise E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s); critic weights frozen
+        if self.n_updates % cfg.policy_delay == 0:
+            new_act, logp = self.actor.sample(obs, self.gen)
+            self.critic.requires_grad_(False)
+            q_pi = self.critic(obs, new_act, self.gen).min(0).values
+            self.critic.requires_grad_(True)
+            actor_loss = (alpha * logp - q_pi).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            if cfg.grad_clip:
+                nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+            self.actor_opt.step()
+            self.n_actor_updates += 1
+            info["actor_loss"] = actor_loss.detach()
+            info["entropy"] = -logp.detach().mean()
+            # Alpha: minimise -log(alpha) (log pi + target_entropy): alpha falls while the
+            # entropy is above its target and rises while below.
+            if cfg.autotune:
+                alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+                self.alpha_opt.zero_grad(set_to_none=True)
+                alpha_loss.backward()
+                self.alpha_opt.step()
+
+        # Targets: Polyak averaging
+        with torch.no_grad():
+            for p_t, p in zip(self.critic_target.parameters(), self.critic.parameters()):
+                p_t.lerp_(p, cfg.tau)
+        info["alpha"] = alpha
+        return {k: float(v) for k, v in info.items()}
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
+            "config": dataclasses.asdict(self.cfg),
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+            "n_updates": self.n_updates, "n_actor_updates": self.n_actor_updates, "utd_credit": self.utd_credit,
+            "torch_rng": self.gen.get_state(), "np_rng": json.dumps(self.np_rng.bit_generator.state),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        if not isinstance(sd, dict) or sd.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"not a {CHECKPOINT_FORMAT} state dict")
+        if (sd["obs_dim"], sd["act_dim"]) != (self.obs_dim, self.act_dim):
+            raise ValueError(f"checkpoint is for obs_dim {sd['obs_dim']}, act_dim {sd['act_dim']}; "
+                             f"this agent has {self.obs_dim}, {self.act_dim}")
+        self.actor.load_state_dict(sd["actor"])
+        self.critic.load_state_dict(sd["critic"])
+        self.critic_target.load_state_dict(sd["critic_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(sd["log_alpha"])
+        self.actor_opt.load_state_dict(sd["actor_opt"])
+        self.critic_opt.load_state_dict(sd["critic_opt"])
+        self.alpha_opt.load_state_dict(sd["alpha_opt"])
+        self.n_updates, self.n_actor_updates = int(sd["n_updates"]), int(sd["n_actor_updates"])
+        self.utd_credit = float(sd["utd_credit"])
+        self.gen.set_state(sd["torch_rng"])
+        self.np_rng.bit_generator.state = json.loads(sd["np_rng"])
+
+    def save(self, path: str | os.PathLike, buffer: ReplayBuffer | None = None) -> None:
+        """Write the full training state (and the buffer, if given) atomically."""
+        sd = self.state_dict()
+        if buffer is not None:
+            sd["buffer"] = buffer.state_dict()
+        path = os.fspath(path)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".sac-", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                torch.save(sd, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, with_buffer: bool = False):
+        """Rebuild an agent from `save()`.  Returns the agent, or (agent, buffer or None) when
+        `with_buffer`.  A corrupt or foreign file raises ValueError."""
+        sd = load_checkpoint(path)
+        try:
+            cfg = SACConfig(**{**sd["config"], "torch_threads": 0})
+            agent = cls(sd["obs_dim"], sd["act_dim"], cfg, seed=sd["seed"])
+            agent.load_state_dict(sd)
+            buffer = ReplayBuffer.from_state_dict(sd["buffer"]) if with_buffer and "buffer" in sd else None
+        except (KeyError, TypeError, RuntimeError) as e:
+            raise ValueError(f"{os.fspath(path)}: damaged {CHECKPOINT_FORMAT} checkpoint ({type(e).__name__}: {e})") from None
+        return (agent, buffer) if with_buffer else agent
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """torch.load(weights_only=True) of a SAC checkpoint, with a one-line ValueError for anything
+    that is not one (FileNotFoundError if the file is missing)."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        with warnings.catch_warnings():  # e.g. "pickle protocol 4" on foreign files: we raise below
+            warnings.simplefilter("ignore")
+            sd = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # pickle/zip errors of every kind
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{path}: not a readable torch checkpoint ({first[:200]})") from None
+    if not isinstance(sd, dict) or sd.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (foreign file)")
+    return sd

@@ -1,0 +1,208 @@
+"""Tests of sac.py: buffer, acting, the update's parts, checkpoints, and learning on Pendulum."""
+import dataclasses
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from sac import SAC, ReplayBuffer, SACConfig, load_checkpoint
+
+SMALL = SACConfig(hidden=(32, 32), batch_size=16, learning_starts=1)
+
+
+def filled_buffer(obs_dim=5, act_dim=2, n=200, seed=0) -> ReplayBuffer:
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(obs_dim, act_dim, capacity=1000, seed=seed)
+    buf.add(rng.normal(size=(n, obs_dim)), rng.uniform(-1, 1, (n, act_dim)), rng.normal(size=n),
+            rng.normal(size=(n, obs_dim)), rng.random(n) < 0.1)
+    return buf
+
+
+def params(agent: SAC) -> list[torch.Tensor]:
+    return [p.detach().clone() for m in (agent.actor, agent.critic, agent.critic_target) for p in m.parameters()] \
+        + [agent.log_alpha.detach().clone()]
+
+
+# ---- replay buffer ----------------------------------------------------------------------------
+def test_buffer_single_batched_and_ring():
+    buf = ReplayBuffer(3, 2, capacity=5, seed=0)
+    for i in range(3):
+        buf.add(np.full(3, i), np.full(2, i), i, np.full(3, i + 0.5), False)
+    buf.add(np.arange(4)[:, None] + 10 * np.ones((4, 3)), np.zeros((4, 2)), [10, 11, 12, 13],
+            np.zeros((4, 3)), [True, False, True, False])  # a batch, e.g. hindsight relabels
+    assert len(buf) == 5 and buf.ptr == 2
+    assert list(buf.rew) == [12, 13, 2, 10, 11]  # the oldest two were overwritten
+    assert list(buf.terminal) == [1, 0, 0, 1, 0]
+    assert buf.next_obs[2, 0] == 2.5
+    obs, act, rew, next_obs, term = buf.sample(64)
+    assert obs.shape == (64, 3) and act.shape == (64, 2) and rew.shape == (64,) and term.shape == (64,)
+    assert obs.dtype == np.float32 and set(rew) <= {12, 13, 2, 10, 11}
+    assert np.all(obs[:, 0][rew == 2] == 2)  # rows stay together
+    buf.add(np.zeros((12, 3)), np.zeros((12, 2)), np.arange(12), np.zeros((12, 3)), np.zeros(12))
+    assert len(buf) == 5 and sorted(buf.rew) == [7, 8, 9, 10, 11]  # oversize batch: newest survive
+
+
+def test_buffer_errors():
+    with pytest.raises(ValueError):
+        ReplayBuffer(3, 2, 5).sample(4)
+    with pytest.raises(ValueError):
+        ReplayBuffer(3, 2, 5).add(np.zeros(4), np.zeros(2), 0, np.zeros(3), False)
+
+
+# ---- acting and config ------------------------------------------------------------------------
+def test_act_shapes_range_and_determinism():
+    agent = SAC(5, 3, SMALL, seed=1)
+    one = agent.act(np.zeros(5))
+    many = agent.act(np.random.default_rng(0).normal(size=(7, 5)) * 100)
+    assert one.shape == (3,) and many.shape == (7, 3)
+    assert np.all(np.abs(many) <= 1) and np.all(np.abs(agent.random_action(50)) <= 1)
+    det = agent.act(np.ones(5), deterministic=True)
+    np.testing.assert_array_equal(det, agent.act(np.ones(5), deterministic=True))
+    np.testing.assert_array_equal(det, SAC(5, 3, SMALL, seed=1).act(np.ones(5), deterministic=True))
+    assert not np.array_equal(det, SAC(5, 3, SMALL, seed=2).act(np.ones(5), deterministic=True))
+
+
+@pytest.mark.parametrize("bad", [dict(hidden=()), dict(gamma=1.5), dict(tau=0), dict(actor_lr=-1),
+                                 dict(critic_dropout=1.0), dict(policy_delay=0), dict(grad_clip=0.0)])
+def test_config_rejects_bad_values(bad):
+    with pytest.raises(ValueError):
+        SAC(3, 1, SACConfig(**bad))
+
+
+def test_same_seed_same_training_and_global_rng_untouched():
+    buf_a, buf_b = filled_buffer(seed=3), filled_buffer(seed=3)
+    state = torch.get_rng_state()
+    a, b = SAC(5, 2, SMALL, seed=4), SAC(5, 2, SMALL, seed=4)
+    for _ in range(5):
+        a.update(buf_a), b.update(buf_b)
+    assert torch.equal(state, torch.get_rng_state())
+    assert all(torch.equal(x, y) for x, y in zip(params(a), params(b)))
+
+
+# ---- the update -------------------------------------------------------------------------------
+def test_learning_starts_utd_and_policy_delay():
+    cfg = dataclasses.replace(SMALL, learning_starts=50, utd=0.5, policy_delay=2)
+    agent, buf = SAC(5, 2, cfg), filled_buffer(n=40)
+    assert agent.update(buf) == {} and agent.n_updates == 0  # 40 < learning_starts
+    buf = filled_buffer(n=60)
+    infos = [agent.update(buf) for _ in range(8)]
+    assert agent.n_updates == 4 and agent.n_actor_updates == 2
+    assert sum(bool(i) for i in infos) == 4 and sum("actor_loss" in i for i in infos) == 2
+    agent.update(buf, env_steps=6)  # a batch of 6 env steps -> 3 more gradient steps
+    assert agent.n_updates == 7
+
+
+@pytest.mark.parametrize("target, direction", [(5.0, +1), (-20.0, -1)])
+def test_alpha_moves_toward_its_target(target, direction):
+    agent = SAC(5, 2, dataclasses.replace(SMALL, target_entropy=target, alpha_lr=1e-2), seed=0)
+    buf, start = filled_buffer(), agent.alpha
+    alphas = [agent.update(buf) and agent.alpha for _ in range(30)]
+    assert direction * (alphas[-1] - start) > 0.1 * start
+    assert all(direction * (y - x) > 0 for x, y in zip([start] + alphas[:-1], alphas))  # monotone here
+
+
+def test_fixed_alpha_and_variants_run():
+    buf = filled_buffer()
+    for cfg in (dataclasses.replace(SMALL, autotune=False, init_alpha=0.2),
+                dataclasses.replace(SMALL, critic_layernorm=True, critic_dropout=0.1, grad_clip=1.0, n_critics=3),
+                dataclasses.replace(SMALL, bf16=True)):
+        agent = SAC(5, 2, cfg)
+        info = [agent.update(buf) for _ in range(3)][-1]
+        assert all(np.isfinite(v) for v in info.values())
+        if not cfg.autotune:
+            assert agent.alpha == pytest.approx(0.2)
+
+
+def test_critic_regresses_to_the_bellman_target():
+    """Constant reward r, all terminal: Q(s,a) -> r."""
+    n = 256
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(4, 1, n)
+    buf.add(rng.normal(size=(n, 4)), rng.uniform(-1, 1, (n, 1)), np.full(n, 3.0), rng.normal(size=(n, 4)), np.ones(n))
+    agent = SAC(4, 1, dataclasses.replace(SMALL, batch_size=64))
+    for _ in range(300):
+        info = agent.update(buf)
+    assert info["q"] == pytest.approx(3.0, abs=0.1)
+
+
+# ---- checkpoints ------------------------------------------------------------------------------
+def test_save_load_continue_is_bit_identical(tmp_path):
+    cfg = dataclasses.replace(SMALL, critic_layernorm=True, critic_dropout=0.05, policy_delay=2, utd=1.5,
+                              grad_clip=5.0)
+    agent, buf = SAC(5, 2, cfg, seed=7), filled_buffer(seed=7)
+    for _ in range(5):
+        agent.update(buf)
+    agent.act(np.zeros(5)), agent.random_action()
+    agent.save(tmp_path / "ck.pt", buffer=buf)
+    loaded, loaded_buf = SAC.load(tmp_path / "ck.pt", with_buffer=True)
+    assert loaded.cfg == agent.cfg and len(loaded_buf) == len(buf)
+    for _ in range(3):  # includes a fractional-credit step and an actor step
+        info_a, info_b = agent.update(buf), loaded.update(loaded_buf)
+        assert info_a == info_b
+    assert all(torch.equal(x, y) for x, y in zip(params(agent), params(loaded)))
+    np.testing.assert_array_equal(agent.act(np.ones(5)), loaded.act(np.ones(5)))
+    np.testing.assert_array_equal(agent.random_action(), loaded.random_action())
+    assert SAC.load(tmp_path / "ck.pt").n_updates == 7  # without the buffer
+    assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]  # no temporary left behind
+
+
+def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
+    agent = SAC(5, 2, SMALL)
+    good = tmp_path / "good.pt"
+    agent.save(good)
+    (tmp_path / "truncated.pt").write_bytes(good.read_bytes()[:200])
+    (tmp_path / "garbage.pt").write_bytes(b"\x00not a checkpoint" * 50)
+    (tmp_path / "empty.pt").write_bytes(b"")
+    torch.save({"model": torch.zeros(3)}, tmp_path / "foreign.pt")
+    torch.save([1, 2, 3], tmp_path / "list.pt")
+    (tmp_path / "pickle.pt").write_bytes(pickle.dumps(dataclasses.replace))  # code: weights_only refuses it
+    for name in ("truncated", "garbage", "empty", "foreign", "list", "pickle"):
+        with pytest.raises(ValueError, match=name) as e:
+            SAC.load(tmp_path / f"{name}.pt")
+        assert "\n" not in str(e.value)
+    sd = torch.load(good, weights_only=True)
+    del sd["critic"]
+    torch.save(sd, tmp_path / "damaged.pt")
+    with pytest.raises(ValueError, match="damaged"):
+        SAC.load(tmp_path / "damaged.pt")
+    with pytest.raises(ValueError, match="obs_dim"):
+        SAC(6, 2, SMALL).load_state_dict(load_checkpoint(good))
+    with pytest.raises(FileNotFoundError):
+        SAC.load(tmp_path / "missing.pt")
+
+
+# ---- learning -----------------------------------------------------------------------------------
+def pendulum_return(agent: SAC, seed: int, episodes: int) -> float:
+    import gymnasium as gym
+
+    env, total = gym.make("Pendulum-v1"), 0.0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=10_000 + seed + ep)
+        done = False
+        while not done:
+            obs, r, term, trunc, _ = env.step(2.0 * agent.act(obs, deterministic=True))
+            total += r
+            done = term or trunc
+    return total / episodes
+
+
+def train_pendulum(cfg: SACConfig, steps: int, seed: int) -> SAC:
+    import gymnasium as gym
+
+    env, agent, buf = gym.make("Pendulum-v1"), SAC(3, 1, cfg, seed), ReplayBuffer(3, 1, steps, seed)
+    obs, _ = env.reset(seed=seed)
+    for t in range(steps):
+        act = agent.random_action() if t < cfg.learning_starts else agent.act(obs)
+        next_obs, r, term, trunc, _ = env.step(2.0 * act)
+        buf.add(obs, act, r, next_obs, term)  # truncation (time-out) bootstraps
+        obs = env.reset()[0] if term or trunc else next_obs
+        agent.update(buf)
+    return agent
+
+
+def test_pendulum_learns_quickly():
+    cfg = SACConfig(hidden=(64, 64), torch_threads=1)
+    untrained = pendulum_return(SAC(3, 1, cfg, seed=0), seed=0, episodes=3)
+    trained = pendulum_return(train_pendulum(cfg, 3000, seed=0), seed=0, episodes=3)
+    assert untrained < -900 and trained > untrained + 500, (untrained, trained)
