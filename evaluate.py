@@ -1,0 +1,250 @@
+"""The evaluation protocol (DESIGN §7): goal sets × seeds, a wall-time cap per run, success rate =
+solved / (goals × seeds), crashes and runs past the cap count as failures.
+
+Output folder layout (`run_eval(..., out=DIR)`):
+  DIR/runs/<set>/<column>/manifest.json      the set's goals, seeds and cap for this column
+  DIR/runs/<set>/<column>/g<i>_s<seed>.json   one run: status solved|failed|crash, seconds, curves, ...
+  DIR/runs/<set>/<column>/g<i>_s<seed>.traj.json   its trajectory (to the goal, or to the closest state)
+  DIR/table.md, DIR/table.json               Table I layout: rows are sets, columns executors/partitions
+  DIR/anytime_<set>.png                      cumulative success vs wall time, one curve per column
+A column is what was evaluated: `random`, `inverse`, or `skills-<partition>`.
+
+Resume: a rerun skips every run whose record already settles it under the requested cap (solved
+within the cap, or failed under a cap at least as long). Crashed runs are run again (a crash is a
+failure in the tables until then).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+import topology
+from planner import Executor, Plans, REPO, tie, write_json_atomic
+
+DEFAULT_SEEDS = (0, 7, 42, 101, 324)
+NAMED_SETS = ("overhand", "overhand-left", "overhand-right", "figure8")
+
+
+def testsets_path() -> Path:
+    """testsets.json: $KNOT_TESTSETS, else the copy shipped in the repository."""
+    env = os.environ.get("KNOT_TESTSETS")
+    for p in ([Path(env)] if env else []) + [REPO / "testsets.json"]:
+        if p.is_file():
+            return p
+    raise ValueError("testsets.json not found: set KNOT_TESTSETS or reinstall the package")
+
+
+def load_testsets() -> dict:
+    return json.loads(testsets_path().read_text())
+
+
+def set_names() -> list[str]:
+    ts = load_testsets()
+    return sorted(set(ts["sets"]) | set(ts.get("time_cap_minutes", {}))) + ["knots"] + list(NAMED_SETS)
+
+
+def set_goals(name: str) -> tuple[list[tuple[str, list]], float]:
+    """A set name -> ([(label, goal diagrams)], default cap in seconds). Published sets have one
+    diagram per goal; a named knot is one goal with all its diagrams; `knots` = overhand + figure8."""
+    ts = load_testsets()
+    caps = ts.get("time_cap_minutes", {})
+    base = name[:-3] if name.endswith("-1h") and name[:-3] in ts["sets"] else name
+    if base in ts["sets"]:
+        goals = [(f"{base}#{i + 1}", [topology.parse_pdata(s)]) for i, s in enumerate(ts["sets"][base])]
+        return goals, 60.0 * caps.get(name, 30)
+    named = topology.named_targets()
+    if name == "knots":
+        return [(k, list(named[k])) for k in ("overhand", "figure8")], 1800.0
+    if name in NAMED_SETS:
+        return [(name, list(named[name]))], 1800.0
+    raise ValueError(f"unknown set {name!r}: use one of {', '.join(set_names())}")
+
+
+def _record_path(out: Path, set_name: str, column: str, i: int, seed: int) -> Path:
+    return out / "runs" / set_name / column / f"g{i:02d}_s{seed}.json"
+
+
+def _settled(rec: dict, cap_s: float) -> bool:
+    """Whether an existing record settles the run under `cap_s` (so resume skips it)."""
+    if rec.get("status") == "solved":
+        return rec["seconds"] <= cap_s
+    if rec.get("status") == "failed":
+        return rec.get("cap_s", 0.0) >= cap_s
+    return False
+
+
+def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
+             workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None) -> dict:
+    """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name).
+    Writes the per-run records, the Table I table and the anytime plot; returns the summary."""
+    from rope_sim import Pool
+
+    out = Path(out)
+    if goals is None:
+        goals, default_cap = set_goals(set_name)
+        cap_s = default_cap if cap_s is None else cap_s
+    if cap_s is None:
+        raise ValueError("cap_s is needed with explicit goals")
+    for _, g in goals:
+        Plans.check_goals(g)
+    seeds = [int(s) for s in seeds]
+    column = executor.describe()
+    folder = out / "runs" / set_name / column
+    write_json_atomic(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds,
+                                                 "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
+    own_pool = pool is None
+    runs = []
+    try:
+        for i, (label, diagrams) in enumerate(goals):
+            for seed in seeds:
+                path = _record_path(out, set_name, column, i, seed)
+                if path.is_file():
+                    try:
+                        rec = json.loads(path.read_text())
+                    except json.JSONDecodeError:
+                        rec = {}
+                    if _settled(rec, cap_s):
+                        rec = dict(rec, skipped=True)
+                        runs.append(rec)
+                        if log:
+                            log(f"{label} seed {seed}: {rec['status']} (recorded, skipped)")
+                        continue
+                if pool is None:
+                    pool = Pool(workers)
+                rec = {"set": set_name, "column": column, "goal": i, "label": label, "seed": seed, "cap_s": cap_s,
+                       "workers": pool.workers, "policies": policies, "goals": [str(p) for p in diagrams]}
+                t0 = time.monotonic()
+                try:
+                    r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label)
+                    traj_path = path.with_suffix(".traj.json")
+                    write_json_atomic(traj_path, r.trajectory)
+                    rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
+                               final_pdata=str(r.final_pdata), solution_curves=len(r.trajectory["steps"]),
+                               trajectory=str(traj_path), reached=r.stats["reached"])
+                except Exception as e:  # a crash is a failure, reported with its traceback
+                    rec.update(status="crash", seconds=time.monotonic() - t0, error=f"{e.__class__.__name__}: {e}",
+                               traceback=traceback.format_exc())
+                    if own_pool and pool is not None:  # the pool may be broken: start a fresh one
+                        pool.close()
+                        pool = None
+                rec["success"] = rec["status"] == "solved" and rec["seconds"] <= cap_s
+                write_json_atomic(path, rec)
+                runs.append(rec)
+                if log:
+                    log(f"{label} seed {seed}: {rec['status']} in {rec['seconds']:.1f}s"
+                        + (f", {rec.get('curves')} curves" if "curves" in rec else f" ({rec.get('error')})"))
+    finally:
+        if own_pool and pool is not None:
+            pool.close()
+    solved = [r for r in runs if r.get("success")]
+    summary = {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds, "goals": len(goals),
+               "success_rate": len(solved) / max(1, len(goals) * len(seeds)),
+               "solved": len(solved), "total": len(goals) * len(seeds),
+               "crashes": sum(r["status"] == "crash" for r in runs),
+               "median_seconds_solved": float(np.median([r["seconds"] for r in solved])) if solved else None,
+               "median_curves_solved": float(np.median([r["curves"] for r in solved])) if solved else None,
+               "runs": runs}
+    write_reports(out)
+    return summary
+
+
+# ---- reports over everything evaluated in a folder ----
+def collect(out) -> dict:
+    """{set: {column: {"manifest": ..., "records": [...]}}} from an output folder."""
+    out = Path(out)
+    res: dict = {}
+    for man in sorted((out / "runs").glob("*/*/manifest.json")):
+        m = json.loads(man.read_text())
+        recs = []
+        for p in sorted(man.parent.glob("g*_s*.json")):
+            if p.name.endswith(".traj.json"):
+                continue
+            try:
+                r = json.loads(p.read_text())
+            except json.JSONDecodeError:
+                continue
+            if r.get("seed") in m["seeds"] and r.get("goal", -1) < len(m["goals"]):
+                recs.append(r)
+        res.setdefault(m["set"], {})[m["column"]] = {"manifest": m, "records": recs}
+    return res
+
+
+def _cell(entry) -> dict:
+    m, recs = entry["manifest"], entry["records"]
+    total = len(m["goals"]) * len(m["seeds"])
+    solved = [r for r in recs if r.get("status") == "solved" and r["seconds"] <= m["cap_s"]]
+    return {"success_rate": len(solved) / total, "solved": len(solved), "done": len(recs), "total": total,
+            "cap_s": m["cap_s"], "median_seconds_solved": float(np.median([r["seconds"] for r in solved])) if solved else None,
+            "crashes": sum(r.get("status") == "crash" for r in recs)}
+
+
+def table(out) -> dict:
+    """Table I: {set: {column: cell}}; a cell gives the success rate over goals × seeds."""
+    return {s: {c: _cell(e) for c, e in cols.items()} for s, cols in collect(out).items()}
+
+
+def table_markdown(tab: dict) -> str:
+    cols = sorted({c for row in tab.values() for c in row})
+    lines = ["| set | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for s in sorted(tab):
+        cells = []
+        for c in cols:
+            x = tab[s].get(c)
+            if x is None:
+                cells.append("–")
+                continue
+            txt = f"{100 * x['success_rate']:.0f}% ({x['solved']}/{x['total']})"
+            if x["done"] < x["total"]:
+                txt += f" [{x['done']}/{x['total']} run]"
+            cells.append(txt)
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append("Success = solved within the cap / (goals × seeds); crashes and runs past the cap are failures.")
+    return "\n".join(lines) + "\n"
+
+
+def anytime_plot(out, set_name: str, path) -> None:
+    """Cumulative success (solved / (goals × seeds)) against wall time, one step curve per column.
+    Times are the runs' own wall times, unscaled; each curve ends at its cap."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planner import _save_fig
+
+    cols = collect(out).get(set_name, {})
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for column, entry in sorted(cols.items()):
+        m = entry["manifest"]
+        total = len(m["goals"]) * len(m["seeds"])
+        times = sorted(r["seconds"] for r in entry["records"] if r.get("status") == "solved" and r["seconds"] <= m["cap_s"])
+        xs = [0.0] + [t / 60 for t in times] + [m["cap_s"] / 60]
+        ys = [0.0] + [(k + 1) / total for k in range(len(times))] + [len(times) / total]
+        ax.step(xs, ys, where="post", label=f"{column} ({len(times)}/{total})")
+    ax.set_xlabel("wall time (min)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlim(left=0)
+    ax.set_title(f"{set_name}: cumulative success vs wall time")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    _save_fig(fig, path)
+    plt.close(fig)
+
+
+def write_reports(out) -> dict:
+    out = Path(out)
+    tab = table(out)
+    write_json_atomic(out / "table.json", tab)
+    tmp = out / f".table.md.tmp{os.getpid()}"
+    tmp.write_text(table_markdown(tab))
+    os.replace(tmp, out / "table.md")
+    for s in tab:
+        anytime_plot(out, s, out / f"anytime_{s}.png")
+    return tab

@@ -1,0 +1,933 @@
+"""The TWISTED search (DESIGN §6): plans in the high-level graph, a tree of reached configurations,
+low-level executors behind one interface, replanning, random exploration and a hard time budget.
+
+How one run goes (`tie`):
+  * `Plans` turns the goal set into a DAG over the high-level graph, once: a reverse BFS from the goal
+    diagrams gives every state that can still reach a goal (all moves add crossings, so the DAG is
+    finite), and a count of the plans from each state. A plan is drawn uniformly over all plans
+    from a state by walking successors with probability ∝ their plan counts; nothing is enumerated.
+    Every state of the graph has its plans, so replanning from a state reached mid-way needs no
+    search at all (the reference compared search depth with the absolute crossing count and so
+    could hardly replan from intermediate states; that bug cannot happen here).
+  * `Tree` holds the reached configurations: snapshot, points, P-data, the parent and the parent
+    edge (the curves and the P-data after each).
+  * Each iteration picks a start state among the reached states that have plans (∝ crossings + 1, as
+    the reference), a plan from it and a configuration of it (uniform), then follows the plan: the
+    executor proposes a batch of episodes for the plan's next move, they run on the worker pool,
+    every result that can still reach the goal and has at least the source's crossings joins T, and
+    the plan continues from a result that hit the planned next state (else it is dropped).
+  * With a small probability the iteration explores instead: random curves from a random reached
+    configuration until a new useful state appears.
+  * The run stops when a goal diagram is in T or the wall-clock budget is spent. The budget is
+    checked before every batch, and batches are short, so a run overshoots by at most one batch.
+
+Executors: `random` (random curves), `inverse` (TWISTED's single-step inverse model, trained here by
+`train_inverse` on random transitions that add one crossing), `skills` (the trained agents of
+skills.py).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rope_sim import N_LINKS, N_POINTS, Curve, CurveResult, PhysicsConfig, Pool, RopeSim, random_curve, D_RANGE, Z_RANGE
+import topology
+from topology import PData, pdata_from_points
+
+MAX_GOAL_CROSSINGS = 4  # the high-level graph is built up to this many crossings (8,541 states)
+TRAJECTORY_FORMAT = "knot-trajectory/1"
+REPO = Path(__file__).resolve().parent
+DEFAULT_POLICIES = REPO / "policies"  # the policies shipped with the package
+
+
+# ---------------------------------------------------------------------------------------------
+# plans: a DAG over the high-level graph
+# ---------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=4)
+def high_level_graph(max_crossings: int):
+    """The high-level graph to `max_crossings` (built once per process)."""
+    return topology.build_graph(max_crossings)
+
+
+def resolve_goals(target: str) -> tuple[str, list[PData]]:
+    """A target name or P-data string -> (label, goal diagrams). ValueError with a one-line message
+    for an unknown name, malformed P-data or a diagram the planner cannot reach."""
+    goals = topology.resolve_target(target)
+    if not goals:
+        raise ValueError(f"target {target!r} has no diagrams")
+    Plans.check_goals(goals)
+    label = target if target in topology.named_targets() else topology.parse_pdata(target).compact() or "unknot"
+    return label, list(goals)
+
+
+class Plans:
+    """All plans from any state to a goal set, memoised as a DAG.
+
+    `dist[s]` is the number of moves from s to the nearest goal (reverse BFS), `count[s]` the number
+    of distinct move sequences (state paths) from s to a goal; goals are terminal. `edge_ok(s, t)`
+    restricts the moves an executor can attempt (e.g. the inverse model knows only +1 moves).
+    """
+
+    def __init__(self, goals, graph=None, edge_ok=None):
+        goals = list(dict.fromkeys(goals))
+        self.check_goals(goals)
+        n_max = max(g.n for g in goals)
+        self.graph = graph if graph is not None else high_level_graph(max(n_max, 1))
+        self.goals = frozenset(g for g in goals if g in self.graph)
+        if not self.goals:
+            raise ValueError("target is not reachable: no goal diagram is a state of the high-level graph")
+        g = self.graph
+        self.dist: dict[PData, int] = {t: 0 for t in self.goals}
+        frontier = list(self.goals)
+        while frontier:
+            nxt = []
+            for t in frontier:
+                for s in g.predecessors(t):
+                    if s in self.goals or (edge_ok is not None and not edge_ok(s, t)):
+                        continue
+                    if s not in self.dist:
+                        self.dist[s] = self.dist[t] + 1
+                        nxt.append(s)
+            frontier = nxt
+        # the DAG: s -> t for every allowed edge into a state that reaches a goal
+        self.succ: dict[PData, list[PData]] = {}
+        self.count: dict[PData, int] = {t: 1 for t in self.goals}
+        for s in sorted((s for s in self.dist if s not in self.goals), key=lambda p: -p.n):
+            nexts = [t for t in g.successors(s) if t in self.dist and (edge_ok is None or edge_ok(s, t))]
+            self.succ[s] = nexts
+            self.count[s] = sum(self.count[t] for t in nexts)  # successors have more crossings: done
+
+    @staticmethod
+    def check_goals(goals) -> None:
+        if not goals:
+            raise ValueError("no goal diagrams")
+        n = max(g.n for g in goals)
+        if n > MAX_GOAL_CROSSINGS:
+            raise ValueError(f"target has {n} crossings; the planner plans up to {MAX_GOAL_CROSSINGS}")
+
+    def is_goal(self, p: PData) -> bool:
+        return p in self.goals
+
+    def useful(self, p: PData) -> bool:
+        """p is a goal or has a plan to one."""
+        return p in self.dist
+
+    def sample(self, s: PData, rng: np.random.Generator) -> list[PData]:
+        """A plan from s, uniform over all plans: the state sequence s, ..., goal."""
+        if s not in self.dist:
+            raise ValueError(f"no plan from {s.compact() or 'the unknot'}")
+        path = [s]
+        while path[-1] not in self.goals:
+            nexts = self.succ[path[-1]]
+            w = np.array([self.count[t] for t in nexts], dtype=float)
+            path.append(nexts[int(rng.choice(len(nexts), p=w / w.sum()))])
+        return path
+
+    def moves(self, s: PData, t: PData) -> list:
+        return list(self.graph.edges[s, t].get("moves", []))
+
+
+# ---------------------------------------------------------------------------------------------
+# the tree of reached configurations
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Step:
+    """One executed curve and the state after it."""
+
+    curve: Curve
+    pdata: PData
+    points: np.ndarray  # (22, 3) after the curve
+
+
+@dataclass
+class Node:
+    pdata: PData
+    snapshot: np.ndarray
+    points: np.ndarray
+    parent: int  # -1 for the root
+    steps: tuple  # the parent edge: tuple[Step, ...]
+    seconds: float  # when it was reached, since the start of the run
+
+
+class Tree:
+    """T: every reached configuration, with its parent edge."""
+
+    def __init__(self, root_snapshot: np.ndarray, root_points: np.ndarray):
+        self.nodes: list[Node] = []
+        self.by_state: dict[PData, list[int]] = {}
+        self.add(pdata_from_points(root_points), root_snapshot, root_points, -1, (), 0.0)
+
+    def add(self, pdata, snapshot, points, parent, steps, seconds) -> int:
+        self.nodes.append(Node(pdata, snapshot, np.asarray(points, dtype=np.float32), parent, tuple(steps), seconds))
+        i = len(self.nodes) - 1
+        self.by_state.setdefault(pdata, []).append(i)
+        return i
+
+    def __len__(self):
+        return len(self.nodes)
+
+    def path(self, i: int) -> list[int]:
+        out = []
+        while i >= 0:
+            out.append(i)
+            i = self.nodes[i].parent
+        return out[::-1]
+
+    def steps_to(self, i: int) -> list[Step]:
+        return [s for j in self.path(i) for s in self.nodes[j].steps]
+
+
+# ---------------------------------------------------------------------------------------------
+# executors
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Episode:
+    """What an executor ran from one configuration: its curves, the P-data and points after each,
+    and the final snapshot. An unstable episode (a blown-up curve) is discarded by the planner."""
+
+    curves: list
+    pdatas: list  # P-data after each curve
+    points: list  # (22, 3) after each curve
+    snapshot: np.ndarray | None  # at the end
+    stable: bool = True
+
+
+def single_curve_episodes(pool: Pool, snapshot: np.ndarray, curves) -> list[Episode]:
+    """Run each curve once from `snapshot` on the pool: one one-curve episode per curve."""
+    out = []
+    for c, r in zip(curves, pool.run([(snapshot, c) for c in curves])):
+        if r.stable:
+            out.append(Episode([c], [pdata_from_points(r.points)], [r.points], r.snapshot))
+        else:
+            out.append(Episode([c], [], [], None, stable=False))
+    return out
+
+
+class Executor:
+    """The low level: proposes and runs a batch of episodes for one planned transition src -> dst."""
+
+    name = "base"
+    batch = 6  # episodes per call; the reference executes 6 per transition
+
+    def edge_ok(self, src: PData, dst: PData) -> bool:
+        """Whether this executor can attempt the move src -> dst (restricts the plans)."""
+        return True
+
+    def episodes(self, node: Node, dst: PData, moves: list, rng: np.random.Generator, pool: Pool,
+                 deadline: float) -> list[Episode]:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return self.name
+
+
+class RandomExecutor(Executor):
+    """Random curves, uniform over the curve ranges, blind to the planned move."""
+
+    name = "random"
+
+    def __init__(self, batch: int = 6):
+        self.batch = int(batch)
+
+    def episodes(self, node, dst, moves, rng, pool, deadline):
+        return single_curve_episodes(pool, node.snapshot, [random_curve(rng) for _ in range(self.batch)])
+
+
+class SkillsExecutor(Executor):
+    """The trained skills of one partition (skills.py): a batch of episodes of up to M curves for
+    the planned move, run in lockstep on the pool, with the agent the partition maps the
+    transition to. Each episode's move is one of the edge's parameter variants, drawn uniformly."""
+
+    name = "skills"
+
+    def __init__(self, skills, batch: int = 12, deterministic: bool = False):
+        self.skills, self.batch, self.deterministic = skills, int(batch), deterministic
+
+    @classmethod
+    def load(cls, policies=None, batch: int = 12) -> "SkillsExecutor":
+        import skills as skills_mod
+
+        return cls(skills_mod.Skills.load(Path(policies) if policies is not None else DEFAULT_POLICIES), batch)
+
+    def _servable(self, src, moves):
+        ok = []
+        for m in moves:
+            try:
+                self.skills.key_for(src, m)
+                ok.append(m)
+            except KeyError:
+                pass
+        return ok
+
+    def episodes(self, node, dst, moves, rng, pool, deadline):
+        import torch
+
+        import skills as skills_mod
+
+        moves = self._servable(node.pdata, moves)
+        if not moves:
+            return []
+        torch.manual_seed(int(rng.integers(2**62)))  # the policies sample with torch's generator
+        start = skills_mod.Start(node.snapshot, node.points, node.pdata)
+        mv = [moves[int(rng.integers(len(moves)))] for _ in range(self.batch)]
+        eps = skills_mod.run_episodes(pool, [start] * self.batch, mv, self.skills.policy(self.deterministic),
+                                      self.skills.M, rng)
+        return [Episode(list(e.curves), list(e.pdatas), list(e.points), e.snapshots[-1] if e.snapshots else None,
+                        stable=e.outcome != "invalid" and bool(e.curves)) for e in eps]
+
+    def describe(self):
+        return f"skills-{self.skills.partition}"
+
+
+def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) -> Executor:
+    """`random`, `inverse` or `skills` -> an Executor. ValueError for an unknown name or missing policies."""
+    if name == "random":
+        return RandomExecutor(**kw)
+    if name == "inverse":
+        return InverseExecutor.load(policies, **kw)
+    if name == "skills":
+        return SkillsExecutor.load(policies, **kw)
+    raise ValueError(f"unknown executor {name!r}: use random, inverse or skills")
+
+
+# ---------------------------------------------------------------------------------------------
+# the search
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class SearchConfig:
+    """Knobs of the TWISTED loop."""
+
+    explore_prob: float = 0.05  # chance that an iteration explores with random curves (reference: 0.05)
+    explore_curves: int = 100  # random curves per exploration at most (reference: 100)
+    explore_batch: int = 6  # random curves per exploration batch
+    max_configs: int = 4000  # configurations per state kept for sampling (older ones stay in T)
+    start_weight: str = "crossings+1"  # start state ∝ crossings + 1 (reference); or "uniform"
+
+
+class Search:
+    """The state of one TWISTED run. `tie` drives it; tests poke at it."""
+
+    def __init__(self, plans: Plans, executor: Executor, pool: Pool, seed: int = 0,
+                 cfg: SearchConfig | None = None, sim: RopeSim | None = None):
+        self.plans, self.executor, self.pool = plans, executor, pool
+        self.cfg = cfg or SearchConfig()
+        self.rng = np.random.default_rng(seed)
+        self.t0 = time.monotonic()
+        sim = sim or RopeSim(pool.cfg)
+        snap = sim.reset()
+        self.tree = Tree(snap, sim.points())
+        self.stats = Counter()  # curves, batches, iterations, explorations, plan_hits
+        self.starts = Counter()  # crossings of the chosen start states
+        self.first_reached: dict[PData, float] = {self.tree.nodes[0].pdata: 0.0}
+        self._configs: dict[PData, list[int]] = {self.tree.nodes[0].pdata: [0]}
+        self._start_states: list[PData] = []
+        self.goal_node: int | None = 0 if plans.is_goal(self.tree.nodes[0].pdata) else None
+        if self.goal_node is None:
+            self._note_state(self.tree.nodes[0].pdata)
+
+    # -- bookkeeping --
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+    def _note_state(self, p: PData):
+        if not self.plans.is_goal(p) and self.plans.count.get(p, 0) > 0:
+            self._start_states.append(p)
+
+    def absorb(self, parent: int, episodes) -> list[tuple[int, bool]]:
+        """Add every useful result to T: (node id, whether its state is new) per added result."""
+        src = self.tree.nodes[parent].pdata
+        out = []
+        now = self.elapsed()
+        for ep in episodes:
+            self.stats["curves"] += len(ep.curves)
+            if not ep.stable:
+                self.stats["unstable"] += 1
+                continue
+            p = ep.pdatas[-1]
+            if p.n < src.n or not self.plans.useful(p):
+                continue
+            steps = [Step(c, q, np.asarray(x, dtype=np.float32)) for c, q, x in zip(ep.curves, ep.pdatas, ep.points)]
+            i = self.tree.add(p, ep.snapshot, ep.points[-1], parent, steps, now)
+            new = p not in self._configs
+            if new:
+                self._configs[p] = []
+                self.first_reached[p] = now
+                self._note_state(p)
+            cfgs = self._configs[p]
+            if len(cfgs) < self.cfg.max_configs:
+                cfgs.append(i)
+            else:
+                cfgs[int(self.rng.integers(len(cfgs)))] = i
+            if self.goal_node is None and self.plans.is_goal(p):
+                self.goal_node = i
+            out.append((i, new))
+        return out
+
+    def pick_start(self) -> PData:
+        states = self._start_states
+        if self.cfg.start_weight == "uniform":
+            return states[int(self.rng.integers(len(states)))]
+        w = np.array([p.n + 1.0 for p in states])
+        return states[int(self.rng.choice(len(states), p=w / w.sum()))]
+
+    def pick_config(self, p: PData) -> int:
+        cfgs = self._configs[p]
+        return cfgs[int(self.rng.integers(len(cfgs)))]
+
+    # -- one iteration --
+    def step(self, deadline: float) -> None:
+        self.stats["iterations"] += 1
+        if self.rng.random() < self.cfg.explore_prob:
+            self.explore(deadline)
+        else:
+            self.follow_plan(deadline)
+
+    def follow_plan(self, deadline: float) -> None:
+        s = self.pick_start()
+        self.starts[s.n] += 1
+        plan = self.plans.sample(s, self.rng)
+        node = self.pick_config(s)
+        for dst in plan[1:]:
+            if self.goal_node is not None or time.monotonic() >= deadline:
+                return
+            src = self.tree.nodes[node].pdata
+            eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
+                                         self.pool, deadline)
+            self.stats["batches"] += 1
+            hits = [i for i, _ in self.absorb(node, eps) if self.tree.nodes[i].pdata == dst]
+            if not hits:
+                return  # plan dropped; the next iteration replans from whatever T holds now
+            self.stats["plan_hits"] += 1
+            node = hits[-1]  # the reference continues from the last hit
+
+    def explore(self, deadline: float) -> None:
+        """Random curves from a random reached configuration, until a new useful state appears."""
+        self.stats["explorations"] += 1
+        states = list(self._configs)
+        node = self.pick_config(states[int(self.rng.integers(len(states)))])
+        left = self.cfg.explore_curves
+        while left > 0 and self.goal_node is None and time.monotonic() < deadline:
+            k = min(left, self.cfg.explore_batch)
+            left -= k
+            eps = single_curve_episodes(self.pool, self.tree.nodes[node].snapshot, [random_curve(self.rng) for _ in range(k)])
+            self.stats["batches"] += 1
+            if any(new for _, new in self.absorb(node, eps)):
+                return
+
+    # -- results --
+    def best_node(self) -> int:
+        """The goal node, else the reached configuration closest to the goal (fewest moves left,
+        then most crossings, then earliest)."""
+        if self.goal_node is not None:
+            return self.goal_node
+        best = min(self._configs, key=lambda p: (self.plans.dist[p], -p.n, self.first_reached[p]))
+        return self._configs[best][0] if best != self.tree.nodes[0].pdata else 0
+
+    def reached(self) -> dict[int, int]:
+        """Distinct useful states reached, by crossing count."""
+        return dict(sorted(Counter(p.n for p in self._configs).items()))
+
+
+@dataclass
+class TieResult:
+    success: bool
+    seconds: float  # wall time of the run (to the solution when solved)
+    curves: int  # curves simulated by the whole search
+    final_pdata: PData  # the goal reached, or the closest state reached
+    trajectory: dict  # the curves from the straight rope and the P-data after each (`trajectory_dict`)
+    stats: dict
+
+
+def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, seed: int = 0,
+        workers: int | None = None, pool: Pool | None = None, policies=None, cfg: SearchConfig | None = None,
+        physics: PhysicsConfig | None = None, log=None, log_every_s: float = 10.0, label: str = "") -> TieResult:
+    """Tie one of the goal diagrams within `budget_s` seconds of wall time (a hard limit: checked before
+    every batch). Bad goals raise ValueError before anything runs; an executor's exception propagates."""
+    t_start = time.monotonic()
+    deadline = t_start + float(budget_s)
+    if isinstance(executor, str):
+        executor = make_executor(executor, policies)
+    goals = list(goals)
+    plans = Plans(goals, edge_ok=executor.edge_ok)
+    own_pool = pool is None
+    if own_pool:
+        pool = Pool(workers, cfg=physics)
+    try:
+        search = Search(plans, executor, pool, seed=seed, cfg=cfg)
+        search.t0 = t_start
+        next_log = t_start + log_every_s
+        while search.goal_node is None and time.monotonic() < deadline:
+            search.step(deadline)
+            if log is not None and time.monotonic() >= next_log:
+                next_log += log_every_s
+                el = search.elapsed()
+                log(f"{el:6.0f}s  curves {search.stats['curves']:6d} ({search.stats['curves'] / el:.1f}/s)  "
+                    f"nodes {len(search.tree)}  states by crossings {search.reached()}")
+        seconds = search.elapsed()
+        success = search.goal_node is not None
+        if success:
+            seconds = search.tree.nodes[search.goal_node].seconds
+            success = seconds <= budget_s
+        node = search.best_node()
+        stats = dict(search.stats, reached=search.reached(), starts=dict(sorted(search.starts.items())),
+                     nodes=len(search.tree), total_seconds=search.elapsed())
+        traj = trajectory_dict(search.tree.steps_to(node), success=success, seconds=seconds, goals=goals,
+                               executor=executor.describe(), seed=seed, curves=search.stats["curves"],
+                               budget_s=budget_s, physics=pool.cfg, label=label, workers=pool.workers)
+        return TieResult(success, seconds, int(search.stats["curves"]), search.tree.nodes[node].pdata, traj, stats)
+    finally:
+        if own_pool:
+            pool.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# trajectories: file format, replay, pictures
+# ---------------------------------------------------------------------------------------------
+def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, budget_s, physics, label="",
+                    workers=None) -> dict:
+    final = steps[-1].pdata if steps else topology.parse_pdata("")
+    return {
+        "format": TRAJECTORY_FORMAT,
+        "target": label,
+        "goals": [str(g) for g in goals],
+        "success": bool(success),
+        "seconds": round(float(seconds), 3),
+        "executor": executor,
+        "seed": int(seed),
+        "workers": workers,
+        "budget_s": float(budget_s),
+        "curves_simulated": int(curves),
+        "physics": _physics_to_json(physics),
+        "final_pdata": str(final),
+        "steps": [{"curve": s.curve.to_list(), "pdata": str(s.pdata),
+                   "points": np.round(np.asarray(s.points, dtype=float), 5).tolist()} for s in steps],
+    }
+
+
+def _physics_to_json(cfg: PhysicsConfig | None) -> dict:
+    return (cfg or PhysicsConfig()).to_dict()
+
+
+def _physics_from_json(d: dict | None) -> PhysicsConfig:
+    if not d:
+        return PhysicsConfig()
+    names = {f.name: f for f in dataclasses.fields(PhysicsConfig)}
+    unknown = sorted(set(d) - set(names))
+    if unknown:
+        raise ValueError(f"trajectory physics has unknown fields {unknown}")
+    return PhysicsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def write_json_atomic(path, obj) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    os.replace(tmp, path)
+
+
+def load_trajectory(path) -> dict:
+    """Read and check a trajectory file (ValueError with a one-line message when it is not one)."""
+    try:
+        traj = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"no such trajectory file: {path}")
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path} is not a trajectory file ({e.__class__.__name__})")
+    if not isinstance(traj, dict) or traj.get("format") != TRAJECTORY_FORMAT or not isinstance(traj.get("steps"), list):
+        raise ValueError(f"{path} is not a {TRAJECTORY_FORMAT} file")
+    return traj
+
+
+@dataclass
+class ReplayResult:
+    final_pdata: PData
+    points: np.ndarray  # (22, 3) at the end
+    pdatas: list  # P-data after each curve
+    matches: bool  # the final P-data equals the trajectory's
+
+
+def replay(traj: dict, sim: RopeSim | None = None) -> ReplayResult:
+    """Re-execute a trajectory's curves in a fresh simulator, from the straight rope."""
+    curves = [Curve.from_list(s["curve"]) for s in traj["steps"]]
+    sim = sim or RopeSim(_physics_from_json(traj.get("physics")))
+    sim.reset()
+    pdatas = []
+    for c in curves:
+        r = sim.execute(c)
+        if not r.stable:
+            raise ValueError(f"replay: curve {len(pdatas)} was unstable ({r.reason})")
+        pdatas.append(pdata_from_points(r.points))
+    final = pdatas[-1] if pdatas else pdata_from_points(sim.points())
+    return ReplayResult(final, sim.points(), pdatas, final == topology.parse_pdata(traj["final_pdata"]))
+
+
+def _draw_rope(ax, points, title=""):
+    """The rope seen from above, segments painted from low to high so the upper strand hides the lower."""
+    pts = np.asarray(points, dtype=float)
+    z = 0.5 * (pts[:-1, 2] + pts[1:, 2])
+    for rank, i in enumerate(np.argsort(z, kind="stable")):
+        seg = pts[i : i + 2]
+        ax.plot(seg[:, 0], seg[:, 1], color="white", lw=7, solid_capstyle="round", zorder=2 * rank)
+        ax.plot(seg[:, 0], seg[:, 1], color="#1f77b4", lw=4, solid_capstyle="round", zorder=2 * rank + 1)
+    ax.plot(*pts[0, :2], "o", color="#d62728", ms=6, zorder=10_000)  # link 0's end
+    ax.plot(*pts[-1, :2], "s", color="#2ca02c", ms=6, zorder=10_000)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=7)
+
+
+def _frames(traj: dict):
+    """(points, title) for the straight rope and after each curve."""
+    straight = RopeSim(_physics_from_json(traj.get("physics")))
+    straight.reset()
+    out = [(straight.points(), "start: unknot")]
+    for k, s in enumerate(traj["steps"]):
+        p = topology.parse_pdata(s["pdata"])
+        out.append((np.asarray(s["points"]), f"{k + 1}: {p.compact() or 'unknot'}"))
+    return out
+
+
+def draw_strip(traj: dict, path) -> None:
+    """A PNG strip: the rope diagram before the first and after every curve."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frames = _frames(traj)
+    cols = min(len(frames), 6)
+    rows = math.ceil(len(frames) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
+    lim = max(0.3, max(np.abs(f[0][:, :2]).max() for f in frames) + 0.05)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, (pts, title) in zip(axes.flat, frames):
+        ax.axis("on")
+        _draw_rope(ax, pts, title)
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+    fig.suptitle(f"{traj.get('target') or ''}  {'solved' if traj['success'] else 'not solved'}  "
+                 f"({len(traj['steps'])} curves)", fontsize=9)
+    fig.tight_layout()
+    _save_fig(fig, path)
+    plt.close(fig)
+
+
+def _save_fig(fig, path, **kw):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    fig.savefig(tmp, dpi=kw.pop("dpi", 110), **kw)
+    os.replace(tmp, path)
+
+
+def draw_gif(traj: dict, path, seconds_per_frame: float = 0.8) -> None:
+    """An animated GIF of the rest configurations, rendered from the saved points (no MuJoCo renderer)."""
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    frames = _frames(traj)
+    lim = max(0.3, max(np.abs(f[0][:, :2]).max() for f in frames) + 0.05)
+    images = []
+    for pts, title in frames:
+        fig, ax = plt.subplots(figsize=(3.2, 3.2))
+        _draw_rope(ax, pts, title)
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=80)
+        plt.close(fig)
+        buf.seek(0)
+        images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE))
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.gif")
+    images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 * seconds_per_frame), loop=0)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# the inverse-model baseline (TWISTED's "S2A"): curve ~ f(points, current P-data, goal P-data)
+# ---------------------------------------------------------------------------------------------
+INVERSE_FORMAT = "knot-inverse/1"
+ENC_MAX_CROSSINGS = 8  # the P-data encoding holds up to 8 crossings (TWISTED's held 3)
+_ENC_SLOTS = 2 * ENC_MAX_CROSSINGS
+ENC_DIM = _ENC_SLOTS * (3 + _ENC_SLOTS)  # per passage: present, over(+1)/under(-1), sign, partner one-hot
+
+
+def encode_pdata(p: PData) -> np.ndarray:
+    """A fixed-length encoding of a diagram with up to ENC_MAX_CROSSINGS crossings."""
+    if p.n > ENC_MAX_CROSSINGS:
+        raise ValueError(f"the inverse model encodes up to {ENC_MAX_CROSSINGS} crossings, got {p.n}")
+    enc = np.zeros((_ENC_SLOTS, 3 + _ENC_SLOTS), dtype=np.float32)
+    for i, (over, partner, sign) in enumerate(p.passages):
+        enc[i, 0] = 1.0
+        enc[i, 1] = 1.0 if over else -1.0
+        enc[i, 2] = sign
+        enc[i, 3 + partner - 1] = 1.0
+    return enc.reshape(-1)
+
+
+def _curve_to_target(c: Curve) -> tuple[int, np.ndarray]:
+    lo, hi = Z_RANGE
+    return c.link, np.array([c.dx / D_RANGE[1], c.dy / D_RANGE[1], 2.0 * (c.z_max - lo) / (hi - lo) - 1.0], dtype=np.float32)
+
+
+def _target_to_curve(link: int, a: np.ndarray) -> Curve:
+    lo, hi = Z_RANGE
+    a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
+    return Curve(int(link), float(a[0] * D_RANGE[1]), float(a[1] * D_RANGE[1]),
+                 float(np.clip(lo + (a[2] + 1.0) * 0.5 * (hi - lo), lo, hi)))
+
+
+def inverse_input(points: np.ndarray, src: PData, goal: PData) -> np.ndarray:
+    from skills import observe
+
+    return np.concatenate([observe(points), encode_pdata(src), encode_pdata(goal)]).astype(np.float32)
+
+
+INVERSE_IN_DIM = N_POINTS * 3 + 2 * ENC_DIM
+
+
+def _inverse_net(hidden: int = 256, layers: int = 3):
+    """An MLP: input -> 21 link logits, and per link a Gaussian (mean, log-std) over (dx, dy, z)."""
+    import torch.nn as nn
+
+    dims = [INVERSE_IN_DIM] + [hidden] * layers
+    mods = []
+    for a, b in zip(dims[:-1], dims[1:]):
+        mods += [nn.Linear(a, b), nn.ReLU()]
+    mods.append(nn.Linear(dims[-1], N_LINKS * 7))
+    return nn.Sequential(*mods)
+
+
+def _inverse_heads(out):
+    logits = out[:, :N_LINKS]
+    rest = out[:, N_LINKS:].reshape(-1, N_LINKS, 6)
+    return logits, rest[..., :3], rest[..., 3:].clamp(-5.0, 1.0)
+
+
+def _inverse_loss(net, x, link, a):
+    """Mean negative log-likelihood: categorical link + Gaussian (dx, dy, z) under that link's head."""
+    import torch
+    import torch.nn.functional as F
+
+    logits, mu, log_std = _inverse_heads(net(x))
+    idx = torch.arange(len(link))
+    mu, log_std = mu[idx, link], log_std[idx, link]
+    nll_a = (0.5 * ((a - mu) / log_std.exp()) ** 2 + log_std + 0.5 * math.log(2 * math.pi)).sum(-1)
+    return (F.cross_entropy(logits, link, reduction="none") + nll_a).mean()
+
+
+def collect_inverse_data(n_samples: int, pool: Pool, seed: int = 0, max_src_crossings: int = 3,
+                         batch: int | None = None, keep_same_prob: float = 0.2, level_cap: int = 3000,
+                         log=None, log_every_s: float = 15.0) -> dict:
+    """Random curves from a growing set of configurations; every stable result that adds exactly one
+    crossing is a sample (source points, source P-data, result P-data, curve). Results with up to
+    `max_src_crossings` crossings become sources in turn (chains 0 -> 1 -> 2 -> 3 -> 4), and a share
+    of the results that keep their crossing count too (bent ropes cross more easily).
+    Source levels are drawn uniformly, so the crossing counts are balanced."""
+    rng = np.random.default_rng(seed)
+    sim = RopeSim(pool.cfg)
+    snap = sim.reset()
+    root_pts = sim.points()
+    levels: dict[int, list] = {0: [(snap, root_pts, pdata_from_points(root_pts))]}
+    batch = batch or 4 * pool.workers
+    pts, srcs, dsts, curves = [], [], [], []
+    tried = 0
+    t0 = time.monotonic()
+    next_log = t0 + log_every_s
+    while len(curves) < n_samples:
+        ks = sorted(levels)
+        jobs, meta = [], []
+        for _ in range(batch):
+            lvl = levels[ks[int(rng.integers(len(ks)))]]
+            src = lvl[int(rng.integers(len(lvl)))]
+            c = random_curve(rng)
+            jobs.append((src[0], c))
+            meta.append((src, c))
+        tried += len(jobs)
+        for (src, c), r in zip(meta, pool.run(jobs)):
+            if not r.stable:
+                continue
+            p = pdata_from_points(r.points)
+            n0 = src[2].n
+            keep = p.n == n0 + 1 or (p.n == n0 and rng.random() < keep_same_prob)
+            if p.n == n0 + 1 and len(curves) < n_samples:
+                pts.append(np.asarray(src[1], dtype=np.float32))
+                srcs.append(str(src[2]))
+                dsts.append(str(p))
+                curves.append(c.to_list())
+            if keep and p.n <= max_src_crossings:
+                lvl = levels.setdefault(p.n, [])
+                item = (r.snapshot, r.points, p)
+                if len(lvl) < level_cap:
+                    lvl.append(item)
+                else:
+                    lvl[int(rng.integers(len(lvl)))] = item
+        if log is not None and time.monotonic() >= next_log:
+            next_log += log_every_s
+            log(f"{time.monotonic() - t0:6.0f}s  curves {tried}  samples {len(curves)}/{n_samples}  "
+                f"sources by crossings { {k: len(v) for k, v in sorted(levels.items())} }")
+    return {"points": np.stack(pts), "src": np.array(srcs), "dst": np.array(dsts),
+            "curves": np.array(curves, dtype=np.float64), "curves_tried": np.array(tried)}
+
+
+def _symmetric_copies(points, src: PData, dst: PData, c: Curve):
+    """The sample and its images under the rope's exact symmetries: reversal (link i <-> 20 - i,
+    rotated 180° about z) and the mirror y -> -y. An image is kept only if the diagram read from its
+    points is the transformed diagram (so the labels stay right whatever the conventions)."""
+    pts = np.asarray(points, dtype=np.float64)
+    rev = pts[::-1] * np.array([-1.0, -1.0, 1.0])
+    mir = pts * np.array([1.0, -1.0, 1.0])
+    cands = [(pts, src, dst, c),
+             (rev, topology.reverse(src), topology.reverse(dst), c.mirrored()),
+             (mir, topology.mirror(src), topology.mirror(dst), Curve(c.link, c.dx, -c.dy, c.z_max))]
+    cands.append((rev * np.array([1.0, -1.0, 1.0]), topology.mirror(cands[1][1]), topology.mirror(cands[1][2]),
+                  Curve(cands[1][3].link, cands[1][3].dx, -cands[1][3].dy, c.z_max)))
+    return [cands[0]] + [x for x in cands[1:] if pdata_from_points(x[0]) == x[1]]
+
+
+def train_inverse(data: dict, seed: int = 0, epochs: int = 300, batch: int = 256, lr: float = 1e-3,
+                  hidden: int = 256, layers: int = 3, val_frac: float = 0.1, patience: int = 30,
+                  augment: bool = True, log=None) -> tuple[dict, dict]:
+    """Supervised training of the inverse model on `collect_inverse_data` output. The validation
+    split is by sample (its symmetric images stay with it). Returns (checkpoint dict, info)."""
+    import torch
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    n = len(data["curves"])
+    if n < 10:
+        raise ValueError(f"need at least 10 samples to train, got {n}")
+    order = rng.permutation(n)
+    n_val = max(1, int(round(val_frac * n)))
+    split = {"val": order[:n_val], "train": order[n_val:]}
+    tensors = {}
+    for name, idx in split.items():
+        xs, links, acts = [], [], []
+        for i in idx:
+            src, dst = topology.parse_pdata(str(data["src"][i])), topology.parse_pdata(str(data["dst"][i]))
+            c = Curve.from_list([int(data["curves"][i][0])] + [float(v) for v in data["curves"][i][1:]])
+            copies = _symmetric_copies(data["points"][i], src, dst, c) if augment else [(data["points"][i], src, dst, c)]
+            for p, s, d, cc in copies:
+                xs.append(inverse_input(p, s, d))
+                link, a = _curve_to_target(cc)
+                links.append(link)
+                acts.append(a)
+        tensors[name] = (torch.tensor(np.stack(xs)), torch.tensor(links), torch.tensor(np.stack(acts)))
+    net = _inverse_net(hidden, layers)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    xt, lt, at = tensors["train"]
+    xv, lv, av = tensors["val"]
+    best, best_state, since = math.inf, None, 0
+    g = torch.Generator().manual_seed(seed)
+    for epoch in range(epochs):
+        net.train()
+        perm = torch.randperm(len(xt), generator=g)
+        for k in range(0, len(xt), batch):
+            b = perm[k : k + batch]
+            loss = _inverse_loss(net, xt[b], lt[b], at[b])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        net.eval()
+        with torch.no_grad():
+            val = float(_inverse_loss(net, xv, lv, av))
+        if val < best - 1e-4:
+            best, since = val, 0
+            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        else:
+            since += 1
+        if log is not None and epoch % 10 == 0:
+            log(f"epoch {epoch:4d}  train {loss.item():.3f}  val {val:.3f}  best {best:.3f}")
+        if since >= patience:
+            break
+    ckpt = {"format": INVERSE_FORMAT, "hidden": hidden, "layers": layers, "enc_max_crossings": ENC_MAX_CROSSINGS,
+            "state_dict": best_state, "val_loss": best, "samples": n, "train_rows": len(xt), "epochs": epoch + 1}
+    return ckpt, {"val_loss": best, "samples": n, "train_rows": len(xt), "val_rows": len(xv), "epochs": epoch + 1}
+
+
+def save_inverse(ckpt: dict, path) -> None:
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    torch.save(ckpt, tmp)
+    os.replace(tmp, path)
+
+
+def load_inverse(path):
+    """-> (torch module in eval mode, checkpoint dict). ValueError for a missing, corrupt or foreign file."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no inverse model at {path}: train one with `knot train-inverse --out DIR`")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # corrupt or not a torch file
+        raise ValueError(f"{path} is not a readable inverse-model checkpoint ({e.__class__.__name__})")
+    if not isinstance(ckpt, dict) or ckpt.get("format") != INVERSE_FORMAT:
+        raise ValueError(f"{path} is not a {INVERSE_FORMAT} checkpoint")
+    if ckpt.get("enc_max_crossings") != ENC_MAX_CROSSINGS:
+        raise ValueError(f"{path} encodes up to {ckpt.get('enc_max_crossings')} crossings, this code {ENC_MAX_CROSSINGS}")
+    net = _inverse_net(int(ckpt["hidden"]), int(ckpt["layers"]))
+    net.load_state_dict(ckpt["state_dict"])
+    net.eval()
+    return net, ckpt
+
+
+class InverseExecutor(Executor):
+    """TWISTED's baseline: sample a batch of single curves from the inverse model conditioned on the
+    configuration and the planned next state. It was trained on +1 transitions only, so the plans
+    it follows are restricted to R1 and Cross moves."""
+
+    name = "inverse"
+
+    def __init__(self, net, batch: int = 6, path: str = ""):
+        self.net, self.batch, self.path = net, int(batch), str(path)
+
+    @classmethod
+    def load(cls, policies=None, batch: int = 6) -> "InverseExecutor":
+        path = Path(policies) if policies is not None else DEFAULT_POLICIES
+        if path.is_dir() or not path.suffix:
+            path = path / "inverse.pt"
+        net, _ = load_inverse(path)
+        return cls(net, batch, path)
+
+    def edge_ok(self, src, dst):
+        return dst.n == src.n + 1
+
+    def sample_curves(self, points, src: PData, goal: PData, k: int, rng: np.random.Generator) -> list[Curve]:
+        import torch
+
+        x = torch.tensor(inverse_input(points, src, goal)).unsqueeze(0).repeat(k, 1)
+        g = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        with torch.no_grad():
+            logits, mu, log_std = _inverse_heads(self.net(x))
+            link = torch.multinomial(torch.softmax(logits, -1), 1, generator=g).squeeze(1)
+            idx = torch.arange(k)
+            a = mu[idx, link] + log_std[idx, link].exp() * torch.randn(k, 3, generator=g)
+        return [_target_to_curve(int(l), ai) for l, ai in zip(link.tolist(), a.numpy())]
+
+    def episodes(self, node, dst, moves, rng, pool, deadline):
+        curves = self.sample_curves(node.points, node.pdata, dst, self.batch, rng)
+        return single_curve_episodes(pool, node.snapshot, curves)
+
+    def describe(self):
+        return "inverse"

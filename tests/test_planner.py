@@ -1,0 +1,214 @@
+"""The planner: plans as a DAG, replanning from intermediate states, the hard budget, the random
+executor tying real goals on the real simulator, replay, the eval protocol (crashes, resume), the
+inverse-model baseline and the CLI."""
+import json
+import os
+
+import networkx as nx
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import evaluate
+import planner
+import topology
+from rope_sim import Curve, Pool
+
+EASY = evaluate.load_testsets()["sets"]["3-easy"]
+ONE = topology.parse_pdata("1: O 2 +\n2: U 1 +")  # the most common 1-crossing diagram from random curves
+UNKNOT = topology.parse_pdata("")
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with Pool(1) as p:
+        yield p
+
+
+# ---- plans ----
+def test_plans_count_and_sample_match_path_enumeration():
+    goal = topology.parse_pdata(EASY[0])
+    plans = planner.Plans([goal])
+    paths = {tuple(p) for p in nx.all_simple_paths(plans.graph, UNKNOT, goal)}
+    assert plans.count[UNKNOT] == len(paths) > 1
+    assert plans.dist[UNKNOT] == nx.shortest_path_length(plans.graph, UNKNOT, goal)
+    rng = np.random.default_rng(0)
+    sampled = {tuple(plans.sample(UNKNOT, rng)) for _ in range(60 * len(paths))}
+    assert sampled == paths  # uniform over all plans, and nothing else
+
+
+def test_plans_exist_from_every_intermediate_state():
+    """The reference compared search depth with the absolute crossing count, so a 2-crossing state
+    got no plan to a 3-crossing goal. Here every state with a path to the goal has plans."""
+    goal = topology.parse_pdata(EASY[0])
+    plans = planner.Plans([goal])
+    g = plans.graph
+    inter = [s for s in g if 0 < s.n < goal.n and nx.has_path(g, s, goal)]
+    assert any(s.n == 1 for s in inter) and any(s.n == 2 for s in inter)
+    rng = np.random.default_rng(1)
+    for s in inter:
+        assert plans.count[s] > 0 and plans.dist[s] == nx.shortest_path_length(g, s, goal)
+        path = plans.sample(s, rng)
+        assert path[0] == s and path[-1] == goal
+        assert all(g.has_edge(a, b) for a, b in zip(path, path[1:]))
+    # states that cannot reach the goal are not in the DAG
+    assert all(not nx.has_path(g, s, goal) for s in g if s.n <= goal.n and not plans.useful(s))
+
+
+def test_bad_targets_are_one_line_errors():
+    for bad in ["no-such-knot", "1: U 9 +", "1: O 2 +\n2: O 1 +"]:
+        with pytest.raises(ValueError):
+            planner.resolve_goals(bad)
+    five = "_".join(f"{i}{'O' if i % 2 else 'U'}{11 - i}+" for i in range(1, 11))  # 5 crossings
+    with pytest.raises(ValueError):
+        planner.Plans.check_goals([topology.parse_pdata(five)])
+
+
+# ---- the search on the simulator ----
+def test_random_executor_ties_a_one_crossing_goal_and_replay_matches(pool):
+    res = planner.tie([ONE], "random", budget_s=90, seed=0, pool=pool)
+    assert res.success and res.final_pdata == ONE and res.seconds < 90
+    steps = res.trajectory["steps"]
+    assert steps and topology.parse_pdata(steps[-1]["pdata"]) == ONE
+    rep = planner.replay(res.trajectory)
+    assert rep.matches and rep.final_pdata == ONE
+    assert [str(p) for p in rep.pdatas] == [s["pdata"] for s in steps]
+
+
+@pytest.mark.slow
+def test_random_executor_ties_a_3easy_goal_and_replans(pool):
+    goal = topology.parse_pdata(EASY[5])
+    res = planner.tie([goal], "random", budget_s=300, seed=0, pool=pool)
+    assert res.success, res.stats
+    assert planner.replay(res.trajectory).matches
+    # the loop started from states reached on the way, not only from the straight rope
+    assert sum(v for k, v in res.stats["starts"].items() if k >= 1) > 0
+    assert res.stats["reached"].get(2, 0) > 0
+
+
+def test_search_replans_from_intermediate_states(pool):
+    """Start states are drawn from everything reached that has a plan (∝ crossings + 1)."""
+    goal = topology.parse_pdata(EASY[0])
+    search = planner.Search(planner.Plans([goal]), planner.RandomExecutor(), pool, seed=3)
+    import time
+
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and not any(p.n >= 1 for p in search._start_states):
+        search.step(deadline)
+    assert any(p.n >= 1 for p in search._start_states), search.reached()
+    for _ in range(30):
+        search.follow_plan(time.monotonic() + 10)
+    assert sum(v for k, v in search.starts.items() if k >= 1) > 0
+    # every node but the root hangs off a parent with no more crossings, through its curves
+    for node in search.tree.nodes[1:]:
+        assert node.steps and node.pdata.n >= search.tree.nodes[node.parent].pdata.n
+        assert node.steps[-1].pdata == node.pdata
+
+
+def test_budget_is_a_hard_limit(pool):
+    figure8 = topology.named_targets()["figure8"]
+    res = planner.tie(figure8, "random", budget_s=3.0, seed=0, pool=pool)
+    assert not res.success
+    assert res.stats["total_seconds"] < 3.0 + 3.0
+    assert planner.replay(res.trajectory).matches  # the best partial trajectory replays too
+
+
+# ---- evaluation ----
+class Boom(planner.RandomExecutor):
+    def episodes(self, *a, **k):
+        raise RuntimeError("boom inside the executor")
+
+
+def test_crash_inside_executor_counts_as_failure(tmp_path, pool):
+    goals = [("easy1", [topology.parse_pdata(EASY[0])])]
+    s = evaluate.run_eval("crash-test", Boom(), tmp_path, seeds=[0], cap_s=30, goals=goals, pool=pool)
+    assert s["success_rate"] == 0.0 and s["crashes"] == 1
+    rec = s["runs"][0]
+    assert rec["status"] == "crash" and not rec["success"]
+    assert "boom inside the executor" in rec["traceback"] and "Traceback" in rec["traceback"]
+    assert "crash-test" in (tmp_path / "table.md").read_text()
+
+
+def test_eval_resume_skips_finished_runs(tmp_path, pool):
+    goals = [("one", [ONE])]
+    s1 = evaluate.run_eval("resume-test", planner.RandomExecutor(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
+    assert s1["success_rate"] == 1.0 and not any(r.get("skipped") for r in s1["runs"])
+    files = sorted((tmp_path / "runs" / "resume-test" / "random").glob("g*_s*.json"))
+    mtimes = {f: f.stat().st_mtime_ns for f in files}
+    s2 = evaluate.run_eval("resume-test", Boom(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
+    assert all(r.get("skipped") for r in s2["runs"]) and s2["success_rate"] == 1.0  # Boom never ran
+    assert {f: f.stat().st_mtime_ns for f in files} == mtimes
+    tab = evaluate.table(tmp_path)
+    assert tab["resume-test"]["random"]["solved"] == 2
+    assert (tmp_path / "anytime_resume-test.png").stat().st_size > 0
+    # a failure under a shorter cap is not settled for a longer one; a crash never is
+    assert not evaluate._settled({"status": "failed", "cap_s": 10}, 60)
+    assert evaluate._settled({"status": "failed", "cap_s": 60}, 60)
+    assert not evaluate._settled({"status": "crash"}, 60)
+    assert not evaluate._settled({"status": "solved", "seconds": 90}, 60)
+
+
+def test_sets_load_from_the_repo_copy():
+    goals, cap = evaluate.set_goals("3-easy")
+    assert len(goals) == 10 and cap == 1800
+    assert evaluate.set_goals("3-medium-1h")[1] == 3600
+    assert len(evaluate.set_goals("4-eval")[0]) == 10
+    (label, diagrams), = evaluate.set_goals("figure8")[0]
+    assert label == "figure8" and all(d.n == 4 for d in diagrams)
+    with pytest.raises(ValueError):
+        evaluate.set_goals("nope")
+
+
+# ---- inverse model ----
+def test_encode_pdata_is_injective_and_uncapped_at_3():
+    g = planner.high_level_graph(3)
+    encs = {planner.encode_pdata(p).tobytes() for p in g}
+    assert len(encs) == g.number_of_nodes()
+    f8 = topology.named_targets()["figure8"][0]
+    assert planner.encode_pdata(f8).shape == (planner.ENC_DIM,)
+
+
+def test_inverse_model_collects_trains_saves_and_proposes(tmp_path, pool):
+    data = planner.collect_inverse_data(12, pool, seed=0)
+    assert len(data["curves"]) == 12
+    for s, d in zip(data["src"], data["dst"]):
+        assert topology.parse_pdata(str(d)).n == topology.parse_pdata(str(s)).n + 1
+    ckpt, info = planner.train_inverse(data, epochs=3)
+    assert np.isfinite(info["val_loss"])
+    planner.save_inverse(ckpt, tmp_path / "inverse.pt")
+    ex = planner.make_executor("inverse", tmp_path)
+    assert ex.edge_ok(UNKNOT, ONE) and not ex.edge_ok(UNKNOT, topology.parse_pdata(EASY[0]))
+    curves = ex.sample_curves(np.asarray(data["points"][0]), UNKNOT, ONE, 5, np.random.default_rng(0))
+    assert len(curves) == 5 and all(isinstance(c, Curve) for c in curves)
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError):
+        planner.load_inverse(tmp_path / "bad.pt")
+    with pytest.raises(ValueError):
+        planner.make_executor("inverse", tmp_path / "missing")
+
+
+# ---- the command line ----
+def test_cli_tie_replay_and_errors(tmp_path):
+    from knot import cli
+
+    runner = CliRunner()
+    r = runner.invoke(cli, ["tie", "--target", "granny-knot", "--executor", "random"])
+    assert r.exit_code == 2 and "error:" in r.output and len(r.output.strip().splitlines()) == 1
+    out = tmp_path / "tie"
+    r = runner.invoke(cli, ["tie", "--target", str(ONE), "--executor", "random", "--budget", "90s", "--workers", "1",
+                            "--out", str(out), "--gif", "--json"])
+    assert r.exit_code == 0, r.output
+    j = json.loads(r.output.strip().splitlines()[-1])
+    assert j["success"] and j["final_pdata"] == str(ONE) and j["curves"] >= 1
+    assert {"success", "seconds", "curves", "final_pdata", "trajectory"} <= set(j)
+    assert (out / "strip.png").stat().st_size > 0 and (out / "tie.gif").stat().st_size > 0
+    pts = tmp_path / "final.npy"
+    r = runner.invoke(cli, ["replay", j["trajectory"], "--points-out", str(pts), "--json"])
+    assert r.exit_code == 0, r.output
+    rj = json.loads(r.output.strip().splitlines()[-1])
+    assert rj["matches"] and rj["final_pdata"] == str(ONE)
+    assert np.load(pts).shape == (22, 3)
+    assert topology.pdata_from_points(np.load(pts)) == ONE
+    (tmp_path / "junk.json").write_text("{}")
+    r = runner.invoke(cli, ["replay", str(tmp_path / "junk.json")])
+    assert r.exit_code == 2 and "error:" in r.output
