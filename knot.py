@@ -51,6 +51,130 @@ def bench():
 
 # ---- skills commands (skills.py) ----
 
+
+@cli.command("train")
+@click.option("--partition", type=click.Choice(["G", "A", "C", "AC"]), default="C", show_default=True,
+              help="How transitions are split among agents: G one agent, A by move type, C by crossings, AC both.")
+@click.option("--level", type=int, default=0, show_default=True,
+              help="Curriculum level: source states with this many crossings (C, AC) or up to it (G, A).")
+@click.option("--steps", type=int, default=20000, show_default=True, help="Real curves to train for (in total, with --resume).")
+@click.option("--workers", type=int, default=1, show_default=True, help="Simulator worker processes.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Policies folder (default runs/skills-PARTITION); the level writes OUT/levelK/.")
+@click.option("--resume", is_flag=True, help="Continue OUT/levelK/checkpoint.pt.")
+@click.option("--archive", type=click.Path(dir_okay=False), default=None,
+              help="Archive .npz to start from (default: level 0 builds one, level k reads OUT/level{k-1}/archive.npz).")
+@click.option("--max-time", default=None, help="Stop (saving) after this wall time, e.g. 55m.")
+@click.option("--M", "M", type=int, default=7, show_default=True, help="Curves per episode at most.")
+@click.option("--reward-goal", type=float, default=1.0, show_default=True)
+@click.option("--reward-stay", type=float, default=0.0, show_default=True)
+@click.option("--reward-other", type=float, default=-1.0, show_default=True)
+@click.option("--no-her", is_flag=True, help="Switch hindsight relabelling off.")
+@click.option("--n-envs", type=int, default=8, show_default=True, help="Episodes run in lockstep per round.")
+@click.option("--random-steps", type=int, default=1000, show_default=True, help="Uniform random actions for the first N curves.")
+@click.option("--utd", type=float, default=1.0, show_default=True, help="SAC gradient steps per real curve.")
+@click.option("--lr", type=float, default=1e-3, show_default=True, help="Actor, critic and alpha learning rate.")
+@click.option("--hidden", default="256,256", show_default=True, help="Hidden layer widths.")
+@click.option("--batch", type=int, default=256, show_default=True)
+@click.option("--gamma", type=float, default=0.95, show_default=True)
+@click.option("--eval-every", type=int, default=2000, show_default=True, help="Evaluate every N steps (0: at the end).")
+@click.option("--eval-episodes", type=int, default=64, show_default=True)
+@click.option("--quiet", is_flag=True, help="No progress display.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
+def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, M, reward_goal, reward_stay,
+              reward_other, no_her, n_envs, random_steps, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
+              quiet, as_json):
+    """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
+
+    Example: knot train --partition C --level 0 --steps 20000 --out runs/skills-C
+    """
+    import skills
+
+    try:
+        widths = tuple(int(h) for h in hidden.split(",") if h.strip())
+        cfg = skills.TrainConfig(M=M, reward_goal=reward_goal, reward_stay=reward_stay, reward_other=reward_other,
+                                 her=not no_her, n_envs=n_envs, random_steps=random_steps, eval_every=eval_every,
+                                 eval_episodes=eval_episodes)
+        if M < 1 or n_envs < 1 or eval_episodes < 1 or batch < 1:
+            raise ValueError("--M, --n-envs, --eval-episodes and --batch must be >= 1")
+        sac_cfg = skills.default_sac_config(hidden=widths, actor_lr=lr, critic_lr=lr, alpha_lr=lr, utd=utd,
+                                            batch_size=batch, gamma=gamma)
+        res = skills.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
+                           archive, cfg, sac_cfg, progress=not quiet,
+                           max_seconds=parse_duration(max_time) if max_time else None)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    if res.get("interrupted"):
+        console.print("[yellow]interrupted: checkpoint saved; continue with --resume")
+    console.print(f"[bold]{res['dir']}[/]: {res['steps']} steps, eval success {res['success_rate']:.3f}, "
+                  f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
+    if as_json:
+        emit_json(res)
+
+
+@cli.command("skill-eval")
+@click.option("--policies", type=click.Path(exists=True, file_okay=False), required=True,
+              help="A `knot train` output folder (or one of its level folders).")
+@click.option("--level", type=int, default=0, show_default=True)
+@click.option("--episodes", type=int, default=100, show_default=True, help="Goals in the fixed set (one episode each).")
+@click.option("--executor", type=click.Choice(["skills", "random", "both"]), default="skills", show_default=True)
+@click.option("--workers", type=int, default=1, show_default=True)
+@click.option("--stochastic", is_flag=True, help="Sample skill actions instead of the deterministic mean.")
+@click.option("--which", type=click.Choice(["best", "last"]), default="best", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on the last line.")
+def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, which, as_json):
+    """Success rate of trained skills, or of random curves with the same M, on a level's fixed goals.
+
+    Example: knot skill-eval --policies runs/skills-C --level 0 --episodes 200 --executor both --json
+    """
+    import skills
+
+    try:
+        res = skills.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic, which=which)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    from rich.table import Table
+
+    t = Table(title=f"level {level} goals ({res['episodes']} episodes, M={res['M']})")
+    t.add_column("executor")
+    t.add_column("success", justify="right")
+    t.add_column("per move type")
+    for name in (["skills", "random"] if executor == "both" else [executor]):
+        r = res[name] if executor == "both" else res
+        t.add_row(name, f"{r['success_rate']:.3f} ({r['successes']}/{r['episodes']})",
+                  " ".join(f"{k} {v:.2f}" for k, v in r["per_move_type"].items()))
+    console.print(t)
+    if as_json:
+        emit_json(res)
+
+
+@cli.command("archive")
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--json", "as_json", is_flag=True, help="Print the counts as JSON on the last line.")
+def archive_cmd(path, as_json):
+    """What an archive of reachable configurations holds (counts per crossing number and per state).
+
+    Example: knot archive runs/skills-C/level0 --json
+    """
+    import skills
+
+    try:
+        s = skills.archive_summary(path)
+    except (ValueError, KeyError) as e:
+        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    from rich.table import Table
+
+    t = Table(title=f"{s['path']}: {s['states']} states, {s['configurations']} configurations (cap {s['cap']})")
+    t.add_column("crossings", justify="right")
+    t.add_column("states", justify="right")
+    t.add_column("configurations", justify="right")
+    for n, v in sorted(s["by_crossings"].items(), key=lambda kv: int(kv[0])):
+        t.add_row(n, str(v["states"]), str(v["configurations"]))
+    console.print(t)
+    if as_json:
+        emit_json(s)
+
 # ---- planner commands (planner.py) ----
 def _planner_executor(name, policies):
     import planner
