@@ -358,6 +358,41 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
 # ---- sweep commands (sweeps/) ----
 
 
+@cli.command("sweep")
+@click.argument("file")
+@click.option("--address", default=None,
+              help="Run on an existing Ray cluster (HOST:PORT, ray://HOST:10001 or auto) instead of a private local one.")
+@click.option("--out", type=click.Path(file_okay=False), default="runs/sweeps", show_default=True,
+              help="Results go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
+@click.option("--json", "as_json", is_flag=True, help="Print {out, csv, trials: [...]} as JSON on the last line.")
+def sweep_cmd(file, address, out, as_json):
+    """Run the Ray Tune sweep FILE.yaml: every grid point trains skills then evaluates them (DESIGN §8).
+
+    FILE is a path, or the name of a shipped sweep (smoke, partitions, rewards). The schema is in
+    sweeps/runner.py. Writes OUT/NAME/results.csv and one folder per trial; rerunning the same sweep
+    skips the trials already done. Exits 1 if a trial failed (the others still run), 2 on a bad file.
+
+    Example: knot sweep sweeps/smoke.yaml --out runs/sweeps
+    """
+    from sweeps.runner import SweepError, load_sweep, results_table, run_sweep
+
+    try:
+        sweep = load_sweep(file)
+    except SweepError as e:
+        fail(str(e))
+    try:
+        res = run_sweep(sweep, out, address=address, log=lambda msg: console.print(msg, markup=False, highlight=False))
+    except RuntimeError as e:  # e.g. the cluster cannot be reached
+        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    console.print(results_table(res))
+    console.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
+                  f"{res['seconds']:.0f}s)")
+    if as_json:
+        emit_json({"out": res["out"], "csv": res["csv"], "trials": res["trials"]})
+    if res["failed"]:
+        sys.exit(1)
+
+
 def main():
     cli()
 
