@@ -168,3 +168,240 @@ def test_bad_points():
         T.pdata_from_points(np.zeros((5, 2)))
     with pytest.raises(ValueError, match="NaN"):
         T.pdata_from_points(np.full((5, 3), np.nan))
+
+
+# ---------------------------------------------------------------- moves and graph
+REF_COUNTS = {0: 1, 1: 4, 2: 40, 3: 528, 4: 7968}
+_KT: dict = {}
+
+
+def kt(p):
+    if p not in _KT:
+        _KT[p] = T.knot_type(p)
+    return _KT[p]
+
+
+@pytest.fixture(scope="module")
+def graph_ref():
+    return T.build_graph(4, complete=False)
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return T.build_graph(4)
+
+
+def test_reference_move_set_counts_exact(graph_ref):
+    assert T.graph_counts(graph_ref) == REF_COUNTS
+    # the reference code's moves make 25,708 distinct edges (reference notes §2.2)
+    assert graph_ref.number_of_edges() == 25708
+
+
+def test_complete_move_set_counts(graph, graph_ref):
+    assert T.graph_counts(graph) == REF_COUNTS
+    assert set(graph_ref.edges) <= set(graph.edges)
+    assert graph.number_of_edges() - graph_ref.number_of_edges() == 2400
+    for a, b, mv in graph.edges(data="moves"):
+        assert mv and all(isinstance(m, (T.R1, T.R2, T.Cross)) for m in mv)
+
+
+def test_reference_successor_statistics(graph_ref):
+    # reference notes §2.1: successful tuples and distinct children (cross / R1 / R2)
+    by = {n: [p for p in graph_ref if p.n == n] for n in range(4)}
+    expect = {0: (8, 8, 0, 4, 4), 1: (40, 36, 8, 11, 18), 2: (68.4, 63.4, 13.6, 18.8, 31.5),
+              3: (91.03, 85.27, 17.45, 26.48, 41.67)}
+    for n, (tup, dist, dc, d1, d2) in expect.items():
+        rows = []
+        for p in by[n]:
+            su = T.successors(p, complete=False)
+            rows.append((len(su), len({c for _, c in su}),
+                         *(len({c for m, c in su if m.kind == k}) for k in ("Cross", "R1", "R2"))))
+        np.testing.assert_allclose(np.mean(rows, axis=0), (tup, dist, dc, d1, d2), atol=0.01)
+
+
+def test_test_set_states_in_graph(graph, graph_ref):
+    for s in TEST_STATES:
+        p = T.parse_pdata(s)
+        assert p in graph and p in graph_ref
+
+
+def test_round_trip_all_states(graph):
+    assert graph.number_of_nodes() == 8541
+    for p in graph:
+        assert T.parse_pdata(str(p)) == p
+        assert T.parse_pdata(p.compact()) == p
+
+
+def test_successors_planar_and_r2_bigons(graph):
+    for p in graph:
+        if p.n > 3:
+            continue
+        moves = set()
+        for mv, c in T.successors(p):
+            assert mv not in moves
+            moves.add(mv)
+            d = T.Diagram(c)
+            assert d.planar and len(d.faces) == c.n + 1
+            assert c.n == p.n + (2 if mv.kind == "R2" else 1)
+            if mv.kind == "R2":
+                assert any(len(f) == 2 for f in d.faces)
+
+
+def test_symmetry_classes(graph):
+    # reference notes §2.2: classes under reversal, + flip-over, + mirror
+    expect = {0: (1, 1, 1), 1: (2, 2, 1), 2: (24, 17, 10), 3: (264, 158, 79), 4: (4044, 2164, 1102)}
+    for n, (r, rf, rfm) in expect.items():
+        S = [p for p in graph if p.n == n]
+        for f in (T.mirror, T.reverse, T.flip):
+            assert all(f(p) in graph for p in S)
+        def classes(fs):
+            seen, k = set(), 0
+            for p in S:
+                if p in seen:
+                    continue
+                k += 1
+                orbit, todo = {p}, [p]
+                while todo:
+                    q = todo.pop()
+                    for f in fs:
+                        g = f(q)
+                        if g not in orbit:
+                            orbit.add(g)
+                            todo.append(g)
+                seen |= orbit
+            return k
+        assert classes([T.reverse]) == r
+        assert classes([T.reverse, T.flip]) == rf
+        assert classes([T.reverse, T.flip, T.mirror]) == rfm
+
+
+def test_apply_move(graph):
+    p = T.parse_pdata(TEST_STATES[0])
+    for mv, c in T.successors(p):
+        assert T.apply_move(p, mv) == c
+    q = T.parse_pdata("1: U 2 -\n2: O 1 -")
+    with pytest.raises(ValueError, match="not feasible"):
+        T.apply_move(q, T.Cross(1, 1, 1))
+    assert T.apply_move(T.UNKNOT, T.R1(0, 1, True)).n == 1
+    # reference-style R2 without under_left: the shared face decides
+    assert T.apply_move(T.UNKNOT, T.R2(0, 0, True, True)).n == 2
+    with pytest.raises(Exception):
+        T.R1(0, 1, True).idx = 3
+
+
+def test_r1_r2_keep_knot_type(graph):
+    # every R1/R2 from every state to 3 crossings that stays within the 4-crossing graph
+    for p in graph:
+        if p.n > 3:
+            continue
+        for mv, c in T.successors(p, max_crossings=4):
+            if mv.kind != "Cross":
+                assert kt(c) == kt(p), (p, mv)
+
+
+@pytest.mark.slow
+def test_r1_r2_keep_knot_type_all(graph):
+    # including R2 from 3 to 5 crossings (about 72,000 checks)
+    for p in graph:
+        if p.n > 3:
+            continue
+        for mv, c in T.successors(p):
+            if mv.kind != "Cross":
+                assert kt(c) == kt(p), (p, mv)
+
+
+# ---------------------------------------------------------------- knot types
+def test_trefoil_chirality_convention():
+    # the all-positive alternating ABCABC diagram closes to the right-handed trefoil
+    p = T.parse_pdata("1: O 4 +\n2: U 5 +\n3: O 6 +\n4: U 1 +\n5: O 2 +\n6: U 3 +")
+    k = T.knot_type(p)
+    assert (k.name, k.chirality, k.ambiguous) == ("3_1", "right", False)
+    assert k.jones == "t+t^3-t^4"
+    assert T.knot_type(T.mirror(p)).chirality == "left"
+
+
+def test_mirror_flips_chirality(graph):
+    n_tref = 0
+    for p in graph:
+        if p.n < 3:
+            continue
+        k = kt(p)
+        if "3_1" not in k.name:
+            continue
+        km = kt(T.mirror(p))
+        swap = {"left": "right", "right": "left", None: None}
+        if not k.ambiguous:
+            n_tref += 1
+            assert km.name == "3_1" and km.chirality == swap[k.chirality]
+        sw = lambda s: s.replace("left", "L").replace("right", "left").replace("L", "right")
+        assert km.closures == tuple(sw(c) for c in k.closures)
+        # reversal keeps the knot type; flip-over swaps the over and the under closure
+        assert kt(T.reverse(p)) == k
+        assert kt(T.flip(p)).closures == k.closures[::-1]
+    assert n_tref == 4 + 140
+
+
+def test_parametric_curves():
+    for pts, name in ((open_trefoil(), "3_1"), (open_figure8(), "4_1"), (loop_curve(), "0_1"),
+                      (straight(), "0_1")):
+        for q in (pts, pts[::-1], pts @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]]) + 3.0):
+            k = T.knot_type(T.pdata_from_points(q))
+            assert k.name == name and not k.ambiguous
+    assert T.knot_type(open_trefoil()).chirality == "left"
+    assert T.knot_type(open_trefoil() * [1, -1, 1]).chirality == "right"
+
+
+def _closed(gauss):
+    """Closed Gauss code [(label, over, sign), ...] for T._bracket_jones."""
+    return [(abs(g), g > 0, s) for g, s in gauss]
+
+
+def test_named_jones_polynomials():
+    # (2,5) torus knot, positive: 5_1 right
+    g = [(1, 1), (-2, 1), (3, 1), (-4, 1), (5, 1), (-1, 1), (2, 1), (-3, 1), (4, 1), (-5, 1)]
+    assert T._name_of(T._bracket_jones(_closed(g))) == ("5_1", "right")
+    tref = [(1, 1), (-2, 1), (3, 1), (-1, 1), (2, 1), (-3, 1)]
+    mir = [(10 + a if a > 0 else a - 10, -s) for a, s in tref]
+    assert T._name_of(T._bracket_jones(_closed(tref))) == ("3_1", "right")
+    assert T._name_of(T._bracket_jones(_closed(tref + [(10 + a if a > 0 else a - 10, s)
+                                                       for a, s in tref]))) == ("3_1#3_1", "right")
+    assert T._name_of(T._bracket_jones(_closed(tref + mir))) == ("3_1#3_1*", None)
+    fig8 = [(1, 1), (-2, 1), (3, -1), (-4, -1), (2, 1), (-1, 1), (4, -1), (-3, -1)]
+    assert T._name_of(T._bracket_jones(_closed(fig8))) == ("4_1", None)
+
+
+def test_ambiguous_closures():
+    # the tail laid over the loop of a kink: ends in different faces, closures differ or not
+    n_amb = sum(kt(p).ambiguous for p in T.build_graph(3) if p.n == 3)
+    assert n_amb == 96
+    for p in T.build_graph(3):
+        d = T.Diagram(p)
+        if d.ends_share_face:
+            assert not kt(p).ambiguous
+
+
+# ---------------------------------------------------------------- named targets
+def test_named_targets():
+    t = T.named_targets()
+    assert {k: len(v) for k, v in t.items()} == {"unknot": 1, "overhand": 4, "overhand-left": 2,
+                                                 "overhand-right": 2, "figure8": 8}
+    assert t["unknot"] == [T.UNKNOT]
+    assert sorted(map(str, t["overhand-left"])) == sorted(str(T.mirror(p)) for p in t["overhand-right"])
+    assert {T.mirror(p) for p in t["figure8"]} == set(t["figure8"])
+    for p in t["overhand"]:
+        assert p.n == 3 and kt(p).name == "3_1" and not kt(p).ambiguous
+    for p in t["figure8"]:
+        assert p.n == 4 and kt(p).name == "4_1" and not kt(p).ambiguous
+    # the reference notes: 3-hard holds one left overhand
+    hard = {T.parse_pdata(s) for s in TESTSETS["sets"]["3-hard"]}
+    assert len(hard & set(t["overhand-left"])) == 1 and not hard & set(t["overhand-right"])
+    assert T.resolve_target("figure8") == t["figure8"]
+    assert T.resolve_target(TEST_STATES[0]) == [T.parse_pdata(TEST_STATES[0])]
+    with pytest.raises(ValueError, match="unknown target"):
+        T.resolve_target("granny")
+
+
+def test_named_targets_without_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("KNOT_CACHE", str(tmp_path / "c"))
+    a = T.named_targets(use_cache=False)
+    assert a == T.named_targets()
