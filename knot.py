@@ -46,6 +46,186 @@ def bench():
 # ---- rope simulator commands (rope_sim.py) ----
 
 # ---- topology commands (topology.py) ----
+def _topo_state_dict(p, d, k) -> dict:
+    return {"pdata": str(p), "compact": p.compact(), "crossings": p.n, "knot": k.name,
+            "chirality": k.chirality, "ambiguous": k.ambiguous, "jones": k.jones,
+            "ends_share_face": d.ends_share_face, "faces": len(d.faces)}
+
+
+@cli.command("targets")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+def targets_cmd(as_json):
+    """List the named targets (computed from knot types) and their diagrams.
+
+    Example: knot targets --json
+    """
+    import topology
+
+    t = topology.named_targets()
+    if as_json:
+        out = {name: [str(p) for p in ps] for name, ps in t.items()}
+        out["counts"] = {name: len(ps) for name, ps in t.items()}
+        emit_json(out)
+        return
+    from rich.table import Table
+    tab = Table(title="named targets")
+    tab.add_column("name")
+    tab.add_column("diagrams", justify="right")
+    tab.add_column("P-data (compact)")
+    for name, ps in t.items():
+        tab.add_row(name, str(len(ps)), "\n".join(p.compact() or "(no crossings)" for p in ps))
+    console.print(tab)
+
+
+@cli.command("show")
+@click.option("--pdata", "pdata_text", default=None, help="a P-data string ('1: U 4 -\\n2: ...' or 1U4-_2U5+)")
+@click.option("--points", "points_file", default=None, type=click.Path(dir_okay=False),
+              help="a .npy file of rope points, (N+1) x 3 (22 x 3 for our rope)")
+@click.option("--png", "png_out", default=None, type=click.Path(dir_okay=False), help="write a picture here")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+def show_cmd(pdata_text, points_file, png_out, as_json):
+    """Show a state: P-data, crossings, knot type (and a PNG picture).
+
+    With --points the picture is the top view of the rope; with --pdata it is a schematic
+    planar layout of the diagram (not the rope's geometry).
+
+    Example: knot show --pdata '1U4-_2U5+_3O6+_4O1-_5O2+_6U3+' --png state.png --json
+    """
+    import numpy as np
+    import topology
+
+    if (pdata_text is None) == (points_file is None):
+        fail("give exactly one of --pdata or --points")
+    params = None
+    if points_file is not None:
+        try:
+            pts = np.load(points_file, allow_pickle=False)
+        except OSError as e:
+            fail(f"cannot read {points_file}: {e.strerror or e}")
+        except ValueError:
+            fail(f"cannot read {points_file}: not a numeric .npy array")
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 2:
+            fail(f"{points_file}: expected an (N+1) x 3 array of points, got shape {pts.shape}")
+        try:
+            p, params = topology.crossings_from_points(pts)
+        except ValueError as e:
+            fail(str(e))
+    else:
+        try:
+            p = topology.parse_pdata(pdata_text)
+        except ValueError as e:
+            fail(str(e))
+    d = topology.Diagram(p)
+    k = topology.knot_type(p)
+    out = _topo_state_dict(p, d, k)
+    if params is not None:
+        out["passage_params"] = [round(float(x), 6) for x in params]
+    if png_out:
+        try:
+            if points_file is not None:
+                topology.draw_points(pts, png_out)
+            else:
+                topology.draw_pdata(p, png_out)
+        except OSError as e:
+            fail(f"cannot write {png_out}: {e.strerror or e}")
+        out["png"] = png_out
+    if as_json:
+        emit_json(out)
+        return
+    kn = k.name + (f" ({k.chirality})" if k.chirality else "") + ("  [ambiguous: over|under closure]" if k.ambiguous else "")
+    console.print(f"[bold]{p.n} crossings[/bold], closure {kn}, Jones {k.jones}")
+    console.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
+    click.echo(str(p) if p.n else "(no crossings)")
+    if png_out:
+        console.print(f"picture: {png_out}")
+
+
+@cli.command("graph")
+@click.option("--max-crossings", type=click.IntRange(0, 5), default=4, show_default=True,
+              help="largest crossing count (5 takes about a minute)")
+@click.option("--list", "list_states", is_flag=True, help="also list every state's P-data")
+@click.option("--reference", is_flag=True, help="the reference (TWISTED) move set instead of the complete one")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+def graph_cmd(max_crossings, list_states, reference, as_json):
+    """Enumerate the high-level graph of diagrams reachable from the unknot.
+
+    Example: knot graph --max-crossings 4 --json
+    """
+    import time
+    import topology
+
+    t0 = time.perf_counter()
+    G = topology.build_graph(max_crossings, complete=not reference)
+    secs = time.perf_counter() - t0
+    counts = topology.graph_counts(G)
+    by_kind = {"R1": 0, "R2": 0, "Cross": 0}
+    for _, _, mv in G.edges(data="moves"):
+        for m in mv:
+            by_kind[m.kind] += 1
+    out = {"max_crossings": max_crossings, "move_set": "reference" if reference else "complete",
+           "counts": {str(n): c for n, c in counts.items()}, "n_states": G.number_of_nodes(),
+           "edges": G.number_of_edges(), "moves": by_kind, "seconds": round(secs, 3)}
+    if list_states:
+        out["states"] = [str(p) for p in sorted(G.nodes, key=lambda q: (q.n, str(q)))]
+        if not as_json:
+            for s in out["states"]:
+                click.echo(s.replace("\n", "  ") if s else "(no crossings)")
+    if as_json:
+        emit_json(out)
+        return
+    console.print(f"{out['move_set']} move set, up to {max_crossings} crossings, built in {secs:.2f} s")
+    for n, c in counts.items():
+        console.print(f"  {n} crossings: {c} states")
+    console.print(f"  {G.number_of_nodes()} states, {G.number_of_edges()} edges "
+                  f"({by_kind['R1']} R1, {by_kind['R2']} R2, {by_kind['Cross']} Cross moves)")
+
+
+@bench.command("topology")
+@click.option("--seconds", default=2.0, show_default=True, type=click.FloatRange(0.1, 60),
+              help="time spent measuring P-data conversions")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+def bench_topology(seconds, as_json):
+    """P-data conversions per second (22 points) and the graph build time to 4 crossings.
+
+    Example: knot bench topology --json
+    """
+    import time
+    import numpy as np
+    import topology
+
+    # rope-like 22-point configurations: 0.04 m links turning randomly (0-8 crossings, most 0-2)
+    rng = np.random.default_rng(0)
+    ropes = []
+    for _ in range(256):
+        ang = np.cumsum(rng.normal(0, rng.uniform(0.3, 1.5), 21)) + rng.uniform(0, 2 * np.pi)
+        xy = np.concatenate([[[0.0, 0.0]], np.cumsum(0.04 * np.stack([np.cos(ang), np.sin(ang)], 1), 0)])
+        z = 0.01 + np.abs(rng.normal(0, 0.02, 22))
+        ropes.append(np.column_stack([xy, z]))
+    mean_cr = float(np.mean([topology.pdata_from_points(r).n for r in ropes]))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for r in ropes:
+            topology.pdata_from_points(r)
+        n += len(ropes)
+    pdata_per_s = n / (time.perf_counter() - t0)
+    topology._GRAPHS.clear()
+    t0 = time.perf_counter()
+    G = topology.build_graph(4)
+    graph4 = time.perf_counter() - t0
+    topology._GRAPHS.clear()
+    t0 = time.perf_counter()
+    topology.build_graph(4, complete=False)
+    graph4_ref = time.perf_counter() - t0
+    out = {"pdata_per_s": round(pdata_per_s, 1), "pdata_mean_crossings": round(mean_cr, 2),
+           "graph4_seconds": round(graph4, 3), "graph4_reference_seconds": round(graph4_ref, 3),
+           "graph4_states": G.number_of_nodes(), "graph4_edges": G.number_of_edges()}
+    if as_json:
+        emit_json(out)
+        return
+    console.print(f"P-data from 22 points: {pdata_per_s:,.0f} per second (mean {mean_cr:.2f} crossings; target >= 20,000)")
+    console.print(f"graph to 4 crossings: {graph4:.2f} s complete, {graph4_ref:.2f} s reference "
+                  f"({G.number_of_nodes()} states; target <= 10 s)")
+
 
 # ---- SAC commands (sac.py) ----
 

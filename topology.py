@@ -39,7 +39,9 @@ import numpy as np
 # --------------------------------------------------------------------------------------------
 # Tolerances for reading P-data from points (metres).
 # --------------------------------------------------------------------------------------------
-#: A point closer than this to the line of a segment counts as lying on the segment's *left*.
+#: A point closer than this to the line of a segment (distance measured as the cross product
+#: over the segment's L1 length, so within a factor sqrt(2) of the Euclidean distance) counts
+#: as lying on the segment's *left*.
 #: Every point/line orientation is computed once and shared by all the tests that use it, so
 #: this rule is a consistent symbolic perturbation: a crossing through a polyline vertex is
 #: counted exactly once when the rope passes to the other side (on the segment after the
@@ -293,52 +295,62 @@ def crossings_from_points(points) -> tuple[PData, np.ndarray]:
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 2:
         raise ValueError(f"points must be an (N+1, 3) array, got shape {P.shape}")
-    if not np.isfinite(P).all():
+    if not np.isfinite(P.sum()):
         raise ValueError("points contain NaN or inf")
     ns = P.shape[0] - 1
     x = P[:, 0]
     y = P[:, 1]
-    dx = x[1:] - x[:-1]
-    dy = y[1:] - y[:-1]
+    x0 = x[:-1]
+    y0 = y[:-1]
+    dx = x[1:] - x0
+    dy = y[1:] - y0
     # O[j, k] = cross(seg j, point k - start of seg j): > 0 when point k is left of line j
-    O = dx[:, None] * (y[None, :] - y[:-1, None]) - dy[:, None] * (x[None, :] - x[:-1, None])
-    tol = EPS_DIST * np.sqrt(dx * dx + dy * dy)
-    left = O >= -tol[:, None]
+    O = np.subtract.outer(y, y0).T * dx[:, None]
+    O -= np.subtract.outer(x, x0).T * dy[:, None]
+    left = O >= (-EPS_DIST) * (np.abs(dx) + np.abs(dy))[:, None]
     ch = left[:, :-1] != left[:, 1:]          # ch[j, i]: segment i's ends lie on both sides of line j
-    hit = ch & ch.T & _nonadjacent_mask(ns)
-    ii, jj = np.nonzero(hit)
+    ch &= ch.T
+    ch &= _nonadjacent_mask(ns)
+    ii, jj = np.nonzero(ch)
     if ii.size == 0:
         return UNKNOT, np.zeros(0)
-    # parameters along i (where it meets line j) and along j (where it meets line i)
-    Oj_i0 = O[jj, ii]
-    Oj_i1 = O[jj, ii + 1]
-    ti = np.clip(Oj_i0 / (Oj_i0 - Oj_i1), 0.0, 1.0)
-    Oi_j0 = O[ii, jj]
-    Oi_j1 = O[ii, jj + 1]
-    tj = np.clip(Oi_j0 / (Oi_j0 - Oi_j1), 0.0, 1.0)
-    z = P[:, 2]
-    zi = z[ii] + ti * (z[ii + 1] - z[ii])
-    zj = z[jj] + tj * (z[jj + 1] - z[jj])
-    i_over = zi > zj + EPS_HEIGHT              # tie -> the later segment (j) is over
-    cr = dx[ii] * dy[jj] - dy[ii] * dx[jj]     # (d_i x d_j).z
-    sgn = np.where(cr >= 0, 1, -1)
-    sgn = np.where(i_over, sgn, -sgn)
-    k = ii.size
-    seg = np.concatenate([ii, jj]).astype(np.float64)
-    par = np.concatenate([ti, tj])
-    oseg = np.concatenate([jj, ii]).astype(np.float64)
-    opar = np.concatenate([tj, ti])
-    order = np.lexsort((opar, oseg, par, seg))
-    rank = np.empty(2 * k, dtype=np.int64)
-    rank[order] = np.arange(1, 2 * k + 1)
-    over = np.concatenate([i_over, ~i_over])
-    partner = np.concatenate([rank[k:], rank[:k]])
-    sg = np.concatenate([sgn, sgn])
-    o_l = over[order].tolist()
-    p_l = partner[order].tolist()
-    s_l = sg[order].tolist()
-    pd = PData(tuple(zip(o_l, p_l, s_l)))
-    return pd, seg[order] + par[order]
+    il = ii.tolist()
+    jl = jj.tolist()
+    oi0 = O[jj, ii].tolist()
+    oi1 = O[jj, ii + 1].tolist()
+    oj0 = O[ii, jj].tolist()
+    oj1 = O[ii, jj + 1].tolist()
+    zl = P[:, 2].tolist()
+    dxl = dx.tolist()
+    dyl = dy.tolist()
+    pas = []          # (segment, t, other segment, other t, crossing id, over, sign)
+    for c in range(len(il)):
+        i = il[c]
+        j = jl[c]
+        a, b = oi0[c], oi1[c]
+        ti = min(max(a / (a - b), 0.0), 1.0)
+        a, b = oj0[c], oj1[c]
+        tj = min(max(a / (a - b), 0.0), 1.0)
+        zi = zl[i] + ti * (zl[i + 1] - zl[i])
+        zj = zl[j] + tj * (zl[j + 1] - zl[j])
+        i_over = zi > zj + EPS_HEIGHT          # tie -> the later segment (j) is over
+        cr = dxl[i] * dyl[j] - dyl[i] * dxl[j]   # (d_i x d_j).z
+        sg = 1 if cr >= 0 else -1
+        if not i_over:
+            sg = -sg
+        pas.append((i, ti, j, tj, c, i_over, sg))
+        pas.append((j, tj, i, ti, c, not i_over, sg))
+    pas.sort()
+    where = {}
+    for r, q in enumerate(pas, 1):
+        where.setdefault(q[4], []).append(r)
+    out = []
+    par = []
+    for r, q in enumerate(pas, 1):
+        a, b = where[q[4]]
+        out.append((q[5], b if a == r else a, q[6]))
+        par.append(q[0] + q[1])
+    return PData(tuple(out)), np.array(par)
 
 
 def pdata_from_points(points) -> PData:
@@ -887,3 +899,206 @@ def resolve_target(name_or_pdata) -> list[PData]:
     except ValueError as e:
         raise ValueError(f"unknown target {t!r}: use one of {', '.join(TARGET_NAMES)} "
                          f"or a P-data string ({e})") from None
+
+
+# --------------------------------------------------------------------------------------------
+# Drawing (matplotlib, Agg)
+# --------------------------------------------------------------------------------------------
+def _schematic_layout(p: PData):
+    """A planar straight-line layout of the diagram of ``p``, from its rotation system (every
+    segment subdivided twice, networkx's Chrobak-Payne embedding).  Returns the rope as a
+    polyline (K, 2) from head to tail and, per passage, its vertex index on that polyline."""
+    import networkx as nx
+
+    m = len(p.passages)
+    E = nx.PlanarEmbedding()
+
+    def nb(h):                       # the neighbour an outgoing half-edge leads to
+        k = h >> 1
+        return ("s", k, 0) if not (h & 1) else ("s", k, 1)
+
+    def vert(i):                     # passage i (1-based) -> its crossing vertex
+        o, j, s = p.passages[i - 1]
+        return ("c", min(i, j))
+
+    def start(k):
+        return ("head",) if k == 0 else vert(k)
+
+    def end(k):
+        return ("tail",) if k == m else vert(k + 1)
+
+    rings: dict = {}
+    for i in range(1, m + 1):
+        o, q, s = p.passages[i - 1]
+        if q < i:
+            continue
+        eps = s if o else -s
+        ring = (2 * i, 2 * q, 2 * i - 1, 2 * q - 1) if eps > 0 else (2 * i, 2 * q - 1, 2 * i - 1, 2 * q)
+        rings[("c", i)] = [nb(h) for h in ring]
+    rings[("head",)] = [("s", 0, 0)]
+    rings[("tail",)] = [("s", m, 1)]
+    for k in range(m + 1):
+        a, b = ("s", k, 0), ("s", k, 1)
+        rings[a] = [start(k), b]
+        rings[b] = [a, end(k)]
+    for v, ring in rings.items():
+        E.add_half_edge(v, ring[0])
+        for w_prev, w in zip(ring, ring[1:]):
+            E.add_half_edge(v, w, cw=w_prev)
+    E.check_structure()
+    pos = _relax(nx.combinatorial_embedding_to_pos(E), list(E.to_undirected().edges))
+    poly = [pos[("head",)]]
+    vidx = []
+    for k in range(m + 1):
+        poly.append(pos[("s", k, 0)])
+        poly.append(pos[("s", k, 1)])
+        if k < m:
+            vidx.append(len(poly))
+            poly.append(pos[vert(k + 1)])
+    poly.append(pos[("tail",)])
+    return np.asarray(poly, dtype=float), np.asarray(vidx, dtype=float)
+
+
+def _segments_cross(a, b, c, d) -> np.ndarray:
+    """Proper intersection of segments a-b (arrays (K, 2)) with c-d (arrays (K, 2))."""
+    def orient(p, q, r):
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+    o1, o2 = orient(a, b, c), orient(a, b, d)
+    o3, o4 = orient(c, d, a), orient(c, d, b)
+    return (o1 * o2 < 0) & (o3 * o4 < 0)
+
+
+def _relax(pos: dict, edges: list, iters: int = 150, seed: int = 0) -> dict:
+    """Tidy a planar straight-line drawing by a spring-electrical layout whose steps are
+    rejected whenever they would make two edges cross, so the embedding is kept."""
+    nodes = list(pos)
+    idx = {v: i for i, v in enumerate(nodes)}
+    X = np.array([pos[v] for v in nodes], dtype=float)
+    X -= X.mean(0)
+    X /= (np.abs(X).max() or 1.0)
+    E = np.array([(idx[a], idx[b]) for a, b in edges], dtype=int)
+    V = len(nodes)
+    inc = [np.nonzero((E[:, 0] == v) | (E[:, 1] == v))[0] for v in range(V)]
+    k = 1.6 / np.sqrt(V)
+    temp = 0.08
+    for it in range(iters):
+        for v in range(V):
+            dvec = X[v] - X
+            dist = np.maximum(np.linalg.norm(dvec, axis=1), 1e-3)
+            force = ((k * k / dist ** 2)[:, None] * dvec).sum(0)
+            for e in inc[v]:
+                w = E[e, 1] if E[e, 0] == v else E[e, 0]
+                dv = X[w] - X[v]
+                force += np.linalg.norm(dv) * dv / k
+            fn = np.linalg.norm(force)
+            if fn < 1e-12:
+                continue
+            new = X[v] + force / fn * min(fn, temp)
+            # edges at v (moved) against every edge not sharing an endpoint with them
+            ok = True
+            for e in inc[v]:
+                w = E[e, 1] if E[e, 0] == v else E[e, 0]
+                others = np.nonzero((E[:, 0] != v) & (E[:, 1] != v) & (E[:, 0] != w) & (E[:, 1] != w))[0]
+                if others.size and _segments_cross(np.broadcast_to(new, (others.size, 2)),
+                                                   np.broadcast_to(X[w], (others.size, 2)),
+                                                   X[E[others, 0]], X[E[others, 1]]).any():
+                    ok = False
+                    break
+            if ok:
+                X[v] = new
+        temp *= 0.97
+    return {v: X[i] for i, v in enumerate(nodes)}
+
+
+def _interp(poly: np.ndarray, u: float) -> np.ndarray:
+    i = int(min(max(np.floor(u), 0), len(poly) - 2))
+    t = u - i
+    return poly[i] * (1 - t) + poly[i + 1] * t
+
+
+def _draw(poly, par, p: PData, title: str, out: str, subtitle: str = "") -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import patheffects
+
+    poly = np.asarray(poly, float)[:, :2]
+    span = float(np.ptp(poly, axis=0).max()) or 1.0
+    lw = 7.0
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    ax.plot(poly[:, 0], poly[:, 1], "-", color="#8a5a2b", lw=lw, solid_capstyle="round", zorder=1)
+    seglen = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seglen)])
+    r = 0.06 * span
+    labels = {}
+    k = 0
+    for i, (o, j, s) in enumerate(p.passages, 1):
+        if i < j:
+            k += 1
+            labels[i] = labels[j] = k
+    for i, (o, j, s) in enumerate(p.passages, 1):
+        if not o:
+            continue
+        u = float(par[i - 1])
+        iu = int(min(max(np.floor(u), 0), len(poly) - 2))
+        a = cum[iu] + (u - iu) * seglen[iu]
+        ss = np.linspace(max(a - r, 0), min(a + r, cum[-1]), 25)
+        us = np.interp(ss, cum, np.arange(len(cum)))
+        piece = np.array([_interp(poly, x) for x in us])
+        ax.plot(piece[:, 0], piece[:, 1], "-", color="#c98a4b", lw=lw, zorder=3,
+                solid_capstyle="butt",
+                path_effects=[patheffects.Stroke(linewidth=lw + 6, foreground="white"),
+                              patheffects.Normal()])
+        c = _interp(poly, u)
+        ax.annotate(f"{labels[i]}{'+' if s > 0 else '-'}", c, xytext=(9, 9),
+                    textcoords="offset points", fontsize=10, color="#1f3b73", zorder=5,
+                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="#1f3b73", lw=0.6))
+    ax.plot(*poly[0], "o", color="#2a9d8f", ms=10, zorder=4)
+    ax.plot(*poly[-1], "s", color="#e76f51", ms=10, zorder=4)
+    ax.annotate("head (link 0)", poly[0], xytext=(-10, -16), textcoords="offset points",
+                fontsize=8, color="#2a9d8f")
+    ax.annotate("tail", poly[-1], xytext=(-10, -16), textcoords="offset points", fontsize=8,
+                color="#e76f51")
+    ax.set_aspect("equal")
+    ax.margins(0.12)
+    ax.set_title(title, fontsize=11)
+    if subtitle:
+        ax.text(0.5, -0.06, subtitle, transform=ax.transAxes, ha="center", va="top", fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    fig.tight_layout()
+    d = os.path.dirname(os.path.abspath(out))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
+
+
+def _title(p: PData) -> str:
+    k = knot_type(p)
+    kn = k.name + (f" ({k.chirality})" if k.chirality else "") + (" ambiguous" if k.ambiguous else "")
+    return f"{p.n} crossings, closure {kn}"
+
+
+def draw_points(points, out: str, title: str | None = None) -> str:
+    """Top view of a rope (N+1, 3) as PNG: the rope from its head (circle) to its tail
+    (square), the over strand drawn on top at each crossing, crossings numbered by their first
+    passage along the rope, with their sign.  Written atomically; returns ``out``."""
+    P = np.asarray(points, dtype=float)
+    p, par = crossings_from_points(P)
+    return _draw(P[:, :2], par, p, title or _title(p), out,
+                 "top view of the rope points; " + (p.compact() or "no crossings"))
+
+
+def draw_pdata(p, out: str, title: str | None = None) -> str:
+    """A schematic PNG of a diagram given only its P-data: a planar straight-line layout of its
+    rotation system (not the rope's geometry), the over strand on top at each crossing,
+    crossings numbered as in ``draw_points``.  Returns ``out``."""
+    p = parse_pdata(p)
+    poly, vidx = _schematic_layout(p)
+    return _draw(poly, vidx, p, title or _title(p), out,
+                 "schematic layout from the P-data (not the rope geometry); "
+                 + (p.compact() or "no crossings"))

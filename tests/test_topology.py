@@ -405,3 +405,50 @@ def test_named_targets_without_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("KNOT_CACHE", str(tmp_path / "c"))
     a = T.named_targets(use_cache=False)
     assert a == T.named_targets()
+
+
+# ---------------------------------------------------------------- CLI
+def _cli(args):
+    from click.testing import CliRunner
+    import knot
+    res = CliRunner().invoke(knot.cli, args)
+    return res, (json.loads(res.output.strip().splitlines()[-1]) if "--json" in args and res.exit_code == 0 else None)
+
+
+def test_cli_targets():
+    res, out = _cli(["targets", "--json"])
+    assert res.exit_code == 0
+    assert out["counts"] == {"unknot": 1, "overhand": 4, "overhand-left": 2, "overhand-right": 2,
+                             "figure8": 8}
+    assert all(T.knot_type(s).name == "4_1" for s in out["figure8"])
+
+
+def test_cli_show(tmp_path):
+    res, out = _cli(["show", "--pdata", TEST_STATES[0], "--png", str(tmp_path / "a.png"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert out["pdata"] == TEST_STATES[0] and out["crossings"] == 3 and out["knot"] == "0_1"
+    assert (tmp_path / "a.png").read_bytes()[:4] == b"\x89PNG"
+    np.save(tmp_path / "t.npy", open_trefoil())
+    res, out = _cli(["show", "--points", str(tmp_path / "t.npy"), "--png", str(tmp_path / "b.png"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert (out["knot"], out["chirality"], out["ambiguous"]) == ("3_1", "left", False)
+    assert len(out["passage_params"]) == 6 and (tmp_path / "b.png").exists()
+
+
+@pytest.mark.parametrize("args", [["show"], ["show", "--pdata", "1: U 2 -\n2: O 1 +"],
+                                  ["show", "--points", "/nonexistent.npy"],
+                                  ["show", "--pdata", "", "--points", "x.npy"]])
+def test_cli_show_bad_input(args):
+    res, _ = _cli(args)
+    assert res.exit_code == 2
+    assert "error:" in res.output and len(res.output.strip().splitlines()) == 1
+
+
+def test_cli_graph_and_bench():
+    res, out = _cli(["graph", "--max-crossings", "2", "--list", "--json"])
+    assert res.exit_code == 0
+    assert out["counts"] == {"0": 1, "1": 4, "2": 40} and len(out["states"]) == 45
+    res, out = _cli(["graph", "--max-crossings", "4", "--reference", "--json"])
+    assert out["counts"]["4"] == 7968 and out["edges"] == 25708
+    res, out = _cli(["bench", "topology", "--seconds", "0.2", "--json"])
+    assert res.exit_code == 0 and out["pdata_per_s"] > 0 and out["graph4_seconds"] > 0
