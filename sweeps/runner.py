@@ -100,6 +100,8 @@ AXIS_TO_TRAIN_FIELD = {"goal_reward": "reward_goal", "stay_reward": "reward_stay
 AXIS_TAG = {"partition": "", "seed": "s", "goal_reward": "g", "stay_reward": "st", "other_reward": "o",
             "max_curves": "m"}
 TRAIN_OWN_KEYS = ("steps", "levels", "workers", "max_time")
+# skills.TrainConfig fields that must be >= 1 (0 would hang or divide by zero); the others >= 0
+TRAIN_AT_LEAST_ONE = ("n_envs", "eval_episodes", "archive_cap", "buffer_capacity", "checkpoint_every", "rolling")
 EVAL_KEYS = ("set", "seeds", "cap", "goals", "executor", "workers")
 EVAL_EXECUTORS = ("skills", "random")
 RESOURCE_KEYS = ("cpu",)
@@ -309,8 +311,9 @@ def _check_train(raw, cpu) -> dict:
         if k in TRAIN_OWN_KEYS:
             continue
         v = _check_hint(f"train.{k}", v, hints[k])
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and hints[k] in (int, float) and v < 0:
-            raise SweepError(f"train.{k}: {v!r} must be >= 0")
+        lo = 1 if k in TRAIN_AT_LEAST_ONE else 0
+        if hints[k] in (int, float) and v < lo:
+            raise SweepError(f"train.{k}: {v!r} must be >= {lo}")
         config[k] = v
     try:
         skills.TrainConfig(**config)

@@ -1,0 +1,35 @@
+# sweeps/partitions.yaml: the paper's central comparison, partitions G / A / C / AC x 5 seeds
+# (20 trials). Sized for about 2 hours on this 2-core machine: 2 trials at a time (1 CPU each),
+# 10 rounds of at most about 12 minutes (2 levels of at most 5 minutes of training, then an
+# evaluation of at most 10 goals x 20 s). Run it with:   knot sweep sweeps/partitions.yaml
+#
+# Schema (sweeps/runner.py has the full list):
+#   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
+#              each one value or a non-empty list; trials = their cartesian product
+#   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
+#              other skills.TrainConfig field except M and the rewards (those are grid axes)
+#   sac:       overrides of skills.default_sac_config() (fields of sac.SACConfig)
+#   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
+#   resources: cpu per trial
+# Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
+name: partitions
+description: partitions G, A, C, AC x 5 seeds at the same training budget (DESIGN §5, the paper's Table I question)
+grid:
+  partition: [G, A, C, AC]
+  seed: [0, 1, 2, 3, 4]
+  goal_reward: 1.0
+  stay_reward: 0.0
+  other_reward: -1.0
+  max_curves: 7
+train:
+  levels: [0, 1]
+  steps: 3000           # real curves per level
+  max_time: 5m          # safety cap per level on a busy machine (the trial then has fewer steps)
+  eval_every: 1000
+  eval_episodes: 48
+eval:
+  set: 3-easy
+  seeds: [0]
+  cap: 20s
+resources:
+  cpu: 1

@@ -1,0 +1,35 @@
+# sweeps/rewards.yaml: the reward-design question. The penalty for any other topology change
+# (-1, -0.1, 0) x the penalty for a curve that changes nothing (0, -0.05), for partition C
+# (the paper's best) x 2 seeds: 12 trials, the same per-trial budget as partitions.yaml
+# (about 1 h 15 min on this 2-core machine). Run it with:   knot sweep sweeps/rewards.yaml
+#
+# Schema (sweeps/runner.py has the full list):
+#   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
+#              each one value or a non-empty list; trials = their cartesian product
+#   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
+#              other skills.TrainConfig field except M and the rewards (those are grid axes)
+#   sac:       overrides of skills.default_sac_config() (fields of sac.SACConfig)
+#   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
+#   resources: cpu per trial
+# Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
+name: rewards
+description: other-change penalty x no-change penalty, partition C, 2 seeds
+grid:
+  partition: C
+  seed: [0, 1]
+  goal_reward: 1.0
+  other_reward: [-1.0, -0.1, 0.0]
+  stay_reward: [0.0, -0.05]
+  max_curves: 7
+train:
+  levels: [0, 1]
+  steps: 3000
+  max_time: 5m
+  eval_every: 1000
+  eval_episodes: 48
+eval:
+  set: 3-easy
+  seeds: [0]
+  cap: 20s
+resources:
+  cpu: 1
