@@ -571,20 +571,30 @@ def replay(traj: dict, sim: RopeSim | None = None) -> ReplayResult:
     return ReplayResult(final, sim.points(), pdatas, final == topology.parse_pdata(traj["final_pdata"]))
 
 
-def _draw_rope(ax, points, title=""):
-    """The rope seen from above, segments painted from low to high so the upper strand hides the lower."""
+def _draw_rope(ax, points, title="", half_width=0.3):
+    """The rope seen from above, centred in the panel. Segments are painted from low to high, each
+    with a white rim around its middle, so the upper strand visibly hides the lower one."""
     pts = np.asarray(points, dtype=float)
+    centre = 0.5 * (pts[:, :2].min(0) + pts[:, :2].max(0))
+    xy = pts[:, :2] - centre
     z = 0.5 * (pts[:-1, 2] + pts[1:, 2])
     for rank, i in enumerate(np.argsort(z, kind="stable")):
-        seg = pts[i : i + 2]
-        ax.plot(seg[:, 0], seg[:, 1], color="white", lw=7, solid_capstyle="round", zorder=2 * rank)
-        ax.plot(seg[:, 0], seg[:, 1], color="#1f77b4", lw=4, solid_capstyle="round", zorder=2 * rank + 1)
-    ax.plot(*pts[0, :2], "o", color="#d62728", ms=6, zorder=10_000)  # link 0's end
-    ax.plot(*pts[-1, :2], "s", color="#2ca02c", ms=6, zorder=10_000)
+        a, b = xy[i], xy[i + 1]
+        mid = np.stack([a + 0.2 * (b - a), a + 0.8 * (b - a)])
+        ax.plot(mid[:, 0], mid[:, 1], color="white", lw=9, solid_capstyle="butt", zorder=2 * rank)
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="#1f77b4", lw=4.5, solid_capstyle="round", zorder=2 * rank + 1)
+    ax.plot(*xy[0], "o", color="#d62728", ms=4, zorder=10_000)  # link 0's end
+    ax.plot(*xy[-1], "s", color="#2ca02c", ms=4, zorder=10_000)  # link 20's end
+    ax.set_xlim(-half_width, half_width)
+    ax.set_ylim(-half_width, half_width)
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(title, fontsize=7)
+
+
+def _half_width(frames) -> float:
+    return 0.55 * max(float(np.ptp(np.asarray(f[0])[:, :2], axis=0).max()) for f in frames) + 0.03
 
 
 def _frames(traj: dict):
@@ -608,14 +618,12 @@ def draw_strip(traj: dict, path) -> None:
     cols = min(len(frames), 6)
     rows = math.ceil(len(frames) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
-    lim = max(0.3, max(np.abs(f[0][:, :2]).max() for f in frames) + 0.05)
+    hw = _half_width(frames)
     for ax in axes.flat:
         ax.axis("off")
     for ax, (pts, title) in zip(axes.flat, frames):
         ax.axis("on")
-        _draw_rope(ax, pts, title)
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
+        _draw_rope(ax, pts, title, hw)
     fig.suptitle(f"{traj.get('target') or ''}  {'solved' if traj['success'] else 'not solved'}  "
                  f"({len(traj['steps'])} curves)", fontsize=9)
     fig.tight_layout()
@@ -641,13 +649,11 @@ def draw_gif(traj: dict, path, seconds_per_frame: float = 0.8) -> None:
     from PIL import Image
 
     frames = _frames(traj)
-    lim = max(0.3, max(np.abs(f[0][:, :2]).max() for f in frames) + 0.05)
+    hw = _half_width(frames)
     images = []
     for pts, title in frames:
         fig, ax = plt.subplots(figsize=(3.2, 3.2))
-        _draw_rope(ax, pts, title)
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
+        _draw_rope(ax, pts, title, hw)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=80)
         plt.close(fig)

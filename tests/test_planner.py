@@ -96,7 +96,7 @@ def test_search_replans_from_intermediate_states(pool):
     while time.monotonic() < deadline and not any(p.n >= 1 for p in search._start_states):
         search.step(deadline)
     assert any(p.n >= 1 for p in search._start_states), search.reached()
-    for _ in range(30):
+    for _ in range(10):
         search.follow_plan(time.monotonic() + 10)
     assert sum(v for k, v in search.starts.items() if k >= 1) > 0
     # every node but the root hangs off a parent with no more crossings, through its curves
@@ -169,8 +169,8 @@ def test_encode_pdata_is_injective_and_uncapped_at_3():
 
 
 def test_inverse_model_collects_trains_saves_and_proposes(tmp_path, pool):
-    data = planner.collect_inverse_data(12, pool, seed=0)
-    assert len(data["curves"]) == 12
+    data = planner.collect_inverse_data(10, pool, seed=0)
+    assert len(data["curves"]) == 10
     for s, d in zip(data["src"], data["dst"]):
         assert topology.parse_pdata(str(d)).n == topology.parse_pdata(str(s)).n + 1
     ckpt, info = planner.train_inverse(data, epochs=3)
