@@ -39,15 +39,17 @@ import numpy as np
 # --------------------------------------------------------------------------------------------
 # Tolerances for reading P-data from points (metres).
 # --------------------------------------------------------------------------------------------
-#: A point closer than this to the line of a segment (distance measured as the cross product
-#: over the segment's L1 length, so within a factor sqrt(2) of the Euclidean distance) counts
-#: as lying on the segment's *left*.
-#: Every point/line orientation is computed once and shared by all the tests that use it, so
-#: this rule is a consistent symbolic perturbation: a crossing through a polyline vertex is
-#: counted exactly once when the rope passes to the other side (on the segment after the
-#: vertex or before it), twice or not at all when it only touches; a collinear overlap is
-#: counted as the single crossing of wherever the rope leaves to the other side.
-EPS_DIST = 1e-9
+#: Degenerate configurations (a crossing through a polyline vertex, collinear overlaps,
+#: repeated points, three strands through one point) are resolved by simulation of simplicity
+#: done numerically: before the intersection tests the xy coordinates are moved by a fixed,
+#: deterministic pseudo-random offset of at most this size (in the units of the input, metres).
+#: The result is the diagram of a generic curve within EPS_PERTURB of the input, so it is always
+#: planar and consistent: a strand through a vertex is crossed once when the rope passes to the
+#: other side and an even number of times (0 or 2) when it only touches; a collinear stretch
+#: counts as an odd number of crossings when the strand leaves to the other side, else even.
+#: Each point/line orientation is computed once and shared by every test that uses it; when
+#: rounding could decide a test, exact rational arithmetic does (an exact zero counts as "left").
+EPS_PERTURB = 1e-9
 #: Heights closer than this at a crossing are "equal": the later segment along the rope is
 #: taken as the over strand (as in the reference code), so the result is deterministic.
 EPS_HEIGHT = 1e-9
@@ -56,7 +58,7 @@ __all__ = [
     "PData", "parse_pdata", "pdata_from_points", "crossings_from_points", "passage_params",
     "mirror", "reverse", "flip", "Diagram", "R1", "R2", "Cross", "Move", "successors",
     "apply_move", "build_graph", "KnotType", "knot_type", "jones", "named_targets",
-    "resolve_target", "draw_pdata", "draw_points", "EPS_DIST", "EPS_HEIGHT",
+    "resolve_target", "draw_pdata", "draw_points", "EPS_PERTURB", "EPS_HEIGHT",
 ]
 
 
@@ -279,6 +281,13 @@ class Diagram:
 # P-data from points
 # --------------------------------------------------------------------------------------------
 @lru_cache(maxsize=8)
+def _perturbation(n_pts: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(20240917)
+    d = rng.uniform(-EPS_PERTURB, EPS_PERTURB, size=(2, n_pts))
+    return d[0], d[1]
+
+
+@lru_cache(maxsize=8)
 def _nonadjacent_mask(n_seg: int) -> np.ndarray:
     i = np.arange(n_seg)
     return (i[None, :] - i[:, None]) >= 2      # upper triangle, j >= i+2
@@ -289,17 +298,21 @@ def crossings_from_points(points) -> tuple[PData, np.ndarray]:
     rope as segment index + t (a float in [0, N]).
 
     Exact 2D segment intersection of every non-adjacent segment pair of the xy-projection,
-    by orientation tests that are computed once per (point, segment line) and shared (see
-    EPS_DIST for the degenerate cases); over/under from the linearly interpolated z (see
-    EPS_HEIGHT); passages ordered by (segment, t), ties by the other strand's (segment, t)."""
+    after a fixed perturbation of size EPS_PERTURB that resolves every degenerate case, by
+    orientation tests computed once per (point, segment line) and shared.  A floating-point
+    filter bounds the rounding error of every orientation and every crossing parameter; when
+    a decision or an order along a segment is within that bound, the whole computation is
+    redone in exact rational arithmetic on the perturbed coordinates.  Over/under from the
+    linearly interpolated z (see EPS_HEIGHT); passages ordered by (segment, t)."""
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 2:
         raise ValueError(f"points must be an (N+1, 3) array, got shape {P.shape}")
     if not np.isfinite(P.sum()):
         raise ValueError("points contain NaN or inf")
     ns = P.shape[0] - 1
-    x = P[:, 0]
-    y = P[:, 1]
+    px, py = _perturbation(ns + 1)
+    x = P[:, 0] + px
+    y = P[:, 1] + py
     x0 = x[:-1]
     y0 = y[:-1]
     dx = x[1:] - x0
@@ -307,41 +320,48 @@ def crossings_from_points(points) -> tuple[PData, np.ndarray]:
     # O[j, k] = cross(seg j, point k - start of seg j): > 0 when point k is left of line j
     O = np.subtract.outer(y, y0).T * dx[:, None]
     O -= np.subtract.outer(x, x0).T * dy[:, None]
-    left = O >= (-EPS_DIST) * (np.abs(dx) + np.abs(dy))[:, None]
-    ch = left[:, :-1] != left[:, 1:]          # ch[j, i]: segment i's ends lie on both sides of line j
-    ch &= ch.T
-    ch &= _nonadjacent_mask(ns)
-    ii, jj = np.nonzero(ch)
-    if ii.size == 0:
+    # rounding error bound of every O[j, k]: 8 u max_j(|dx_j| + |dy_j|) * (coordinate span),
+    # the span bounded by the rope's L1 length.  O[j, j] and O[j, j+1] (never read by a test)
+    # are exactly 0, two per row; any other entry within the bound sends us to exact arithmetic.
+    l1 = np.abs(dx) + np.abs(dy)
+    err = _ERR_U * float(l1.max()) * float(l1.sum())
+    if np.count_nonzero(np.abs(O) <= err) > 2 * ns:
+        pas = _exact_passages(x.tolist(), y.tolist(), P[:, 2].tolist())
+    else:
+        left = O > 0.0
+        ch = left[:, :-1] != left[:, 1:]      # ch[j, i]: segment i's ends lie on both sides of line j
+        ch &= ch.T
+        ch &= _nonadjacent_mask(ns)
+        ii, jj = np.nonzero(ch)
+        if ii.size == 0:
+            return UNKNOT, np.zeros(0)
+        il = ii.tolist()
+        jl = jj.tolist()
+        oi0 = O[jj, ii].tolist()
+        oi1 = O[jj, ii + 1].tolist()
+        oj0 = O[ii, jj].tolist()
+        oj1 = O[ii, jj + 1].tolist()
+        zl = P[:, 2].tolist()
+        dxl = dx.tolist()
+        dyl = dy.tolist()
+        pas = []      # (segment, t, other segment, other t, crossing id, over, sign, t error)
+        for c in range(len(il)):
+            i = il[c]
+            j = jl[c]
+            a, b = oi0[c], oi1[c]
+            ti = a / (a - b)
+            ei = 3.0 * err / abs(a - b)
+            a, b = oj0[c], oj1[c]
+            tj = a / (a - b)
+            ej = 3.0 * err / abs(a - b)
+            pas.append(_passage_pair(c, i, ti, j, tj, zl, dxl[i] * dyl[j] - dyl[i] * dxl[j], ei, ej))
+        pas = [q for pair in pas for q in pair]
+        pas.sort()
+        if any(a[0] == b[0] and b[1] - a[1] <= a[7] + b[7] for a, b in zip(pas, pas[1:])):
+            pas = _exact_passages(x.tolist(), y.tolist(), P[:, 2].tolist())
+    if not pas:
         return UNKNOT, np.zeros(0)
-    il = ii.tolist()
-    jl = jj.tolist()
-    oi0 = O[jj, ii].tolist()
-    oi1 = O[jj, ii + 1].tolist()
-    oj0 = O[ii, jj].tolist()
-    oj1 = O[ii, jj + 1].tolist()
-    zl = P[:, 2].tolist()
-    dxl = dx.tolist()
-    dyl = dy.tolist()
-    pas = []          # (segment, t, other segment, other t, crossing id, over, sign)
-    for c in range(len(il)):
-        i = il[c]
-        j = jl[c]
-        a, b = oi0[c], oi1[c]
-        ti = min(max(a / (a - b), 0.0), 1.0)
-        a, b = oj0[c], oj1[c]
-        tj = min(max(a / (a - b), 0.0), 1.0)
-        zi = zl[i] + ti * (zl[i + 1] - zl[i])
-        zj = zl[j] + tj * (zl[j + 1] - zl[j])
-        i_over = zi > zj + EPS_HEIGHT          # tie -> the later segment (j) is over
-        cr = dxl[i] * dyl[j] - dyl[i] * dxl[j]   # (d_i x d_j).z
-        sg = 1 if cr >= 0 else -1
-        if not i_over:
-            sg = -sg
-        pas.append((i, ti, j, tj, c, i_over, sg))
-        pas.append((j, tj, i, ti, c, not i_over, sg))
-    pas.sort()
-    where = {}
+    where: dict = {}
     for r, q in enumerate(pas, 1):
         where.setdefault(q[4], []).append(r)
     out = []
@@ -350,7 +370,54 @@ def crossings_from_points(points) -> tuple[PData, np.ndarray]:
         a, b = where[q[4]]
         out.append((q[5], b if a == r else a, q[6]))
         par.append(q[0] + q[1])
-    return PData(tuple(out)), np.array(par)
+    return PData(tuple(out)), np.array(par, dtype=np.float64)
+
+
+_ERR_U = 8 * np.finfo(np.float64).eps
+
+
+def _passage_pair(c, i, ti, j, tj, zl, cr, ei=0.0, ej=0.0):
+    """The two passages of the crossing of segments i < j at parameters ti, tj."""
+    ti = min(max(ti, 0.0), 1.0)
+    tj = min(max(tj, 0.0), 1.0)
+    zi = zl[i] + ti * (zl[i + 1] - zl[i])
+    zj = zl[j] + tj * (zl[j + 1] - zl[j])
+    i_over = zi > zj + EPS_HEIGHT              # tie -> the later segment (j) is over
+    sg = 1 if cr >= 0 else -1                  # cr = (d_i x d_j).z
+    if not i_over:
+        sg = -sg
+    return ((i, ti, j, tj, c, i_over, sg, ei), (j, tj, i, ti, c, not i_over, sg, ej))
+
+
+def _exact_passages(xl: list, yl: list, zl: list) -> list:
+    """All passages, computed in exact rational arithmetic on the (perturbed) coordinates
+    (an exactly zero orientation counts as "left"), sorted by exact (segment, t)."""
+    from fractions import Fraction as Fr
+
+    X = [Fr(v) for v in xl]
+    Y = [Fr(v) for v in yl]
+    ns = len(X) - 1
+    DX = [X[k + 1] - X[k] for k in range(ns)]
+    DY = [Y[k + 1] - Y[k] for k in range(ns)]
+    O = [[DX[j] * (Y[k] - Y[j]) - DY[j] * (X[k] - X[j]) for k in range(ns + 1)] for j in range(ns)]
+    keyed = []
+    c = 0
+    for i in range(ns):
+        for j in range(i + 2, ns):
+            a, b = O[j][i], O[j][i + 1]
+            if (a >= 0) == (b >= 0):
+                continue
+            e, f = O[i][j], O[i][j + 1]
+            if (e >= 0) == (f >= 0):
+                continue
+            ti, tj = a / (a - b), e / (e - f)
+            cr = DX[i] * DY[j] - DY[i] * DX[j]
+            pi, pj = _passage_pair(c, i, float(ti), j, float(tj), zl, 1.0 if cr >= 0 else -1.0)
+            keyed.append(((i, ti, j, tj), pi))
+            keyed.append(((j, tj, i, ti), pj))
+            c += 1
+    keyed.sort(key=lambda kq: kq[0])
+    return [q for _, q in keyed]
 
 
 def pdata_from_points(points) -> PData:

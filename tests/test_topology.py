@@ -163,6 +163,19 @@ def test_random_points_planar():
         assert T.parse_pdata(str(p)) == p
 
 
+def test_degenerate_grid_walks_always_planar():
+    # walks on an integer grid: repeated points, fold-backs, collinear overlaps, strands
+    # through vertices, triple points and equal heights everywhere
+    rng = np.random.default_rng(1)
+    for _ in range(1500):
+        n = int(rng.integers(4, 23))
+        xy = np.concatenate([[[0, 0]], np.cumsum(rng.integers(-2, 3, size=(n - 1, 2)), 0)]).astype(float)
+        P = np.column_stack([xy, rng.integers(0, 3, size=n).astype(float)])
+        p, par = T.crossings_from_points(P)
+        assert T.Diagram(p).planar
+        assert len(par) == 2 * p.n and np.all(np.diff(par) >= 0)
+
+
 def test_bad_points():
     with pytest.raises(ValueError, match="shape"):
         T.pdata_from_points(np.zeros((5, 2)))
