@@ -251,8 +251,12 @@ def bench_topology(seconds, as_json):
 @click.option("--reward-stay", type=float, default=0.0, show_default=True)
 @click.option("--reward-other", type=float, default=-1.0, show_default=True)
 @click.option("--no-her", is_flag=True, help="Switch hindsight relabelling off.")
+@click.option("--no-augment", is_flag=True, help="Do not also store episodes under the mirror/reversal symmetries.")
 @click.option("--n-envs", type=int, default=8, show_default=True, help="Episodes run in lockstep per round.")
 @click.option("--random-steps", type=int, default=1000, show_default=True, help="Uniform random actions for the first N curves.")
+@click.option("--random-frac", type=float, default=0.2, show_default=True, help="Share of later episodes run with random actions.")
+@click.option("--target-entropy", type=float, default=None, help="SAC entropy target (default -4).")
+@click.option("--init-alpha", type=float, default=0.1, show_default=True, help="SAC initial entropy coefficient.")
 @click.option("--utd", type=float, default=1.0, show_default=True, help="SAC gradient steps per real curve.")
 @click.option("--lr", type=float, default=1e-3, show_default=True, help="Actor, critic and alpha learning rate.")
 @click.option("--hidden", default="256,256", show_default=True, help="Hidden layer widths.")
@@ -263,7 +267,7 @@ def bench_topology(seconds, as_json):
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
 def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, M, reward_goal, reward_stay,
-              reward_other, no_her, n_envs, random_steps, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
+              reward_other, no_her, no_augment, n_envs, random_steps, random_frac, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
               quiet, as_json):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
@@ -274,12 +278,13 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
     try:
         widths = tuple(int(h) for h in hidden.split(",") if h.strip())
         cfg = skills.TrainConfig(M=M, reward_goal=reward_goal, reward_stay=reward_stay, reward_other=reward_other,
-                                 her=not no_her, n_envs=n_envs, random_steps=random_steps, eval_every=eval_every,
+                                 her=not no_her, augment=not no_augment, n_envs=n_envs, random_steps=random_steps, random_frac=random_frac, eval_every=eval_every,
                                  eval_episodes=eval_episodes)
         if M < 1 or n_envs < 1 or eval_episodes < 1 or batch < 1:
             raise ValueError("--M, --n-envs, --eval-episodes and --batch must be >= 1")
         sac_cfg = skills.default_sac_config(hidden=widths, actor_lr=lr, critic_lr=lr, alpha_lr=lr, utd=utd,
-                                            batch_size=batch, gamma=gamma)
+                                            batch_size=batch, gamma=gamma,
+                                            target_entropy=target_entropy, init_alpha=init_alpha)
         res = skills.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
                            archive, cfg, sac_cfg, progress=not quiet,
                            max_seconds=parse_duration(max_time) if max_time else None)

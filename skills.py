@@ -143,9 +143,24 @@ def encode_move(move, params: Sequence[float], n_crossings: int | None = None) -
     return out
 
 
+# The network sees eta in units that put the rope's coordinates near [-1, 1]: xy / 0.25 m and the
+# height above a resting link as (z - radius) / 0.02 m (0 on the table, 1 per link diameter).
+XY_SCALE = 0.25
+Z_REST = 0.01
+Z_SCALE = 0.02
+
+
+def scale_eta(eta: np.ndarray) -> np.ndarray:
+    """eta (66, metres) -> the network's units (see XY_SCALE, Z_REST, Z_SCALE)."""
+    q = np.asarray(eta, dtype=np.float32).reshape(N_POINTS, 3).copy()
+    q[:, :2] /= XY_SCALE
+    q[:, 2] = (q[:, 2] - Z_REST) / Z_SCALE
+    return q.reshape(-1)
+
+
 def make_obs(points: np.ndarray, move, params: Sequence[float]) -> np.ndarray:
-    """The policy input: eta(points) ++ rho(move | params), OBS_DIM float32."""
-    return np.concatenate([observe(points), encode_move(move, params)])
+    """The policy input (OBS_DIM float32): scale_eta(observe(points)) ++ encode_move(move, params)."""
+    return np.concatenate([scale_eta(observe(points)), encode_move(move, params)])
 
 
 def action_to_curve(a: np.ndarray) -> Curve:
@@ -629,6 +644,83 @@ def her_copies(e: Episode, rewards: Rewards = Rewards()) -> list:
 
 
 # ---------------------------------------------------------------------------------------------
+# symmetry augmentation
+# ---------------------------------------------------------------------------------------------
+# The rope and the table have two exact symmetries (the model is rooted at the middle link so that
+# it is its own mirror image under reversal; see reference/symmetric_rope.md):
+#   mirror:  y -> -y            P-data: topology.mirror (signs flip)   action: a2 -> -a2 (dy -> -dy)
+#   reverse: link i -> 20 - i   P-data: topology.reverse               action: a0 -> -a0 (link -> 20-link)
+# An episode seen through either map (or both) is another valid episode of the same MDP; its goal
+# is every move from the mapped source that yields the mapped target.
+
+SYMMETRIES = ("mirror", "reverse", "mirror+reverse")
+
+
+def _sym_points(points, sym):
+    q = np.asarray(points, dtype=np.float64).reshape(N_POINTS, 3).copy()
+    if "mirror" in sym:
+        q[:, 1] = -q[:, 1]
+    if "reverse" in sym:
+        q = q[::-1].copy()
+    return q
+
+
+def _sym_params(params, sym):
+    params = np.asarray(params, dtype=np.float64)
+    return (float(N_LINKS) - params[::-1]) if "reverse" in sym else params.copy()
+
+
+def _sym_pdata(p, sym):
+    if "mirror" in sym:
+        p = topology.mirror(p)
+    if "reverse" in sym:
+        p = topology.reverse(p)
+    return p
+
+
+def _sym_action(a, sym):
+    a = np.array(a, dtype=np.float32)
+    if "mirror" in sym:
+        a[2] = -a[2]
+    if "reverse" in sym:
+        a[0] = -a[0]
+    return a
+
+
+def transform_episode(e: Episode, sym: str) -> "Episode | None":
+    """The episode under a symmetry ('mirror', 'reverse' or 'mirror+reverse'): points, passage
+    positions, actions and states mapped; the goal is the first move from the mapped source that
+    yields the mapped target (None if there is none, or for invalid episodes). Snapshots are not
+    mapped (the copy is for learning, not for restarting the simulator)."""
+    if sym not in SYMMETRIES:
+        raise ValueError(f"unknown symmetry {sym!r}")
+    if e.outcome == "invalid" or not e.actions:
+        return None
+    src = _sym_pdata(e.src, sym)
+    target = _sym_pdata(e.target, sym)
+    moves = successor_moves(src).get(target, [])
+    if not moves:
+        return None
+    move = moves[0]
+    st = e.start
+    start = Start(st.snapshot, _sym_points(st.points, sym), src, _sym_params(st.params, sym))
+    f = Episode(src=src, move=move, target=target, start=start)
+    f.points = [_sym_points(p, sym) for p in e.points]
+    f.params = [_sym_params(p, sym) for p in e.params]
+    f.pdatas = [_sym_pdata(p, sym) for p in e.pdatas]
+    f.actions = [_sym_action(a, sym) for a in e.actions]
+    f.curves = [action_to_curve(a) for a in f.actions]
+    f.rewards = list(e.rewards)
+    f.snapshots = list(e.snapshots)
+    f.ok = list(e.ok)
+    f.outcome, f.steps = e.outcome, e.steps
+    pts_before = [start.points] + f.points[:-1]
+    par_before = [start.params] + f.params[:-1]
+    f.obs = [make_obs(pts_before[j], move, par_before[j]) for j in range(len(f.actions))]
+    return f
+
+
+# ---------------------------------------------------------------------------------------------
 # goal selection, level starts, fixed evaluation set
 # ---------------------------------------------------------------------------------------------
 
@@ -711,7 +803,7 @@ class RopeEnv(gym.Env):
             archive.add(crossings(pts)[0], snap, pts)
         self.archive, self.partition, self.level, self.M, self.rewards = archive, partition, int(level), int(M), rewards
         level_sources(partition, level)
-        self.observation_space = gym.spaces.Box(-2.0, 2.0, (OBS_DIM,), np.float32)  # points lie within 0.5 m of the middle link
+        self.observation_space = gym.spaces.Box(-50.0, 50.0, (OBS_DIM,), np.float32)  # scaled points: |xy| < 2, z < 25
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self._snap = self._points = self._params = None
         self.src = self.move = self.target = None
@@ -775,8 +867,14 @@ class TrainConfig:
     """Episodes run in lockstep per round (the pool executes their curves in parallel)."""
     her: bool = True
     """Hindsight relabelling to every move that yields the achieved legal successor."""
+    augment: bool = True
+    """Also store every episode (and its hindsight copies) under the rope's mirror and reversal
+    symmetries (4x the data per curve)."""
     random_steps: int = 1000
     """Uniform random actions for the first this many real steps (curves) of a run."""
+    random_frac: float = 0.2
+    """After that, this share of the episodes still runs uniform random actions (exploration that
+    keeps feeding the buffer successes and hindsight copies; off-policy SAC learns from them)."""
     buffer_capacity: int = 300_000
     """Replay capacity per agent (transitions, hindsight copies included)."""
     archive_cap: int = 200
@@ -1125,7 +1223,6 @@ def _result(tr: _Trainer, out, wall, interrupted) -> dict:
 def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_seconds):
     cfg = tr.cfg
     part = tr.partition
-    random_pol = None
     prog = task = None
     if tr.progress:
         from rich.console import Console
@@ -1148,14 +1245,13 @@ def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_sec
                 break
             goals = sample_goals(tr.archive, part, tr.level, cfg.n_envs, tr.rng)
             if tr.step < cfg.random_steps:
-                if random_pol is None:
-                    random_pol = lambda obs, srcs, moves: tr.rng.uniform(-1, 1, (len(obs), ACT_DIM)).astype(np.float32)  # noqa: E731
-                pol = random_pol
+                flags = np.ones(len(goals), bool)
             else:
-                pol = tr.policy(deterministic=False)
+                flags = tr.rng.random(len(goals)) < cfg.random_frac
+            pol = _mixed_policy(tr, flags)
             eps = run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], pol, cfg.M, rewards=rewards)
             new: dict = {}
-            for e in eps:
+            for e, is_random in zip(eps, flags):
                 tr.step += len(e.actions) + (1 if e.outcome == "invalid" else 0)
                 tr.episodes += 1
                 for j, ok in enumerate(e.ok):
@@ -1165,15 +1261,16 @@ def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_sec
                     tr.invalid += 1
                     continue
                 key = agent_key(part, e.src, e.move)
-                tr.agent(key)
-                tr.buffers[key].add(*episode_transitions(e, rewards=rewards))
                 new[key] = new.get(key, 0) + len(e.actions)
-                tr.rolling[key].append(e.success)
-                if cfg.her:
-                    for m, trans in her_copies(e, rewards):
-                        k2 = agent_key(part, e.src, m)
-                        tr.agent(k2)
-                        tr.buffers[k2].add(*trans)
+                tr.agent(key)
+                if not is_random:
+                    tr.rolling[key].append(e.success)
+                _store(tr, e, rewards)
+                if cfg.augment:
+                    for sym in SYMMETRIES:
+                        f = transform_episode(e, sym)
+                        if f is not None:
+                            _store(tr, f, rewards)
             for key, n in new.items():
                 tr.agents[key].update(tr.buffers[key], env_steps=n)
             now = time.time()
@@ -1206,6 +1303,36 @@ def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_sec
     finally:
         if prog is not None:
             prog.stop()
+
+
+def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
+    """The agents' stochastic policy, with uniform random actions for the flagged episodes."""
+    agents = tr.policy(deterministic=False)
+
+    def pol(obs, srcs, moves, idx=None):
+        flags = random_rows[np.asarray(idx, dtype=int)]
+        out = np.empty((len(obs), ACT_DIM), np.float32)
+        if flags.any():
+            out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), ACT_DIM))
+        if (~flags).any():
+            keep = np.nonzero(~flags)[0]
+            out[keep] = agents(obs[keep], [srcs[i] for i in keep], [moves[i] for i in keep])
+        return out
+
+    pol.uses_index = True
+    return pol
+
+
+def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
+    """An episode's transitions into its agent's buffer, and its hindsight copies into theirs."""
+    key = agent_key(tr.partition, e.src, e.move)
+    tr.agent(key)
+    tr.buffers[key].add(*episode_transitions(e, rewards=rewards))
+    if tr.cfg.her:
+        for m, trans in her_copies(e, rewards):
+            k2 = agent_key(tr.partition, e.src, m)
+            tr.agent(k2)
+            tr.buffers[k2].add(*trans)
 
 
 def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):

@@ -198,6 +198,44 @@ def test_her_relabels_to_every_move_that_yields_the_achieved_successor(straight)
     assert her_copies(_fake_episode(straight, move, [far], "other")) == []
 
 
+def _loop_points():
+    """22 points of a rope whose far part loops back over its near part: one crossing."""
+    u = 0.04
+    pts = [(i * u, 0.0, 0.01) for i in range(6)] + [(5 * u, u, 0.02), (2.5 * u, u, 0.03)]
+    pts += [(2.5 * u, -u * (1 + k), 0.03 if k == 0 else 0.01) for k in range(14)]
+    return np.array(pts)
+
+
+def test_symmetry_augmentation_is_consistent(straight):
+    snap, straight_pts = straight
+    loop = _loop_points()
+    pd, params = skills.crossings(loop)
+    assert pd.n == 1
+    move = next(m for m in skills.moves_of(S0) if skills.target_of(S0, m) == pd)
+    start = Start(snap, straight_pts)
+    e = Episode(src=S0, move=move, target=pd, start=start)
+    e.obs = [skills.make_obs(straight_pts, move, start.params)]
+    e.actions = [np.array([0.3, -0.2, 0.5, 0.9], np.float32)]
+    e.curves = [action_to_curve(e.actions[0])]
+    e.rewards, e.pdatas, e.params, e.points = [1.0], [pd], [params], [loop]
+    e.snapshots, e.ok, e.outcome = [snap], [True], "goal"
+    for sym in skills.SYMMETRIES:
+        f = skills.transform_episode(e, sym)
+        assert f is not None and f.outcome == "goal" and f.rewards == [1.0]
+        # the mapped states are what the P-data routine says of the mapped points
+        p2, par2 = skills.crossings(f.points[0])
+        assert p2 == f.pdatas[0] == f.target and skills.target_of(f.src, f.move) == f.target
+        np.testing.assert_allclose(par2, f.params[0], atol=1e-9)
+        assert skills.crossings(f.start.points)[0] == f.src == S0
+        c0, c1 = e.curves[0], f.curves[0]
+        assert c1.link == (20 - c0.link if "reverse" in sym else c0.link)
+        assert c1.dy == pytest.approx(-c0.dy if "mirror" in sym else c0.dy) and c1.dx == pytest.approx(c0.dx)
+        o, a, r, n2, t = episode_transitions(f)
+        np.testing.assert_array_equal(o[0][-RHO_DIM:], encode_move(f.move, f.start.params))
+    mirrored = skills.transform_episode(e, "mirror")
+    assert mirrored.target == topology.mirror(pd) and mirrored.target != pd
+
+
 # ---- partitions -----------------------------------------------------------------------------
 
 
