@@ -32,7 +32,7 @@ import tempfile
 from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Iterable, Union
+from typing import Union
 
 import numpy as np
 
@@ -59,6 +59,7 @@ __all__ = [
     "mirror", "reverse", "flip", "Diagram", "R1", "R2", "Cross", "Move", "successors",
     "apply_move", "build_graph", "KnotType", "knot_type", "jones", "named_targets",
     "resolve_target", "draw_pdata", "draw_points", "EPS_PERTURB", "EPS_HEIGHT",
+    "segment_spans", "move_segments", "graph_counts", "TARGET_NAMES", "UNKNOT",
 ]
 
 
@@ -420,6 +421,21 @@ def _exact_passages(xl: list, yl: list, zl: list) -> list:
     return [q for _, q in keyed]
 
 
+def segment_spans(params, n_links: int = 21) -> list[tuple[float, float]]:
+    """Link-coordinate interval [start, end] of each diagram segment k = 0..2n, given the
+    passage positions from ``passage_params`` (segment k runs from passage k to passage k+1;
+    segment 0 starts at 0, segment 2n ends at ``n_links``)."""
+    b = [0.0] + [float(v) for v in params] + [float(n_links)]
+    return list(zip(b[:-1], b[1:]))
+
+
+def move_segments(move) -> tuple[int, ...]:
+    """The diagram segments a move acts on (R1: one; R2 and Cross: over, under)."""
+    if isinstance(move, R1):
+        return (move.idx,)
+    return (move.over_idx, move.under_idx)
+
+
 def pdata_from_points(points) -> PData:
     """P-data of a rope given as (N+1, 3) points (see ``crossings_from_points``)."""
     return crossings_from_points(points)[0]
@@ -433,6 +449,20 @@ def passage_params(points) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Moves
 # --------------------------------------------------------------------------------------------
+# Move sets.  A move is feasible exactly when its result is a planar diagram whose new
+# crossings undo by the inverse move (an end retracted, a kink or an empty bigon removed).
+# * Reference (TWISTED, ``complete=False``): Cross only from the crossed segment's left face
+#   where both of its sides lie in the end's face; R2 only when both ends share a face, within a
+#   face of the curve closed through it.  From the unknot it reaches 1/4/40/528/7,968 diagrams at
+#   0-4 crossings through 25,708 edges, and reproduces the reference's per-state successor
+#   counts (tests/test_topology.py).
+# * Complete (default): an end crosses any half-edge of its face from either side, and R2
+#   pushes a finger along any chord of any face, i.e. between any two half-edges of a face
+#   (ends anywhere; including the two sides of one segment, a bight swept around a free end).
+#   Same 8,541 states to 4 crossings, 28,108 edges (+2,400); distinct children per state at
+#   n = 0/1/2/3: 12/52/97.3/141.6 (reference 8/36/63.4/85.3).
+# Every R2 result is checked to hold a bigon face, every result to be planar.
+
 @dataclass(frozen=True)
 class R1:
     """A kink on segment ``idx``: two new adjacent passages of one crossing with P-data sign
@@ -495,7 +525,7 @@ def successors(p: PData, complete: bool = True, max_crossings: int | None = None
 
 
 def _successors(p, cross_all: bool, r2_all: bool, max_crossings=None):
-    d = Diagram(p) if not isinstance(p, Diagram) else p
+    d = p if isinstance(p, Diagram) else Diagram(parse_pdata(p))
     p = d.pdata
     n = p.n
     m = 2 * n

@@ -133,6 +133,15 @@ def test_passage_params_ordered_and_in_range():
     np.testing.assert_allclose(par, [0.3, 0.7, 3.5, 5.5])
 
 
+def test_segment_spans():
+    pd, par = T.crossings_from_points(open_trefoil())
+    sp = T.segment_spans(par)
+    assert len(sp) == 2 * pd.n + 1 and sp[0][0] == 0.0 and sp[-1][1] == 21.0
+    assert all(a <= b for a, b in sp)
+    assert T.move_segments(T.R2(1, 3, True, True, False)) == (1, 3)
+    assert T.move_segments(T.R1(2, 1, False)) == (2,)
+
+
 def test_vertex_crossing_counted_once():
     # the rope passes exactly through a vertex of the other strand
     pts = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [3, 1, 0.1], [1, 1, 0.1],
