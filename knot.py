@@ -142,7 +142,7 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
 
 @cli.command("graph")
 @click.option("--max-crossings", type=click.IntRange(0, 5), default=4, show_default=True,
-              help="largest crossing count (5 takes about a minute)")
+              help="largest crossing count (5: 130,304 states, about 30 s and 1 GB)")
 @click.option("--list", "list_states", is_flag=True, help="also list every state's P-data")
 @click.option("--reference", is_flag=True, help="the reference (TWISTED) move set instead of the complete one")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
