@@ -199,12 +199,15 @@ def table_markdown(tab: dict) -> str:
                 cells.append("–")
                 continue
             txt = f"{100 * x['success_rate']:.0f}% ({x['solved']}/{x['total']})"
+            if x["median_seconds_solved"] is not None:
+                txt += f", median {x['median_seconds_solved']:.0f}s"
             if x["done"] < x["total"]:
                 txt += f" [{x['done']}/{x['total']} run]"
             cells.append(txt)
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append("Success = solved within the cap / (goals × seeds); crashes and runs past the cap are failures.")
+    lines.append("Success = solved within the cap / (goals × seeds); crashes and runs past the cap are failures; "
+                 "median = median wall time of the solved runs.")
     return "\n".join(lines) + "\n"
 
 

@@ -65,7 +65,10 @@ def resolve_goals(target: str) -> tuple[str, list[PData]]:
     if not goals:
         raise ValueError(f"target {target!r} has no diagrams")
     Plans.check_goals(goals)
-    label = target if target in topology.named_targets() else topology.parse_pdata(target).compact() or "unknot"
+    try:
+        label = topology.parse_pdata(target).compact() or "unknot"
+    except ValueError:  # a name (or an alias of one)
+        label = str(target).strip().lower()
     return label, list(goals)
 
 
