@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import socket
 import tempfile
 from pathlib import Path
 
@@ -45,6 +46,9 @@ ROOT = Path(__file__).resolve().parent.parent
 # Ray's Unix sockets live at <temp>/session_<date>_<time>_<usec>_<pid>/sockets/<name>: about
 # 62 characters below the temp folder, and the socket path limit is 107 bytes.
 MAX_TEMP_DIR_CHARS = 40
+
+# A HOST:PORT address must accept a TCP connection within this many seconds.
+REACH_TIMEOUT_S = 5.0
 
 # Rope workers must be placed within this many seconds, or the pool reports the cluster as full.
 ACTOR_START_TIMEOUT_S = 120.0
@@ -79,6 +83,18 @@ def short_temp_dir() -> str:
     return path
 
 
+def _check_reachable(address: str) -> None:
+    """Fail fast on a HOST:PORT nobody listens on (`ray.init` would retry for minutes)."""
+    if address == "auto" or "://" in address:
+        return
+    host, _, port = address.rpartition(":")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=REACH_TIMEOUT_S).close()
+    except (OSError, ValueError) as e:
+        raise RuntimeError(f"cannot connect to the Ray cluster at {address!r}: "
+                           f"{e.strerror or e if isinstance(e, OSError) else 'expected HOST:PORT'}") from None
+
+
 def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir: str | None = None) -> bool:
     """Start Ray quietly: join `address`, or start a private local instance when it is None.
 
@@ -104,12 +120,16 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir
             kwargs["_temp_dir"] = temp_dir
     staged = None
     if address is not None:
+        _check_reachable(address)
         staged = stage_code()
         kwargs.update(address=address, runtime_env={"working_dir": staged})
     try:
         ray.init(**kwargs)
-    except ConnectionError as e:
-        raise RuntimeError(f"cannot connect to the Ray cluster at {address!r}: {e}") from None
+    except Exception as e:  # ConnectionError, authentication, a missing ray[client] ...: one line
+        if address is None:
+            raise
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise RuntimeError(f"cannot connect to the Ray cluster at {address!r}: {first}") from None
     finally:
         if staged is not None:
             shutil.rmtree(staged, ignore_errors=True)

@@ -575,8 +575,14 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
     owns = False
     try:
         owns = connect(address, temp_dir=temp_dir)
+        import logging
+
         from ray import tune
         from ray.tune.logger import CSVLoggerCallback, JsonLoggerCallback
+
+        # Tune logs every failed trial's traceback at ERROR level; ours goes to error.json and the
+        # progress line names the error, so keep Tune's logger for worse than that.
+        logging.getLogger("ray.tune").setLevel(logging.CRITICAL)
 
         trainable = tune.with_resources(tune_trainable, {"cpu": todo[0].cpu})
         stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -365,3 +365,27 @@ def test_raypool_on_a_cluster_matches_serial(ray_head, tmp_path):
                        text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads(r.stdout.strip().splitlines()[-1]) == {"n": 20, "same": True, "again": True, "empty": []}
+
+
+@pytest.mark.slow
+def test_smoke_sweep_on_a_cluster(ray_head, tmp_path):
+    """`knot sweep smoke --address ADDR`: the trials run on the cluster from the code the driver
+    ships (the head was started without this checkout on its path)."""
+    out = tmp_path / "out"
+    env = _env()
+    env["RAY_AUTH_TOKEN"] = ray_head["token"]
+    r = subprocess.run([PY, "-m", "knot", "sweep", "smoke", "--address", ray_head["address"], "--out", str(out),
+                        "--json"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert len(res["trials"]) == 2 and all(t["status"] == "ok" for t in res["trials"])
+    assert "cluster " + ray_head["address"] in r.stderr
+
+
+def test_cli_reports_an_unreachable_cluster(tmp_path):
+    """A bad --address is a one-line error (exit 2), not a traceback or a hang."""
+    port = _free_port()
+    r = subprocess.run([PY, "-m", "knot", "sweep", "smoke", "--address", f"127.0.0.1:{port}", "--out",
+                        str(tmp_path)], cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.strip().splitlines()[-1].startswith("error: cannot connect to the Ray cluster at")
