@@ -19,7 +19,7 @@ def open_trefoil(n=22, gap=0.15):
     return np.stack([np.sin(t) + 2 * np.sin(2 * t), np.cos(t) - 2 * np.cos(2 * t), -np.sin(3 * t)], 1)
 
 
-def open_figure8(n=40, gap=0.12):
+def open_figure8(n=22, gap=0.12):
     t = np.linspace(gap, 2 * np.pi - gap, n)
     return np.stack([(2 + np.cos(2 * t)) * np.cos(3 * t), (2 + np.cos(2 * t)) * np.sin(3 * t),
                      np.sin(4 * t)], 1)
@@ -371,6 +371,10 @@ def test_parametric_curves():
             assert k.name == name and not k.ambiguous
     assert T.knot_type(open_trefoil()).chirality == "left"
     assert T.knot_type(open_trefoil() * [1, -1, 1]).chirality == "right"
+    # the curves' diagrams are named targets
+    t = T.named_targets()
+    assert T.pdata_from_points(open_trefoil()) in t["overhand-left"]
+    assert T.pdata_from_points(open_figure8()) in t["figure8"]
 
 
 def _closed(gauss):
