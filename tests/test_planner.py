@@ -212,3 +212,17 @@ def test_cli_tie_replay_and_errors(tmp_path):
     (tmp_path / "junk.json").write_text("{}")
     r = runner.invoke(cli, ["replay", str(tmp_path / "junk.json")])
     assert r.exit_code == 2 and "error:" in r.output
+
+
+def test_skills_executor_runs_agent_episodes_in_the_planner(pool):
+    """The skills executor with a real (freshly initialised, untrained) SAC agent for partition C:
+    episodes of up to M curves for the planned move join T, and a solution replays."""
+    import sac
+    import skills
+
+    agent = sac.SAC(skills.OBS_DIM, skills.ACT_DIM, sac.SACConfig(hidden=(32, 32)), seed=0)
+    ex = planner.SkillsExecutor(skills.Skills({"G0": agent}, "C", M=3), batch=4)
+    assert ex.describe() == "skills-C"
+    res = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
+    assert res.success, res.stats
+    assert planner.replay(res.trajectory).matches
