@@ -442,8 +442,11 @@ def replay_cmd(traj, points_out, as_json):
         os.replace(tmp, points_out)
     console.print(f"replayed {len(t['steps'])} curves: final {r.final_pdata.compact() or 'unknot'} "
                   f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
+    if not r.same_code:
+        console.print("warning: the trajectory was recorded with a different rope_sim.py/topology.py "
+                      f"({t.get('code')} vs {planner.CODE_DIGEST})")
     if as_json:
-        emit_json({"final_pdata": str(r.final_pdata), "matches": r.matches})
+        emit_json({"final_pdata": str(r.final_pdata), "matches": r.matches, "same_code": r.same_code})
     if not r.matches:
         sys.exit(1)
 

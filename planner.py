@@ -29,17 +29,19 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
 import math
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from rope_sim import N_LINKS, N_POINTS, Curve, CurveResult, PhysicsConfig, Pool, RopeSim, random_curve, D_RANGE, Z_RANGE
+import rope_sim
+from rope_sim import D_RANGE, N_LINKS, N_POINTS, Z_RANGE, Curve, PhysicsConfig, Pool, RopeSim, random_curve
 import topology
 from topology import PData, pdata_from_points
 
@@ -47,6 +49,15 @@ MAX_GOAL_CROSSINGS = 4  # the high-level graph is built up to this many crossing
 TRAJECTORY_FORMAT = "knot-trajectory/1"
 REPO = Path(__file__).resolve().parent
 DEFAULT_POLICIES = REPO / "policies"  # the policies shipped with the package
+
+
+def _digest(module) -> str:
+    return hashlib.sha1(Path(module.__file__).read_bytes()).hexdigest()[:12]
+
+
+# the simulator and P-data code this process runs (recorded in trajectories: a replay under
+# different code may legitimately differ, and says so)
+CODE_DIGEST = {"rope_sim": _digest(rope_sim), "topology": _digest(topology)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,14 +177,11 @@ class Tree:
 
     def __init__(self, root_snapshot: np.ndarray, root_points: np.ndarray):
         self.nodes: list[Node] = []
-        self.by_state: dict[PData, list[int]] = {}
         self.add(pdata_from_points(root_points), root_snapshot, root_points, -1, (), 0.0)
 
     def add(self, pdata, snapshot, points, parent, steps, seconds) -> int:
         self.nodes.append(Node(pdata, snapshot, np.asarray(points, dtype=np.float32), parent, tuple(steps), seconds))
-        i = len(self.nodes) - 1
-        self.by_state.setdefault(pdata, []).append(i)
-        return i
+        return len(self.nodes) - 1
 
     def __len__(self):
         return len(self.nodes)
@@ -510,6 +518,7 @@ def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, b
         "budget_s": float(budget_s),
         "curves_simulated": int(curves),
         "physics": _physics_to_json(physics),
+        "code": dict(CODE_DIGEST),
         "final_pdata": str(final),
         "steps": [{"curve": s.curve.to_list(), "pdata": str(s.pdata),
                    "points": np.round(np.asarray(s.points, dtype=float), 5).tolist()} for s in steps],
@@ -557,6 +566,7 @@ class ReplayResult:
     points: np.ndarray  # (22, 3) at the end
     pdatas: list  # P-data after each curve
     matches: bool  # the final P-data equals the trajectory's
+    same_code: bool  # the trajectory was recorded with this rope_sim.py and topology.py
 
 
 def replay(traj: dict, sim: RopeSim | None = None) -> ReplayResult:
@@ -571,7 +581,8 @@ def replay(traj: dict, sim: RopeSim | None = None) -> ReplayResult:
             raise ValueError(f"replay: curve {len(pdatas)} was unstable ({r.reason})")
         pdatas.append(pdata_from_points(r.points))
     final = pdatas[-1] if pdatas else pdata_from_points(sim.points())
-    return ReplayResult(final, sim.points(), pdatas, final == topology.parse_pdata(traj["final_pdata"]))
+    return ReplayResult(final, sim.points(), pdatas, final == topology.parse_pdata(traj["final_pdata"]),
+                        traj.get("code") == CODE_DIGEST)
 
 
 def _draw_rope(ax, points, title="", half_width=0.3):

@@ -71,7 +71,7 @@ def test_random_executor_ties_a_one_crossing_goal_and_replay_matches(pool):
     steps = res.trajectory["steps"]
     assert steps and topology.parse_pdata(steps[-1]["pdata"]) == ONE
     rep = planner.replay(res.trajectory)
-    assert rep.matches and rep.final_pdata == ONE
+    assert rep.matches and rep.same_code and rep.final_pdata == ONE
     assert [str(p) for p in rep.pdatas] == [s["pdata"] for s in steps]
 
 
