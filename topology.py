@@ -282,10 +282,9 @@ class Diagram:
 # P-data from points
 # --------------------------------------------------------------------------------------------
 @lru_cache(maxsize=8)
-def _perturbation(n_pts: int) -> tuple[np.ndarray, np.ndarray]:
+def _perturbation(n_pts: int) -> np.ndarray:
     rng = np.random.default_rng(20240917)
-    d = rng.uniform(-EPS_PERTURB, EPS_PERTURB, size=(2, n_pts))
-    return d[0], d[1]
+    return rng.uniform(-EPS_PERTURB, EPS_PERTURB, size=(2, n_pts))
 
 
 @lru_cache(maxsize=8)
@@ -308,58 +307,47 @@ def crossings_from_points(points) -> tuple[PData, np.ndarray]:
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 2:
         raise ValueError(f"points must be an (N+1, 3) array, got shape {P.shape}")
-    if not np.isfinite(P.sum()):
+    if not np.isfinite(_add_reduce(P[:, 2])):
         raise ValueError("points contain NaN or inf")
     ns = P.shape[0] - 1
-    px, py = _perturbation(ns + 1)
-    x = P[:, 0] + px
-    y = P[:, 1] + py
-    x0 = x[:-1]
-    y0 = y[:-1]
-    dx = x[1:] - x0
-    dy = y[1:] - y0
+    xy = P[:, :2].T + _perturbation(ns + 1)     # (2, N+1), perturbed coordinates
+    d = xy[:, 1:] - xy[:, :-1]                  # segment vectors (2, N)
+    D = xy[:, None, :] - xy[:, :-1, None]       # D[:, j, k] = point k - start of segment j
     # O[j, k] = cross(seg j, point k - start of seg j): > 0 when point k is left of line j
-    O = np.subtract.outer(y, y0).T * dx[:, None]
-    O -= np.subtract.outer(x, x0).T * dy[:, None]
-    # rounding error bound of every O[j, k]: 8 u max_j(|dx_j| + |dy_j|) * (coordinate span),
-    # the span bounded by the rope's L1 length.  O[j, j] and O[j, j+1] (never read by a test)
-    # are exactly 0, two per row; any other entry within the bound sends us to exact arithmetic.
-    l1 = np.abs(dx) + np.abs(dy)
-    err = _ERR_U * float(l1.max()) * float(l1.sum())
+    O = d[0][:, None] * D[1]
+    O -= d[1][:, None] * D[0]
+    # rounding error bound of every O[j, k]: 8 u (|dx_j| + |dy_j|) * (coordinate span), both
+    # bounded by the rope's L1 length S.  O[j, j] and O[j, j+1] (never read by a test) are
+    # exactly 0, two per row; any other entry within the bound sends us to exact arithmetic.
+    S = float(_add_reduce(np.abs(d), axis=None))
+    err = _ERR_U * S * S
+    if not err < np.inf:
+        raise ValueError("points contain NaN or inf")
     if np.count_nonzero(np.abs(O) <= err) > 2 * ns:
-        pas = _exact_passages(x.tolist(), y.tolist(), P[:, 2].tolist())
+        pas = _exact_passages(xy[0].tolist(), xy[1].tolist(), P[:, 2].tolist())
     else:
         left = O > 0.0
         ch = left[:, :-1] != left[:, 1:]      # ch[j, i]: segment i's ends lie on both sides of line j
         ch &= ch.T
         ch &= _nonadjacent_mask(ns)
-        ii, jj = np.nonzero(ch)
+        ii, jj = ch.nonzero()
         if ii.size == 0:
             return UNKNOT, np.zeros(0)
-        il = ii.tolist()
-        jl = jj.tolist()
-        oi0 = O[jj, ii].tolist()
-        oi1 = O[jj, ii + 1].tolist()
-        oj0 = O[ii, jj].tolist()
-        oj1 = O[ii, jj + 1].tolist()
         zl = P[:, 2].tolist()
-        dxl = dx.tolist()
-        dyl = dy.tolist()
+        dxl, dyl = d.tolist()
+        Oi = O.item
         pas = []      # (segment, t, other segment, other t, crossing id, over, sign, t error)
-        for c in range(len(il)):
-            i = il[c]
-            j = jl[c]
-            a, b = oi0[c], oi1[c]
+        for c, (i, j) in enumerate(zip(ii.tolist(), jj.tolist())):
+            a, b = Oi(j, i), Oi(j, i + 1)
             ti = a / (a - b)
             ei = 3.0 * err / abs(a - b)
-            a, b = oj0[c], oj1[c]
+            a, b = Oi(i, j), Oi(i, j + 1)
             tj = a / (a - b)
             ej = 3.0 * err / abs(a - b)
-            pas.append(_passage_pair(c, i, ti, j, tj, zl, dxl[i] * dyl[j] - dyl[i] * dxl[j], ei, ej))
-        pas = [q for pair in pas for q in pair]
+            pas.extend(_passage_pair(c, i, ti, j, tj, zl, dxl[i] * dyl[j] - dyl[i] * dxl[j], ei, ej))
         pas.sort()
         if any(a[0] == b[0] and b[1] - a[1] <= a[7] + b[7] for a, b in zip(pas, pas[1:])):
-            pas = _exact_passages(x.tolist(), y.tolist(), P[:, 2].tolist())
+            pas = _exact_passages(xy[0].tolist(), xy[1].tolist(), zl)
     if not pas:
         return UNKNOT, np.zeros(0)
     where: dict = {}
@@ -375,6 +363,7 @@ def crossings_from_points(points) -> tuple[PData, np.ndarray]:
 
 
 _ERR_U = 8 * np.finfo(np.float64).eps
+_add_reduce = np.add.reduce
 
 
 def _passage_pair(c, i, ti, j, tj, zl, cr, ei=0.0, ej=0.0):
