@@ -9,9 +9,9 @@ Output folder layout (`run_eval(..., out=DIR)`):
   DIR/anytime_<set>.png                      cumulative success vs wall time, one curve per column
 A column is what was evaluated: `random`, `inverse`, or `skills-<partition>`.
 
-Resume: a rerun skips every run whose record already settles it under the requested cap (solved
-within the cap, or failed under a cap at least as long). Crashed runs are run again (a crash is a
-failure in the tables until then).
+Resume: a rerun skips every run whose record already settles it under the requested cap and the
+same --policies (solved within the cap, or failed under a cap at least as long). Crashed runs are
+run again (a crash is a failure in the tables until then).
 """
 from __future__ import annotations
 
@@ -69,8 +69,10 @@ def _record_path(out: Path, set_name: str, column: str, i: int, seed: int) -> Pa
     return out / "runs" / set_name / column / f"g{i:02d}_s{seed}.json"
 
 
-def _settled(rec: dict, cap_s: float) -> bool:
-    """Whether an existing record settles the run under `cap_s` (so resume skips it)."""
+def _settled(rec: dict, cap_s: float, policies: str | None = None) -> bool:
+    """Whether an existing record settles the run under `cap_s` with these policies (so resume skips it)."""
+    if rec.get("policies") != policies:
+        return False
     if rec.get("status") == "solved":
         return rec["seconds"] <= cap_s
     if rec.get("status") == "failed":
@@ -108,7 +110,7 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
                         rec = json.loads(path.read_text())
                     except json.JSONDecodeError:
                         rec = {}
-                    if _settled(rec, cap_s):
+                    if _settled(rec, cap_s, policies):
                         rec = dict(rec, skipped=True)
                         runs.append(rec)
                         if log:

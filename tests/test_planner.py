@@ -146,6 +146,7 @@ def test_eval_resume_skips_finished_runs(tmp_path, pool):
     assert evaluate._settled({"status": "failed", "cap_s": 60}, 60)
     assert not evaluate._settled({"status": "crash"}, 60)
     assert not evaluate._settled({"status": "solved", "seconds": 90}, 60)
+    assert not evaluate._settled({"status": "solved", "seconds": 9, "policies": "other"}, 60)
 
 
 def test_sets_load_from_the_repo_copy():
