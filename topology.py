@@ -59,7 +59,7 @@ __all__ = [
     "mirror", "reverse", "flip", "Diagram", "R1", "R2", "Cross", "Move", "successors",
     "apply_move", "build_graph", "KnotType", "knot_type", "jones", "named_targets",
     "resolve_target", "draw_pdata", "draw_points", "EPS_PERTURB", "EPS_HEIGHT",
-    "segment_spans", "move_segments", "graph_counts", "TARGET_NAMES", "UNKNOT",
+    "segment_spans", "move_segments", "graph_counts", "TARGET_NAMES", "UNKNOT", "moves_between",
 ]
 
 
@@ -594,6 +594,12 @@ def _successors(p, cross_all: bool, r2_all: bool, max_crossings=None):
     return out
 
 
+def moves_between(p, q, complete: bool = True) -> list:
+    """Every move that takes state ``p`` to state ``q`` (empty if none does)."""
+    q = parse_pdata(q)
+    return [mv for mv, c in successors(p, complete) if c == q]
+
+
 def apply_move(p: PData, move: Move, complete: bool = True) -> PData:
     """The state after ``move``; ValueError if the move is infeasible in ``p``."""
     p = parse_pdata(p)
@@ -628,9 +634,9 @@ _GRAPHS: dict = {}
 def build_graph(max_crossings: int = 4, complete: bool = True):
     """The graph of diagrams reachable from the unknot with at most ``max_crossings``
     crossings: a networkx DiGraph whose nodes are PData (attribute ``crossings``) and whose
-    edges carry ``moves``, every move that realises them.  Built by BFS in well under a second
-    to 4 crossings, so no disk cache is needed; the result is memoised in-process, treat it as
-    read-only (copy it before mutating)."""
+    edges carry ``moves``, every move that realises them.  Built by BFS in about 0.5-2 s to 4
+    crossings on this machine, so no disk cache is needed; the result is memoised in-process,
+    treat it as read-only (copy it before mutating)."""
     import networkx as nx
 
     if not isinstance(max_crossings, int) or max_crossings < 0:

@@ -309,6 +309,8 @@ def test_apply_move(graph):
     assert T.apply_move(T.UNKNOT, T.R2(0, 0, True, True)).n == 2
     with pytest.raises(Exception):
         T.R1(0, 1, True).idx = 3
+    for a, b, mv in list(graph.edges(data="moves"))[:300]:
+        assert T.moves_between(a, b) == mv
 
 
 def test_r1_r2_keep_knot_type(graph):
