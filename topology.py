@@ -448,7 +448,9 @@ def passage_params(points) -> np.ndarray:
 # * Complete (default): an end crosses any half-edge of its face from either side, and R2
 #   pushes a finger along any chord of any face, i.e. between any two half-edges of a face
 #   (ends anywhere; including the two sides of one segment, a bight swept around a free end).
-#   Same 8,541 states to 4 crossings, 28,108 edges (+2,400); distinct children per state at
+#   Same 8,541 states to 4 crossings, 28,108 edges (+2,400: +1,024 from Cross on either side,
+#   exactly the 48 + 976 end-crossings the reference notes find missing at n = 2 and 3, and
+#   +1,376 from R2 in any face); distinct children per state at
 #   n = 0/1/2/3: 12/52/97.3/141.6 (reference 8/36/63.4/85.3).
 # Every R2 result is checked to hold a bigon face, every result to be planar.
 
