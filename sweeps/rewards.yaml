@@ -1,7 +1,7 @@
 # sweeps/rewards.yaml: the reward-design question. The penalty for any other topology change
 # (-1, -0.1, 0) x the penalty for a curve that changes nothing (0, -0.05), for partition C
 # (the paper's best) x 2 seeds: 12 trials, the same per-trial budget as partitions.yaml
-# (about 1 h 15 min on this 2-core machine). Run it with:   knot sweep sweeps/rewards.yaml
+# (at most about 70 minutes on this 2-core machine). Run it with:   knot sweep sweeps/rewards.yaml
 #
 # Schema (sweeps/runner.py has the full list):
 #   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
@@ -23,13 +23,13 @@ grid:
   max_curves: 7
 train:
   levels: [0, 1]
-  steps: 3000
-  max_time: 5m
+  steps: 3500
+  max_time: 210s
   eval_every: 1000
   eval_episodes: 48
 eval:
   set: 3-easy
   seeds: [0]
-  cap: 20s
+  cap: 25s
 resources:
   cpu: 1

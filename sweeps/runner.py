@@ -97,6 +97,8 @@ GRID_AXES = {
 # grid axes that are skills.TrainConfig fields, and the short tags used in trial keys
 AXIS_TO_TRAIN_FIELD = {"goal_reward": "reward_goal", "stay_reward": "reward_stay", "other_reward": "reward_other",
                        "max_curves": "M"}
+AXIS_HEADER = {"partition": "part", "seed": "seed", "goal_reward": "goal", "stay_reward": "stay",
+               "other_reward": "other", "max_curves": "M"}
 AXIS_TAG = {"partition": "", "seed": "s", "goal_reward": "g", "stay_reward": "st", "other_reward": "o",
             "max_curves": "m"}
 TRAIN_OWN_KEYS = ("steps", "levels", "workers", "max_time")
@@ -665,23 +667,33 @@ def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
 
 
 def results_table(result: dict):
-    """The rich table of a `run_sweep` result (already sorted)."""
+    """The rich table of a `run_sweep` result (already sorted), with the failed trials' errors below."""
+    from rich.console import Group
     from rich.table import Table
+    from rich.text import Text
 
     rows = result["trials"]
-    axes = [a for a in GRID_AXES if a in rows[0]]
-    tab = Table(title=f"sweep {Path(result['out']).name}: {len(rows)} trials, sorted by eval success")
-    for c in ["trial"] + axes + ["steps", "skill succ", "eval succ", "solved", "time", "status"]:
-        tab.add_column(c, justify="left" if c in ("trial", "status", "partition") else "right")
+    # the axes that vary (the others are in the trial key, the CSV and the title)
+    axes = [a for a in GRID_AXES if a in rows[0] and len({r[a] for r in rows}) > 1]
+    fixed = ", ".join(f"{a}={_tag(rows[0][a])}" for a in GRID_AXES if a in rows[0] and a not in axes)
+    tab = Table(title=f"sweep {Path(result['out']).name}: {len(rows)} trials, sorted by eval success",
+                caption=(f"{fixed}; " if fixed else "") + "id: the end of the trial folder's name; skill: "
+                "training's own success rate (last level); eval: knot eval's; reused: done by an earlier run")
+    for c in ["id"] + [AXIS_HEADER[a] for a in axes] + ["steps", "skill", "eval", "time", "status"]:
+        tab.add_column(c, justify="left" if c in ("id", "status", "part") else "right", no_wrap=True)
 
     def f(x, fmt):
         return "–" if x is None else format(x, fmt)
 
+    errors = []
     for r in rows:
-        solved = "–" if r.get("eval_solved") is None else f"{r['eval_solved']}/{r['eval_runs']}"
-        status = "[green]ok[/]" + (" (earlier)" if r["resumed"] else "") if r["status"] == "ok" \
-            else f"[red]failed[/]: {r['error']}"
-        tab.add_row(r["trial"], *[_tag(r[a]) for a in axes], f(r["train_steps"], "d"),
-                    f(r["train_success_rate"], ".2f"), f(r["eval_success_rate"], ".2f"), solved,
+        ev = f(r.get("eval_success_rate"), ".2f")
+        if r["status"] == "ok":
+            status = "[green]reused[/]" if r["resumed"] else "[green]ok[/]"
+        else:
+            status = "[red]failed[/]"
+            errors.append(Text(f"{r['trial']}: {r['error']}", style="red"))
+        tab.add_row(r["trial"].rsplit("_", 1)[-1], *[_tag(r[a]) for a in axes], f(r["train_steps"], "d"),
+                    f(r["train_success_rate"], ".2f"), ev,
                     f(r["seconds"], ".0f") + ("s" if r["seconds"] is not None else ""), status)
-    return tab
+    return Group(tab, *errors)
