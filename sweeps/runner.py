@@ -424,7 +424,8 @@ def load_sweep(path) -> Sweep:
 def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> dict:
     """Train the trial's skills level by level, then evaluate them; returns the final metrics.
 
-    `report(metrics)` is called after each level and after the evaluation (Tune's progress)."""
+    `report(metrics)` is called after each level, after each evaluation run and at the end (Tune's
+    progress; `phase` says which)."""
     import skills
 
     trial_dir = Path(trial_dir)
@@ -460,8 +461,15 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
         policies = str(train_dir) if ev["executor"] == "skills" else None
         executor = planner.make_executor(ev["executor"], policies)
         te = time.time()
+        runs_done = []
+
+        def eval_log(msg: str) -> None:  # one call per finished (goal, seed) run
+            runs_done.append(msg)
+            report(dict(metrics, phase="eval", eval_runs_done=len(runs_done), eval_runs=len(goals) * len(ev["seeds"]),
+                        eval_last=msg, seconds=time.time() - t0))
+
         summary = evaluate.run_eval(ev["set"], executor, trial_dir / "eval", seeds=ev["seeds"], cap_s=ev["cap_s"],
-                                    workers=ev["workers"], goals=goals, policies=policies)
+                                    workers=ev["workers"], goals=goals, policies=policies, log=eval_log)
         metrics.update(eval_success_rate=summary["success_rate"], eval_solved=summary["solved"],
                        eval_runs=summary["total"], eval_crashes=summary["crashes"],
                        eval_median_seconds=summary["median_seconds_solved"], eval_seconds=time.time() - te)

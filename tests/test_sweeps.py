@@ -220,11 +220,11 @@ def test_smoke_sweep_end_to_end(tmp_path):
         assert (d / "result.json").is_file() and (d / "train" / "level0" / "config.json").is_file()
         assert (d / "eval" / "table.json").is_file()
         assert t["train_steps"] >= 120 and 0.0 <= t["eval_success_rate"] <= 1.0 and t["eval_runs"] == 1
-    # Tune saw the intermediate reports (train level, done) of each trial
+    # Tune saw the intermediate reports (train level, eval run, done) of each trial
     progress = list((root / "tune").glob("*/*/progress.csv"))
     assert len(progress) == 2
     for p in progress:
-        assert len(p.read_text().strip().splitlines()) == 1 + 2  # header + level 0 + done
+        assert len(p.read_text().strip().splitlines()) == 1 + 3  # header + level 0 + 1 eval run + done
     # progress lines and the table on stderr; Ray itself quiet (no banner, no status tables)
     assert "sweep smoke: 2 trials" in r.stderr and "level 0 trained" in r.stderr
     for noise in ("Started a local Ray instance", "Trial status", "View detailed results", "== Status =="):
