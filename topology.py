@@ -60,6 +60,7 @@ __all__ = [
     "apply_move", "build_graph", "KnotType", "knot_type", "jones", "named_targets",
     "resolve_target", "draw_pdata", "draw_points", "EPS_PERTURB", "EPS_HEIGHT",
     "segment_spans", "move_segments", "graph_counts", "TARGET_NAMES", "UNKNOT", "moves_between",
+    "mirror_move", "reverse_move", "flip_move",
 ]
 
 
@@ -594,6 +595,47 @@ def _successors(p, cross_all: bool, r2_all: bool, max_crossings=None):
                             new_items = _insert(items, a, op + up if obu else up + op)
                             out.append((R2(a, b, la, obu, lb), _from_items(new_items)))
     return out
+
+
+def mirror_move(move: Move, n: int) -> Move:
+    """The move in ``mirror(p)`` that gives ``mirror(child)`` (n = crossings of p): sides
+    and signs flip."""
+    if isinstance(move, R1):
+        return R1(move.idx, -move.sign, not move.left)
+    if isinstance(move, R2):
+        ul = None if move.under_left is None else not move.under_left
+        return R2(move.over_idx, move.under_idx, not move.left, move.over_before_under, ul)
+    return Cross(move.over_idx, move.under_idx, -move.sign)
+
+
+def reverse_move(move: Move, n: int) -> Move:
+    """The move in ``reverse(p)`` that gives ``reverse(child)``: segment k -> 2n - k, sides
+    flip (the rope runs the other way), signs kept."""
+    L = 2 * n
+    if isinstance(move, R1):
+        return R1(L - move.idx, move.sign, not move.left)
+    if isinstance(move, R2):
+        o, u = L - move.over_idx, L - move.under_idx
+        obu = (not move.over_before_under) if o == u else o < u
+        ul = None if move.under_left is None else not move.under_left
+        return R2(o, u, not move.left, obu, ul)
+    return Cross(L - move.over_idx, L - move.under_idx, move.sign)
+
+
+def flip_move(move: Move, n: int) -> Move:
+    """The move in ``flip(p)`` that gives ``flip(child)``: over and under swap, sides flip,
+    signs kept."""
+    if isinstance(move, R1):
+        return R1(move.idx, move.sign, not move.left)
+    if isinstance(move, R2):
+        o, u = move.under_idx, move.over_idx
+        obu = (not move.over_before_under) if o == u else o < u
+        if move.under_left is None:
+            if o != u:
+                raise ValueError("flip_move needs R2.under_left for two segments")
+            return R2(o, u, not move.left, obu, None)
+        return R2(o, u, not move.under_left, obu, not move.left)
+    return Cross(move.under_idx, move.over_idx, move.sign)
 
 
 def moves_between(p, q, complete: bool = True) -> list:

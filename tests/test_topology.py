@@ -313,6 +313,18 @@ def test_apply_move(graph):
         assert T.moves_between(a, b) == mv
 
 
+def test_symmetry_maps_of_moves(graph):
+    # the image of every move under mirror/reverse/flip makes the image of its child
+    for p in graph:
+        if p.n > 3:
+            continue
+        su = T.successors(p)
+        for sym, smove in ((T.mirror, T.mirror_move), (T.reverse, T.reverse_move), (T.flip, T.flip_move)):
+            d = dict(T.successors(sym(p)))
+            for mv, c in su:
+                assert d[smove(mv, p.n)] == sym(c)
+
+
 def test_r1_r2_keep_knot_type(graph):
     # every R1/R2 from every state to 3 crossings that stays within the 4-crossing graph
     for p in graph:
