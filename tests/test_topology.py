@@ -410,6 +410,24 @@ def test_named_jones_polynomials():
     assert T._name_of(T._bracket_jones(_closed(fig8))) == ("4_1", None)
 
 
+def test_test_set_closure_types_match_reference_notes():
+    # reference notes §5: closure types of the published sets (ends apart counted separately)
+    expect = {"3-easy": {"0_1": 10}, "3-medium": {"0_1": 5, "apart": 5},
+              "3-hard": {"0_1": 4, "3_1(left)": 1, "apart": 5}, "3-eval": {"0_1": 18, "apart": 12},
+              "4-eval": {"0_1": 4, "3_1(right)": 1, "apart": 5}}
+    for name, want in expect.items():
+        got: dict = {}
+        for s in TESTSETS["sets"][name]:
+            p = T.parse_pdata(s)
+            if not T.Diagram(p).ends_share_face:
+                key = "apart"
+            else:
+                k = kt(p)
+                key = k.name + (f"({k.chirality})" if k.chirality else "")
+            got[key] = got.get(key, 0) + 1
+        assert got == want, name
+
+
 def test_ambiguous_closures():
     # the tail laid over the loop of a kink: ends in different faces, closures differ or not
     n_amb = sum(kt(p).ambiguous for p in T.build_graph(3) if p.n == 3)
