@@ -44,6 +44,54 @@ def bench():
 
 
 # ---- rope simulator commands (rope_sim.py) ----
+_SIM_TARGETS = {  # DESIGN §10: key -> (comparison, target)
+    "ms_per_curve": ("<=", 25.0),
+    "overhead_ratio": ("<=", 1.3),
+    "scaling_2_workers": (">=", 1.8),
+    "max_overlap_mm": ("<=", 3.0),
+    "reversal_agreement": (">=", 0.95),
+}
+
+
+@bench.command("sim")
+@click.option("--curves", default=200, show_default=True, type=click.IntRange(min=10),
+              help="random curves for the timing, overlap and scaling passes, and mirrored pairs for the reversal test")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=2), help="workers for the scaling figure")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--json", "as_json", is_flag=True, help="print the figures as one JSON object (last line)")
+def bench_sim_cmd(curves, workers, seed, as_json):
+    """The rope simulator's DESIGN §10 figures, measured in one run.
+
+    ms_per_curve and steps_per_curve are medians over random curves from states reached by
+    short random walks (one process); overhead_ratio = curve wall / (steps x bare mj_step time on
+    states probed from the same curves); scaling_2_workers = curves/s with WORKERS processes over 1;
+    max_overlap_mm = worst overlap of non-adjacent capsules over every step; reversal_agreement =
+    share of mirrored pairs from the straight rope that give reversed diagrams.
+    Timings need an otherwise idle machine.
+
+    Example: knot bench sim --curves 200 --json
+    """
+    import rope_sim
+
+    fig = rope_sim.bench_sim(curves=curves, seed=seed, workers=workers, log=lambda msg: console.log(msg))
+    from rich.table import Table
+
+    tab = Table(title=f"rope simulator, {curves} curves (load average {fig['loadavg']})")
+    for col in ("figure", "value", "target", ""):
+        tab.add_column(col)
+    for key, (op, target) in _SIM_TARGETS.items():
+        v = fig[key]
+        ok = v <= target if op == "<=" else v >= target
+        tab.add_row(key, f"{v:.3g}", f"{op} {target:g}", "[green]ok[/]" if ok else "[red]missed[/]")
+    tab.add_row("steps_per_curve", f"{fig['steps_per_curve']:.0f}", "", "")
+    ph = fig["phase_steps_median"]
+    tab.add_row("median steps move/lower/hold/settle", "/".join(f"{ph[k]:.0f}" for k in ("move", "lower", "hold", "settle")), "", "")
+    if "ms_per_curve_tangled" in fig:
+        tab.add_row("ms_per_curve from states with crossings", f"{fig['ms_per_curve_tangled']:.3g}", "", "")
+    console.print(tab)
+    if as_json:
+        emit_json(fig)
+
 
 # ---- topology commands (topology.py) ----
 def _topo_state_dict(p, d, k) -> dict:
@@ -228,6 +276,181 @@ def bench_topology(seconds, as_json):
 
 
 # ---- SAC commands (sac.py) ----
+# `knot bench sac`: our SAC against Stable-Baselines3's on gymnasium Pendulum-v1 (same budget,
+# seeds, network, learning rate, batch, gamma, tau, learning_starts; 1 update per env step), then
+# updates/s of both at the rope size.  gymnasium and SB3 are imported here only (bench/test deps).
+
+def _sac_bench_config(lr: float, hidden: tuple, threads: int):
+    from sac import SACConfig
+
+    return SACConfig(hidden=hidden, actor_lr=lr, critic_lr=lr, alpha_lr=lr, batch_size=256,
+                     learning_starts=100, gamma=0.99, tau=0.005, utd=1.0, torch_threads=threads)
+
+
+def _sac_pendulum_eval(policy, seed: int, episodes: int = 10) -> float:
+    """Mean return of `policy(obs) -> env action` over `episodes` episodes seeded 10000+seed+ep."""
+    import gymnasium as gym
+
+    env, total = gym.make("Pendulum-v1"), 0.0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=10_000 + seed + ep)
+        done = False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy(obs))
+            total += float(r)
+            done = term or trunc
+    return total / episodes
+
+
+def _sac_pendulum_own(seed: int, steps: int, cfg) -> tuple[float, float]:
+    """Train our SAC for `steps` env steps; (train wall seconds, deterministic eval return)."""
+    import time
+
+    import gymnasium as gym
+    from sac import SAC, ReplayBuffer
+
+    env = gym.make("Pendulum-v1")
+    low, high = env.action_space.low, env.action_space.high
+    scale = lambda a: low + (a + 1.0) * 0.5 * (high - low)  # noqa: E731  [-1,1] -> env bounds
+    agent, buf = SAC(3, 1, cfg, seed=seed), ReplayBuffer(3, 1, capacity=max(steps, 1), seed=seed)
+    t0 = time.perf_counter()
+    obs, _ = env.reset(seed=seed)
+    for t in range(steps):
+        act = agent.random_action() if t < cfg.learning_starts else agent.act(obs)
+        next_obs, r, term, trunc, _ = env.step(scale(act))
+        buf.add(obs, act, r, next_obs, term)  # a time-out (trunc) is not terminal: it bootstraps
+        obs = env.reset()[0] if term or trunc else next_obs
+        agent.update(buf)
+    wall = time.perf_counter() - t0
+    return wall, _sac_pendulum_eval(lambda o: scale(agent.act(o, deterministic=True)), seed)
+
+
+def _sac_pendulum_sb3(seed: int, steps: int, lr: float, hidden: tuple) -> tuple[float, float]:
+    """The same with Stable-Baselines3's SAC (defaults except lr and net_arch)."""
+    import time
+
+    import gymnasium as gym
+    from stable_baselines3 import SAC as SB3SAC
+
+    model = SB3SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_rate=lr, batch_size=256, learning_starts=100,
+                   gamma=0.99, tau=0.005, policy_kwargs=dict(net_arch=list(hidden)), seed=seed, device="cpu", verbose=0)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    return wall, _sac_pendulum_eval(lambda o: model.predict(o, deterministic=True)[0], seed)
+
+
+def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int, clock=None) -> tuple[float, float]:
+    """Updates/s (critic + actor + alpha + Polyak, batch 256) of ours and of SB3 with the same
+    network, one process, same threads; `rounds` alternating bursts of `n` updates, best of each."""
+    import time
+
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import SAC as SB3SAC
+    from stable_baselines3.common.logger import configure
+    from sac import SAC, ReplayBuffer
+
+    class Box(gym.Env):  # spaces only: SB3 needs an env to build its model
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+
+    clock = clock or time.perf_counter
+    size, rng = 10_000, np.random.default_rng(0)
+    obs, nobs = rng.normal(size=(2, size, obs_dim)).astype(np.float32)
+    act = rng.uniform(-1, 1, (size, act_dim)).astype(np.float32)
+    rew, done = rng.normal(size=size).astype(np.float32), rng.random(size) < 0.05
+    ours, buf = SAC(obs_dim, act_dim, cfg, seed=0), ReplayBuffer(obs_dim, act_dim, size, seed=0)
+    buf.add(obs, act, rew, nobs, done)
+    sb3 = SB3SAC("MlpPolicy", Box(), learning_rate=cfg.critic_lr, batch_size=cfg.batch_size, buffer_size=size,
+                 policy_kwargs=dict(net_arch=list(cfg.hidden)), seed=0, device="cpu", verbose=0)
+    sb3.set_logger(configure(None, []))
+    for i in range(size):
+        sb3.replay_buffer.add(obs[i:i + 1], nobs[i:i + 1], act[i:i + 1], rew[i:i + 1], done[i:i + 1], [{}])
+
+    def rate(step) -> float:
+        t0 = clock()
+        for _ in range(n):
+            step()
+        return n / (clock() - t0)
+
+    own_step = lambda: ours.update(buf)  # noqa: E731
+    sb3_step = lambda: sb3.train(gradient_steps=1, batch_size=cfg.batch_size)  # noqa: E731  what learn() does
+    for _ in range(5):
+        own_step(), sb3_step()  # warm-up
+    own, other = [], []
+    for _ in range(rounds):
+        own.append(rate(own_step))
+        other.append(rate(sb3_step))
+    return max(own), max(other)
+
+
+@bench.command("sac")
+@click.option("--steps", default=8000, show_default=True, type=click.IntRange(min=200), help="env steps per run")
+@click.option("--seeds", default="0,1,2", show_default=True, help="comma-separated seeds")
+@click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="learning rate of both (rl-zoo Pendulum setting)")
+@click.option("--hidden", default="256,256", show_default=True, help="hidden widths of both")
+@click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="torch threads")
+@click.option("--rope-obs", default=110, show_default=True, type=click.IntRange(min=1),
+              help="observation size for the updates/s figure (rope points + move encoding)")
+@click.option("--update-rounds", default=5, show_default=True, type=click.IntRange(min=1),
+              help="alternating timing bursts of 50 updates each")
+@click.option("--no-sb3", is_flag=True, help="our SAC only (no comparison, no updates/s)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3, as_json):
+    """Our SAC vs Stable-Baselines3's on Pendulum-v1, and updates/s at the rope size (DESIGN §10)."""
+    import statistics
+
+    import torch
+    from rich.table import Table
+
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+        hidden_t = tuple(int(h) for h in hidden.split(","))
+        assert seed_list and all(h > 0 for h in hidden_t)
+    except (ValueError, AssertionError):
+        fail(f"bad --seeds {seeds!r} or --hidden {hidden!r}: use comma-separated integers, e.g. 0,1,2 and 256,256")
+    torch.set_num_threads(threads)
+    cfg = _sac_bench_config(lr, hidden_t, threads)
+    rows = []
+    for seed in seed_list:
+        own_wall, own_ret = _sac_pendulum_own(seed, steps, cfg)
+        console.print(f"seed {seed}: ours {own_ret:8.1f} in {own_wall:6.1f} s")
+        sb3_wall, sb3_ret = (float("nan"), float("nan")) if no_sb3 else _sac_pendulum_sb3(seed, steps, lr, hidden_t)
+        if not no_sb3:
+            console.print(f"seed {seed}: SB3  {sb3_ret:8.1f} in {sb3_wall:6.1f} s")
+        rows.append((seed, own_ret, sb3_ret, own_wall, sb3_wall))
+    own_ups = sb3_ups = float("nan")
+    if not no_sb3:
+        own_ups, sb3_ups = _sac_updates_per_s(rope_obs, 4, cfg, update_rounds, 50)
+
+    mean = lambda xs: statistics.fmean(xs)  # noqa: E731
+    res = {
+        "steps": steps, "seeds": seed_list, "lr": lr, "hidden": list(hidden_t), "threads": threads,
+        "own_return": [r[1] for r in rows], "sb3_return": [r[2] for r in rows],
+        "own_mean_return": mean([r[1] for r in rows]), "sb3_mean_return": mean([r[2] for r in rows]),
+        "own_wall_s": mean([r[3] for r in rows]), "sb3_wall_s": mean([r[4] for r in rows]),
+        "own_wall_s_per_seed": [r[3] for r in rows], "sb3_wall_s_per_seed": [r[4] for r in rows],
+        "rope_obs_dim": rope_obs, "rope_act_dim": 4, "batch_size": cfg.batch_size,
+        "own_updates_per_s": own_ups, "sb3_updates_per_s": sb3_ups, "updates_ratio": own_ups / sb3_ups,
+        "bf16_matmul": cfg.bf16_matmul,
+    }
+    res["pass"] = bool(res["own_mean_return"] >= res["sb3_mean_return"] and res["own_wall_s"] < res["sb3_wall_s"]
+                       and own_ups >= 2 * sb3_ups)
+    table = Table(title=f"SAC on Pendulum-v1, {steps} steps, lr {lr:g}, {'x'.join(map(str, hidden_t))}, "
+                        f"{threads} thread(s)")
+    for col in ("seed", "ours: return", "SB3: return", "ours: wall s", "SB3: wall s"):
+        table.add_column(col, justify="right")
+    for seed, o, s, ow, sw in rows:
+        table.add_row(str(seed), f"{o:.1f}", f"{s:.1f}", f"{ow:.1f}", f"{sw:.1f}")
+    table.add_row("mean", f"{res['own_mean_return']:.1f}", f"{res['sb3_mean_return']:.1f}",
+                  f"{res['own_wall_s']:.1f}", f"{res['sb3_wall_s']:.1f}")
+    console.print(table)
+    console.print(f"updates/s at obs {rope_obs}, act 4, batch {cfg.batch_size}, {'x'.join(map(str, hidden_t))}: "
+                  f"ours {own_ups:.1f}, SB3 {sb3_ups:.1f} (x{res['updates_ratio']:.2f})")
+    if as_json:
+        emit_json(res)
 
 # ---- skills commands (skills.py) ----
 

@@ -8,6 +8,15 @@ import torch
 
 from sac import SAC, ReplayBuffer, SACConfig, load_checkpoint
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread: on a shared 2-core box, 2 threads stall in OpenMP barriers (10-40x slower)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 SMALL = SACConfig(hidden=(32, 32), batch_size=16, learning_starts=1)
 
 
@@ -106,7 +115,7 @@ def test_fixed_alpha_and_variants_run():
     buf = filled_buffer()
     for cfg in (dataclasses.replace(SMALL, autotune=False, init_alpha=0.2),
                 dataclasses.replace(SMALL, critic_layernorm=True, critic_dropout=0.1, grad_clip=1.0, n_critics=3),
-                dataclasses.replace(SMALL, bf16=True)):
+                dataclasses.replace(SMALL, bf16_matmul=True)):
         agent = SAC(5, 2, cfg)
         info = [agent.update(buf) for _ in range(3)][-1]
         assert all(np.isfinite(v) for v in info.values())
