@@ -42,10 +42,11 @@ class PhysicsConfig:
     joint_damping: float = 0.005  # hinge damping, N m s/rad
     friction: tuple = (1.0, 0.005, 0.0001)  # sliding, torsional, rolling
     contact_solref: tuple = (0.01, 1.0)  # contact time constant <= weld's / 2 (no push-through)
-    contact_solimp: tuple = (0.9, 0.95, 0.001)  # MuJoCo's default impedance
+    contact_solimp: tuple = (0.95, 0.99, 0.001)  # stiffer than MuJoCo's default (0.9, 0.95): less sinking in
     # rope-rope collision skin: the total margin of a rope-rope pair (m). Contact forces start at this
     # distance, so fast or tense strands do not sink into each other (worst geometric overlap of
-    # non-adjacent capsules 5.5 mm -> 1.7 mm over 40 curves). Table contacts have no skin.
+    # non-adjacent capsules over 200 walk curves: 4.5 mm without, 2.9 mm at 2 mm, 1.4 mm at 3 mm).
+    # Table contacts have no skin.
     skin: float = 0.003
     # grasp weld
     weld_solref: tuple = (0.02, 1.0)
@@ -57,15 +58,24 @@ class PhysicsConfig:
     iterations: int = 30
     tolerance: float = 1e-10
     ls_iterations: int = 50
+    jacobian: str = "sparse"  # measured 10 % cheaper per step than dense for this tree, same results
+    island: bool = False  # constraint islands off: one island anyway once the rope touches itself; 5 % cheaper
     # the hand
     hand_speed: float = 0.5  # mean speed of each segment (lift, carry, lower), m/s
+    # mean speed of the lowering segment, m/s: half the carry speed, so a link lowered onto rope does
+    # not hit it fast (worst overlap over 300 walk curves 4.1 mm -> 1.9 mm, with the skin and solimp)
+    lower_speed: float = 0.25
     lead: float = 0.04  # feed-forward lead of the mocap, s (= 2 x weld time constant)
     workspace: float = 0.5  # the carried link's target is clipped to [-w, w]^2, m
     block_height: float = 0.008  # lowering stops (release) when the link is this far above the hand path, m
+    block_overlap: float = 0.0  # ... or when the grasped capsule overlaps another link by more than this, m
     hold_tol: float = 0.002  # after lowering, hold until the link is this close to the hand, m
     hold_cap_steps: int = 60  # ... or at most this many steps
     # rest rule: the fastest of the 22 points, by finite difference over rest_every steps
-    rest_speed: float = 0.005  # m/s
+    # 10 mm/s: measured against 5 mm/s on 40 walk curves, the P-data after the curve was the same in
+    # 40/40 and the settle phase 2.5x shorter (118 -> 46 steps median); the reference note found the
+    # same agreement with a 1 ms reference (0.92) at 2, 5 and 10 mm/s. The rope may creep on slowly.
+    rest_speed: float = 0.01  # m/s
     rest_every: int = 4  # steps per rest check (window 20 ms at dt 5 ms)
     settle_cap_steps: int = 1000  # 5 s at dt 5 ms; hitting it gives settled=False
     # instability
@@ -198,7 +208,9 @@ def build_xml(cfg: PhysicsConfig) -> str:
   <compiler angle="radian"/>
   <option timestep="{cfg.timestep}" integrator="{cfg.integrator}" solver="{cfg.solver}"
           iterations="{cfg.iterations}" tolerance="{cfg.tolerance}" ls_iterations="{cfg.ls_iterations}"
-          cone="pyramidal"/>
+          cone="pyramidal" jacobian="{cfg.jacobian}">
+    <flag island="{'enable' if cfg.island else 'disable'}"/>
+  </option>
   <default>
     <joint damping="{cfg.joint_damping}"/>
     <geom condim="3" friction="{_fmt(cfg.friction)}" solref="{_fmt(cfg.contact_solref)}" solimp="{_fmt(cfg.contact_solimp)}"
@@ -338,7 +350,7 @@ class RopeSim:
         top2 = np.array([tx, ty, ztop])
         bottom = np.array([tx, ty, r])
         move = np.concatenate([self._segment(start, top1), self._segment(top1, top2)])
-        lower_des, lower_cmd = self._segment(top2, bottom, with_desired=True)
+        lower_des, lower_cmd = self._segment(top2, bottom, with_desired=True, speed=cfg.lower_speed)
 
         blocked = False
         # lift and carry
@@ -356,13 +368,17 @@ class RopeSim:
         self.phase = "lower"
         if not reason:
             n = 0
+            # after mj_step, site_xpos holds the positions at the start of that step, where the
+            # desired height was the previous one's
+            prev_z = top2[2]
             for k in range(len(lower_cmd)):
                 mpos[0] = lower_cmd[k]
                 step()
                 n += 1
-                if sx[cid, 2] - lower_des[k, 2] > cfg.block_height:
+                if sx[cid, 2] - prev_z > cfg.block_height or self._pressing(link):
                     blocked = True
                     break
+                prev_z = lower_des[k, 2]
             steps += n
             phase["lower"] = n
             reason = self._unstable()
@@ -430,12 +446,12 @@ class RopeSim:
             reason=reason,
         )
 
-    def _segment(self, a: np.ndarray, b: np.ndarray, with_desired: bool = False):
+    def _segment(self, a: np.ndarray, b: np.ndarray, with_desired: bool = False, speed: float | None = None):
         """Cosine ease-in/out from a to b at mean speed hand_speed; mocap commands with the lead."""
         cfg = self.cfg
         dt = cfg.timestep
         length = float(np.linalg.norm(b - a))
-        n = max(1, math.ceil(length / (cfg.hand_speed * dt)))
+        n = max(1, math.ceil(length / ((speed or cfg.hand_speed) * dt)))
         k = np.arange(1, n + 1)
         phi = np.pi * k / n
         s = (1.0 - np.cos(phi)) / 2.0
@@ -445,6 +461,20 @@ class RopeSim:
         if with_desired:
             return des, cmd
         return cmd
+
+    def _pressing(self, link: int) -> bool:
+        """Is the grasped link pushed into another rope link (geometric overlap > block_overlap)?"""
+        d = self.data
+        nc = d.ncon
+        if nc == 0:
+            return False
+        con = d.contact
+        dist = con.dist[:nc]
+        if dist.min() >= -self.cfg.block_overlap:
+            return False
+        l1, l2 = self._link_of_geom[con.geom1[:nc]], self._link_of_geom[con.geom2[:nc]]
+        hit = ((l1 == link) & (l2 >= 0)) | ((l2 == link) & (l1 >= 0))
+        return bool((hit & (dist < -self.cfg.block_overlap)).any())
 
     def _overlap(self) -> float:
         """Worst penetration (m, >= 0) between non-adjacent rope capsules in the current contacts."""
@@ -571,10 +601,11 @@ def _walk_jobs(sim: RopeSim, n: int, rng: np.random.Generator, walk_len: int):
     out = []
     for _ in range(n):
         c = random_curve(rng)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         res = run_curve(sim, state, c)
+        cpu = time.thread_time() - c0
         wall = time.perf_counter() - t0
-        out.append((state, c, wall, res))
+        out.append((state, c, (wall, cpu), res))
         depth += 1
         if not res.ok or depth >= walk_len:
             state, depth = straight, 0
@@ -600,7 +631,8 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
     # 1. timed curves, one process
     say(f"timing {curves} curves from random-walk states (one process)")
     runs = _walk_jobs(sim, curves, rng, walk_len)
-    walls = np.array([w for _, _, w, _ in runs])
+    walls = np.array([w for _, _, (w, _), _ in runs])
+    cpus = np.array([c for _, _, (_, c), _ in runs])
     steps = np.array([r.steps for *_, r in runs])
     jobs = [(s, c) for s, c, _, _ in runs]
 
@@ -616,14 +648,16 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
 
     mon = [run_curve(sim, s, c, track_overlap=True, monitor=probe) for s, c in jobs]
     same_physics = all(np.array_equal(a.points, r.points) for a, (*_, r) in zip(mon, runs))
+    # bare stepping from the probed states (CPU time of this thread, so that other processes on a
+    # busy machine do not distort the ratio; the curves are timed the same way)
     work = mujoco.MjData(m)
     k = 4
     t_bare = 0.0
     for p in probes:
         mujoco.mj_copyData(work, m, p)
-        t0 = time.perf_counter()
+        c0 = time.thread_time()
         mujoco.mj_step(m, work, k)
-        t_bare += time.perf_counter() - t0
+        t_bare += time.thread_time() - c0
     bare_step = t_bare / (k * max(1, len(probes)))
     overlaps = np.array([r.max_overlap_mm for r in mon])
 
@@ -648,7 +682,7 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
     fig = {
         "ms_per_curve": float(np.median(walls) * 1e3),
         "steps_per_curve": float(np.median(steps)),
-        "overhead_ratio": float(walls.sum() / (steps.sum() * bare_step)),
+        "overhead_ratio": float(cpus.sum() / (steps.sum() * bare_step)),
         "scaling_2_workers": float(t1 / tw),
         "max_overlap_mm": float(overlaps.max()),
         "reversal_agreement": rev["reversal_agreement"],
@@ -657,12 +691,14 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
     fig.update({
         "curves": curves,
         "workers": workers,
+        "ms_per_curve_cpu": float(np.median(cpus) * 1e3),
         "ms_per_curve_mean": float(walls.mean() * 1e3),
         "ms_per_curve_p90": float(np.percentile(walls, 90) * 1e3),
         "steps_per_curve_mean": float(steps.mean()),
         "phase_steps_median": phases,
         "bare_step_us": bare_step * 1e6,
-        "curve_step_us": float(walls.sum() / steps.sum() * 1e6),
+        "curve_step_us": float(cpus.sum() / steps.sum() * 1e6),
+        "curve_step_wall_us": float(walls.sum() / steps.sum() * 1e6),
         "settle_cap_hits": int(sum(not r.settled for *_, r in runs)),
         "unstable": int(sum(not r.stable for *_, r in runs)),
         "overlap_p90_mm": float(np.percentile(overlaps, 90)),

@@ -266,7 +266,8 @@ def test_end_over_the_middle_makes_one_crossing_with_the_carried_end_on_top(sim)
     mujoco.mj_step(sim.model, sim.data, 600)
     mujoco.mj_kinematics(sim.model, sim.data)
     cr2 = _crossings(sim.points())
-    assert len(cr2) == 1 and cr2[0][:2] == (i, j) and cr2[0][3] > cr2[0][2]
+    assert len(cr2) == 1 and cr2[0][3] > cr2[0][2] + 1.5 * sim.cfg.radius
+    assert abs(cr2[0][0] - i) <= 1 and abs(cr2[0][1] - j) <= 1  # it may creep by a segment, no more
     topology = pytest.importorskip("topology")
     p = topology.pdata_from_points(res.points)
     assert p.n == 1
