@@ -781,7 +781,8 @@ def sweep_cmd(file, address, out, as_json):
 
     FILE is a path, or the name of a shipped sweep (smoke, partitions, rewards). The schema is in
     sweeps/runner.py. Writes OUT/NAME/results.csv and one folder per trial; rerunning the same sweep
-    skips the trials already done. Exits 1 if a trial failed (the others still run), 2 on a bad file.
+    skips the trials already done. Exits 1 if a trial failed or was interrupted (the others still
+    run), 2 on a bad file or an unreachable cluster.
 
     Example: knot sweep sweeps/smoke.yaml --out runs/sweeps
     """
@@ -797,10 +798,10 @@ def sweep_cmd(file, address, out, as_json):
         fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
     console.print(results_table(res))
     console.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
-                  f"{res['seconds']:.0f}s)")
+                  f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")
     if as_json:
         emit_json({"out": res["out"], "csv": res["csv"], "trials": res["trials"]})
-    if res["failed"]:
+    if res["failed"] or res["interrupted"]:
         sys.exit(1)
 
 

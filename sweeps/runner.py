@@ -513,8 +513,12 @@ def execute_trial(config: dict, report: Callable[[dict], None]) -> dict:
         except BaseException as e:
             tb = traceback.format_exc()
             print(tb)
-            _write_json(trial_dir / "error.json", {"key": config["key"], "status": "error", "error": _error_line(e),
-                                                    "traceback": tb, "seconds": time.time() - t0})
+            # Tune stops a trial (Ctrl-C on the sweep) by raising SystemExit in it
+            stopped = isinstance(e, (SystemExit, KeyboardInterrupt))
+            _write_json(trial_dir / "error.json", {
+                "key": config["key"], "status": "interrupted" if stopped else "error",
+                "error": "interrupted: rerun the sweep to resume it" if stopped else _error_line(e),
+                "traceback": tb, "seconds": time.time() - t0})
             raise
     result = {"key": config["key"], "status": "ok", "params": config["params"], "metrics": metrics,
               "seconds": time.time() - t0}
@@ -630,7 +634,8 @@ def _row(trial: Trial, root: Path, resumed: bool) -> dict:
         row.update({k: res["metrics"].get(k) for k in METRIC_COLUMNS})
     else:
         err = json.loads((d / "error.json").read_text()) if (d / "error.json").is_file() else {}
-        row.update(status="error", error=err.get("error", "no result (interrupted?)"))
+        row.update(status=err.get("status", "interrupted"),
+                   error=err.get("error", "interrupted: rerun the sweep to resume it"))
         row.update({k: None for k in METRIC_COLUMNS})
     row.update(resumed=resumed, dir=str(d))
     return row
@@ -646,7 +651,8 @@ def _sort_key(row: dict):
 def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
               log: Callable[[str], None] = print) -> dict:
     """Run every trial of `sweep` not already done under OUT/NAME; returns
-    {'out', 'csv', 'trials': [row, ...] sorted by eval success rate, 'ran', 'resumed', 'failed'}."""
+    {'out', 'csv', 'trials': [row, ...] sorted by eval success rate, 'ran', 'resumed', 'failed',
+    'interrupted', 'seconds'}. A row's status is ok, error or interrupted."""
     root = Path(out).resolve() / sweep.name
     root.mkdir(parents=True, exist_ok=True)
     _write_json(root / "sweep.json", sweep.to_dict())
@@ -671,7 +677,8 @@ def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
     os.replace(tmp, root / "results.csv")
     _write_json(root / "results.json", rows)
     return {"out": str(root), "csv": str(root / "results.csv"), "trials": rows, "ran": len(todo),
-            "resumed": len(done), "failed": sum(r["status"] != "ok" for r in rows), "seconds": time.time() - t0}
+            "resumed": len(done), "failed": sum(r["status"] == "error" for r in rows),
+            "interrupted": sum(r["status"] == "interrupted" for r in rows), "seconds": time.time() - t0}
 
 
 def results_table(result: dict):
@@ -699,8 +706,8 @@ def results_table(result: dict):
         if r["status"] == "ok":
             status = "[green]reused[/]" if r["resumed"] else "[green]ok[/]"
         else:
-            status = "[red]failed[/]"
-            errors.append(Text(f"{r['trial']}: {r['error']}", style="red"))
+            status = "[red]failed[/]" if r["status"] == "error" else "[yellow]interrupted[/]"
+            errors.append(Text(f"{r['trial']}: {r['error']}", style="red" if r["status"] == "error" else "yellow"))
         tab.add_row(r["trial"].rsplit("_", 1)[-1], *[_tag(r[a]) for a in axes], f(r["train_steps"], "d"),
                     f(r["train_success_rate"], ".2f"), ev,
                     f(r["seconds"], ".0f") + ("s" if r["seconds"] is not None else ""), status)

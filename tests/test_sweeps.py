@@ -389,3 +389,39 @@ def test_cli_reports_an_unreachable_cluster(tmp_path):
                         str(tmp_path)], cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr[-2000:]
     assert r.stderr.strip().splitlines()[-1].startswith("error: cannot connect to the Ray cluster at")
+
+
+@pytest.mark.slow
+def test_interrupted_sweep_resumes(tmp_path):
+    """Ctrl-C during training: the trials are reported as interrupted; the rerun continues them from
+    their checkpoints (level 0 is not trained again) and finishes."""
+    doc = json.loads(json.dumps(FAILING))
+    doc.update(name="intr")
+    doc["train"].update(steps=200, archive_max_crossings=6, level0_variants=8, checkpoint_every=40)
+    p = tmp_path / "intr.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    err = open(tmp_path / "run1.err", "w+")
+    proc = subprocess.Popen([PY, "-m", "knot", "sweep", str(p), "--out", str(out), "--json"], cwd=tmp_path,
+                            env=_env(), stdout=subprocess.PIPE, stderr=err, text=True)
+    deadline = time.monotonic() + 240
+    while "level 0 trained" not in (tmp_path / "run1.err").read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "run1.err").read_text()[-2000:]
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    stdout, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1
+    res = json.loads(stdout.strip().splitlines()[-1])
+    assert {t["status"] for t in res["trials"]} <= {"interrupted", "ok"} and "interrupted" in {t["status"] for t in res["trials"]}
+    r2, _ = _sweep([str(p), "--out", str(out)], cwd=tmp_path)
+    assert r2.returncode == 0, r2.stderr[-3000:]
+    res2 = json.loads(r2.stdout.strip().splitlines()[-1])
+    assert all(t["status"] == "ok" for t in res2["trials"])
+    first = (tmp_path / "run1.err").read_text()
+    for t in res2["trials"]:
+        if f"{t['trial']}: level 0 trained" not in first:
+            continue
+        ends = [json.loads(line) for line in (Path(t["dir"]) / "train" / "level0" / "metrics.jsonl").read_text().splitlines()
+                if '"end"' in line]
+        # level 0 ended in the first run; the rerun only re-opened its finished checkpoint
+        assert len(ends) == 2 and ends[0]["steps"] == ends[1]["steps"]
