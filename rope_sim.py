@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import asdict, dataclass, field
 
 import mujoco
@@ -79,7 +80,9 @@ class PhysicsConfig:
     rest_every: int = 4  # steps per rest check (window 20 ms at dt 5 ms)
     settle_cap_steps: int = 1000  # 5 s at dt 5 ms; hitting it gives settled=False
     # instability
-    max_qacc: float = 1e5  # |qacc| above this (m/s^2 or rad/s^2) counts as a blow-up
+    # |qacc| above this (m/s^2 or rad/s^2) counts as a blow-up; normal curves reach 4e4 (rad/s^2 of a
+    # light link at an impact), MuJoCo's own reset threshold is 1e10
+    max_qacc: float = 1e6
     max_point_speed: float = 20.0  # m/s; faster is a blow-up
     max_height: float = 0.5  # a point above this (m) is a blow-up
     check_every: int = 8  # steps between instability checks while the hand moves
@@ -155,6 +158,7 @@ class CurveResult:
     blocked: bool = False  # lowering stopped early because the rope below blocked the link
     max_overlap_mm: float | None = None  # worst non-adjacent capsule overlap (only with track_overlap)
     reason: str = ""  # why unstable
+    cpu_s: float = 0.0  # CPU time of execute() in its thread (for benchmarks)
 
     @property
     def ok(self) -> bool:
@@ -262,6 +266,7 @@ class RopeSim:
         self._site_xpos = d.site_xpos
         self._mocap_pos, self._mocap_quat = d.mocap_pos, d.mocap_quat
         self._eq = d.eq_active
+        self.phase = "idle"  # the phase of the running curve (read by monitors)
         mujoco.mj_resetData(m, d)
         mujoco.mj_forward(m, d)
         self._straight = self.snapshot()
@@ -309,6 +314,7 @@ class RopeSim:
         """
         if not isinstance(curve, Curve):
             raise TypeError("execute() needs a Curve")
+        cpu0 = time.thread_time()
         cfg, m, d = self.cfg, self.model, self.data
         self.restore(self.snapshot())  # results depend on (qpos, qvel, curve) only
         dt = cfg.timestep
@@ -444,6 +450,7 @@ class RopeSim:
             blocked=blocked,
             max_overlap_mm=worst[0] * 1000.0 if track_overlap else None,
             reason=reason,
+            cpu_s=time.thread_time() - cpu0,
         )
 
     def _segment(self, a: np.ndarray, b: np.ndarray, with_desired: bool = False, speed: float | None = None):
@@ -594,7 +601,6 @@ class Pool:
 def _walk_jobs(sim: RopeSim, n: int, rng: np.random.Generator, walk_len: int):
     """Random curves from random reachable states: random walks of walk_len curves from the straight
     rope (a walk also restarts after an unusable result). Times each curve as it runs."""
-    import time
 
     straight = sim.reset()
     state, depth = straight, 0
@@ -618,7 +624,6 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
               walk_len: int = 10, cfg: PhysicsConfig | None = None, log=None) -> dict:
     """Measure the DESIGN §10 rope figures in one run. Returns a dict of figures (plus details)."""
     import copy
-    import time
 
     say = log or (lambda *_: None)
     cfg = cfg or PhysicsConfig()
@@ -673,6 +678,9 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
         par = pw.run(jobs)
         tw = time.perf_counter() - t0
         pool_equal = all(np.array_equal(a.snapshot, b.snapshot) for a, b in zip(serial, par))
+        # CPU per curve inside the workers vs in-process: 1.0 means the pool itself costs nothing and
+        # the wall-clock scaling is limited only by free cores
+        worker_cpu_ratio = sum(r.cpu_s for r in par) / max(1e-12, sum(r.cpu_s for r in serial))
 
         # 4. reversal symmetry from the straight rope
         npairs = curves if pairs is None else pairs
@@ -706,6 +714,7 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
         "curves_per_s_1_worker": curves / t1,
         f"curves_per_s_{workers}_workers": curves / tw,
         "pool_equals_serial": bool(pool_equal),
+        "pool_worker_cpu_ratio": float(worker_cpu_ratio),
         "monitor_same_physics": bool(same_physics),
         "reversal": rev,
         "loadavg": _loadavg(),

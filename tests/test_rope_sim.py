@@ -337,3 +337,23 @@ def test_reversal_of_a_single_curve_is_exact_enough(sim):
     b = run_curve(sim, sim.reset(), c.mirrored())
     rot = b.points[::-1] * np.array([-1, -1, 1])
     assert np.abs(rot - a.points).max() < 0.01
+
+
+# ---- the bench command ----
+def test_bench_sim_cli_reports_every_figure():
+    import json
+
+    from click.testing import CliRunner
+
+    import knot
+
+    r = CliRunner().invoke(knot.cli, ["bench", "sim", "--curves", "10", "--json"])
+    assert r.exit_code == 0, r.output
+    fig = json.loads(r.output.strip().splitlines()[-1])
+    for key in ("ms_per_curve", "steps_per_curve", "overhead_ratio", "scaling_2_workers", "max_overlap_mm",
+                "reversal_agreement"):
+        assert isinstance(fig[key], float) and math.isfinite(fig[key]), key
+    assert fig["steps_per_curve"] > 50 and fig["overhead_ratio"] > 0.5
+    assert fig["pool_equals_serial"] and fig["monitor_same_physics"]
+    bad = CliRunner().invoke(knot.cli, ["bench", "sim", "--curves", "3"])
+    assert bad.exit_code == 2
