@@ -1,7 +1,8 @@
 # sweeps/partitions.yaml: the paper's central comparison, partitions G / A / C / AC x 5 seeds
 # (20 trials). Sized for at most about 2 hours on this 2-core machine: 2 trials at a time (1 CPU
-# each), 10 rounds of at most about 11.5 minutes (2 levels of at most 3.5 minutes of training, then
-# the evaluation: 10 goals x 1 seed x at most 25 s). Run it with:   knot sweep sweeps/partitions.yaml
+# each), 10 rounds of at most about 11.5 minutes (2 levels of at most 200 s of training plus their
+# closing skill evaluation, then the evaluation: 10 goals x 1 seed x at most 20 s).
+# Run it with:   knot sweep sweeps/partitions.yaml
 #
 # Schema (sweeps/runner.py has the full list):
 #   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
@@ -24,12 +25,12 @@ grid:
 train:
   levels: [0, 1]
   steps: 3500           # real curves per level: ~3 min at ~20 curves/s (1 core, SAC 2x256, UTD 1)
-  max_time: 210s        # cap per level on a busy machine (the trial then has fewer steps: see the table)
-  eval_every: 1000
-  eval_episodes: 48
+  max_time: 200s        # cap per level on a busy machine (the trial then has fewer steps: see the table)
+  eval_every: 1750      # training's own skill evaluation: at mid-level and at the end
+  eval_episodes: 32
 eval:
   set: 3-easy
   seeds: [0]
-  cap: 25s
+  cap: 20s
 resources:
   cpu: 1

@@ -24,12 +24,12 @@ grid:
 train:
   levels: [0, 1]
   steps: 3500
-  max_time: 210s
-  eval_every: 1000
-  eval_episodes: 48
+  max_time: 200s
+  eval_every: 1750
+  eval_episodes: 32
 eval:
   set: 3-easy
   seeds: [0]
-  cap: 25s
+  cap: 20s
 resources:
   cpu: 1

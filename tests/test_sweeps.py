@@ -147,8 +147,9 @@ def test_shipped_sweep_files():
     assert set(rewards.grid["other_reward"]) == {-1.0, -0.1, 0.0} and set(rewards.grid["stay_reward"]) == {0.0, -0.05}
     # every shipped file documents the schema in its header
     for name in ("smoke", "partitions", "rewards"):
-        head = (ROOT / "sweeps" / f"{name}.yaml").read_text().split("\n\n")[0]
-        assert "grid" in head and "train" in head and "eval" in head and head.startswith("#")
+        lines = (ROOT / "sweeps" / f"{name}.yaml").read_text().splitlines()
+        head = "\n".join(lines[: next(i for i, ln in enumerate(lines) if not ln.startswith("#"))])
+        assert all(f"#   {k}:" in head for k in ("grid", "train", "sac", "eval", "resources")), name
     # a bare name finds the shipped file
     assert load_sweep("smoke").source == smoke.source
 
