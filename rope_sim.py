@@ -1,15 +1,27 @@
 """The MuJoCo rope: a 21-capsule chain on a table, the curve primitive, rest detection,
 snapshot/restore, the 22 rope points and a process pool (DESIGN §3).
 
-The chain is rooted at the middle link (free joint on link 10, its frame at the link centre) and
-every other link hangs outward from it by a z-then-y hinge pair at the joint point nearer the
+Model. The chain is rooted at the middle link (free joint on link 10, its frame at the link centre)
+and every other link hangs outward from it by a z-then-y hinge pair at the joint point nearer the
 root, so the model is its own mirror image under reversal (link i <-> 20 - i, rotated 180° about z).
+Rope-rope contacts carry a 3 mm collision skin (forces start 3 mm before the capsules touch);
+rope-table contacts have none. One model and MjData per `RopeSim`, built once.
 
-A curve (link, dx, dy, z_max) grasps the link's centre with a weld to a mocap hand, lifts it to
-height radius + z_max, carries it by (dx, dy), lowers it to the table (stopping early when the rope
-below blocks it), holds briefly, releases and simulates until the rope is at rest.
+Curve (link, dx, dy, z_max). A weld (`data.eq_active`) grasps the link's centre to a mocap hand.
+The hand lifts it to height radius + z_max (never pushing it down), carries it by (dx, dy) (the
+target clipped to the workspace square), lowers it to the table and holds until it has caught up,
+then releases; each segment has a cosine ease-in/out at a bounded mean speed and the mocap leads
+the desired path by `lead` x velocity to cancel the weld's lag. Lowering stops (release) when the
+link is more than `block_height` above the path or presses into another link. After release the
+rope is simulated, `rest_every` steps per call, until the fastest of the 22 points moves slower
+than `rest_speed`, or up to `settle_cap_steps` (then `settled` is False).
 
-Everything that is physics lives in `PhysicsConfig`. The model is built once per `RopeSim`.
+Every curve starts from a freshly reset MjData holding only (qpos, qvel), so the result depends on
+the snapshot and the curve alone: bit-identical across calls, processes and the pool.
+Instability (MuJoCo's bad-qacc auto-reset, non-finite state, huge accelerations or point speeds,
+a rope far off the table) is reported in `CurveResult.stable`, never raised.
+
+Everything that is physics lives in `PhysicsConfig`.
 """
 from __future__ import annotations
 

@@ -251,6 +251,32 @@ def test_blow_up_with_absurd_physics_is_flagged():
     assert not res.stable  # 50 m/s^2 is exceeded by this violent curve
 
 
+def test_rope_does_not_pass_through_itself(sim):
+    """Worst overlap of non-adjacent capsules over every step of 25 walk curves stays under 3 mm."""
+    rng = np.random.default_rng(12)
+    states = _walk_states(sim, 25, seed=12)
+    worst = max(run_curve(sim, s, rs.random_curve(rng), track_overlap=True).max_overlap_mm for s in states)
+    assert worst <= 3.0
+
+
+def test_overlap_measure_sees_an_overlap():
+    """The overlap monitor itself can fail: without the skin and the pressing rule a push-through shows."""
+    weak = rs.PhysicsConfig(skin=0.0, block_overlap=1.0, block_height=1.0, lower_speed=1.0, hand_speed=1.0,
+                            contact_solimp=(0.9, 0.95, 0.001))
+    worst = []
+    for cfg in (weak, rs.PhysicsConfig()):
+        s = RopeSim(cfg)
+        s.reset()
+        s.execute(Curve(20, -0.45, 0.15, 0.01))
+        # lower the end straight down onto link 4 of the other arm
+        c = s.data.site_xpos[s._c_ids[20]]
+        target = s.data.site_xpos[s._c_ids[4]]
+        res = s.execute(Curve(20, float(target[0] - c[0]), float(target[1] - c[1]), 0.07), track_overlap=True)
+        worst.append(res.max_overlap_mm)
+    assert worst[0] > 5.0  # pushed half-way through (measured 10.5 mm)
+    assert worst[1] <= 3.0  # the default rules stop the lowering
+
+
 # ---- crossings on purpose ----
 def test_end_over_the_middle_makes_one_crossing_with_the_carried_end_on_top(sim):
     sim.reset()
