@@ -498,6 +498,9 @@ def execute_trial(config: dict, report: Callable[[dict], None]) -> dict:
     for stale in ("result.json", "error.json"):
         (trial_dir / stale).unlink(missing_ok=True)
     _write_json(trial_dir / "trial.json", config)
+    # Every path of a trial is absolute; running in its own folder keeps stray files (MuJoCo's
+    # MUJOCO_LOG.TXT) there. Each trial is a fresh worker process (Tune's reuse_actors=False).
+    os.chdir(trial_dir)
     try:
         import torch
 
@@ -603,7 +606,8 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
         tuner = tune.Tuner(
             trainable,
             param_space={"trial": tune.grid_search([t.config(root) for t in todo])},
-            tune_config=tune.TuneConfig(trial_dirname_creator=_dirname, trial_name_creator=_dirname),
+            tune_config=tune.TuneConfig(trial_dirname_creator=_dirname, trial_name_creator=_dirname,
+                                        reuse_actors=False),  # a fresh process per trial (execute_trial chdirs)
             run_config=tune.RunConfig(name=stamp, storage_path=str(root / "tune"), verbose=0,
                                       callbacks=[JsonLoggerCallback(), CSVLoggerCallback(), _progress_callback(log)],
                                       failure_config=tune.FailureConfig(max_failures=0, fail_fast=False)),
