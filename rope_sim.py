@@ -526,6 +526,11 @@ def run_curve(sim: RopeSim, snap: np.ndarray, curve: Curve, track_overlap: bool 
     return sim.execute(curve, track_overlap=track_overlap, monitor=monitor)
 
 
+def run_sequence(sim: RopeSim, snap: np.ndarray, curves) -> list[CurveResult]:
+    """restore, then execute the curves one after another (stops after an unstable one)."""
+    return sim.run_sequence(snap, curves)
+
+
 # ---- the worker pool ----
 _WORKER_SIM: RopeSim | None = None
 

@@ -155,6 +155,7 @@ def test_execute_from_current_state_equals_run_curve(sim):
     r1 = run_curve(sim, sim.reset(), c1)
     r2 = run_curve(sim, r1.snapshot, c2)
     assert np.array_equal(seq[1].points, r2.points)
+    assert np.array_equal(rs.run_sequence(sim, sim.reset(), [c1, c2])[1].snapshot, r2.snapshot)
 
 
 def test_overlap_tracking_does_not_change_physics(sim):
