@@ -85,7 +85,7 @@ from typing import Callable
 # ---------------------------------------------------------------------------------------------
 
 TOP_KEYS = ("name", "description", "grid", "train", "sac", "eval", "resources")
-# grid axis -> (type, where it goes); the order here is the order of columns and key parts
+# grid axis -> its type; this order is the order of the CSV columns and of the trial key's parts
 GRID_AXES = {
     "partition": str,
     "seed": int,
@@ -94,9 +94,10 @@ GRID_AXES = {
     "other_reward": float,
     "max_curves": int,
 }
-# grid axes that are skills.TrainConfig fields, and the short tags used in trial keys
+# the grid axes that are skills.TrainConfig fields (partition and seed are skills.train arguments)
 AXIS_TO_TRAIN_FIELD = {"goal_reward": "reward_goal", "stay_reward": "reward_stay", "other_reward": "reward_other",
                        "max_curves": "M"}
+# the axes' column headers in the rich table, and their tags in trial keys (C_s0_o-0.1_...)
 AXIS_HEADER = {"partition": "part", "seed": "seed", "goal_reward": "goal", "stay_reward": "stay",
                "other_reward": "other", "max_curves": "M"}
 AXIS_TAG = {"partition": "", "seed": "s", "goal_reward": "g", "stay_reward": "st", "other_reward": "o",
@@ -290,11 +291,11 @@ def _check_train(raw, cpu) -> dict:
         raise SweepError("train.steps: missing (real curves per level)")
     levels = _list_or_scalar("train.levels", train.get("levels", [0]))
     levels = [_check(f"train.levels[{i}]", v, int, lo=0) for i, v in enumerate(levels)]
-    if levels != sorted(set(levels)) or levels != list(range(levels[0], levels[0] + len(levels))):
-        raise SweepError(f"train.levels: {levels} must be consecutive and increasing (each level starts "
-                         f"from the previous one's archive)")
+    # level k starts from level k-1's archive: the levels are 0, 1, ..., K
     if levels[0] != 0:
         raise SweepError(f"train.levels: {levels} must start at 0 (level k starts from level k-1's archive)")
+    if levels != list(range(len(levels))):
+        raise SweepError(f"train.levels: {levels} must be consecutive and increasing (0, 1, 2, ...)")
     steps = train["steps"]
     if isinstance(steps, list):
         steps = _list_or_scalar("train.steps", steps)
@@ -478,11 +479,15 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
     return metrics
 
 
-def _write_json(path: Path, obj) -> None:
+def _write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def _write_json(path: Path, obj) -> None:
+    _write_atomic(path, json.dumps(obj, indent=1, default=float))
 
 
 def _error_line(e: BaseException) -> str:
@@ -676,9 +681,7 @@ def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
     w = csv.DictWriter(buf, fieldnames=columns)
     w.writeheader()
     w.writerows(rows)
-    tmp = root / f".results.csv.tmp{os.getpid()}"
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, root / "results.csv")
+    _write_atomic(root / "results.csv", buf.getvalue())
     _write_json(root / "results.json", rows)
     return {"out": str(root), "csv": str(root / "results.csv"), "trials": rows, "ran": len(todo),
             "resumed": len(done), "failed": sum(r["status"] == "error" for r in rows),
@@ -692,7 +695,7 @@ def results_table(result: dict):
     from rich.text import Text
 
     rows = result["trials"]
-    # the axes that vary (the others are in the trial key, the CSV and the title)
+    # the axes that vary get columns; the fixed ones are named in the caption
     axes = [a for a in GRID_AXES if a in rows[0] and len({r[a] for r in rows}) > 1]
     fixed = ", ".join(f"{a}={_tag(rows[0][a])}" for a in GRID_AXES if a in rows[0] and a not in axes)
     tab = Table(title=f"sweep {Path(result['out']).name}: {len(rows)} trials, sorted by eval success",
