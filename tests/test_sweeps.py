@@ -351,21 +351,25 @@ with make_pool(2, address=sys.argv[1]) as pool:
     got = pool.run(jobs)
     again = pool.run(jobs[:3])
     empty = pool.run([])
+    # the planner runs on it as on rope_sim.Pool (it uses run, cfg and workers)
+    import planner, topology
+    tie = planner.tie(topology.resolve_target("overhand"), "random", budget_s=3.0, seed=0, pool=pool)
 same = all(np.array_equal(a.snapshot, b.snapshot) and np.array_equal(a.points, b.points) and a.steps == b.steps
            and a.stable == b.stable and a.settled == b.settled for a, b in zip(got, serial))
 print(json.dumps({"n": len(got), "same": same, "again": all(np.array_equal(a.snapshot, b.snapshot)
-                  for a, b in zip(again, serial[:3])), "empty": empty}))
+                  for a, b in zip(again, serial[:3])), "empty": empty, "tie_curves": tie.curves > 0,
+                  "tie_workers": tie.trajectory["workers"]}))
 """
 
 
-@pytest.mark.slow
 def test_raypool_on_a_cluster_matches_serial(ray_head, tmp_path):
     env = _env()
     env["RAY_AUTH_TOKEN"] = ray_head["token"]
     r = subprocess.run([PY, "-c", POOL_CLIENT, ray_head["address"]], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"n": 20, "same": True, "again": True, "empty": []}
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"n": 20, "same": True, "again": True, "empty": [],
+                                                             "tie_curves": True, "tie_workers": 2}
 
 
 @pytest.mark.slow
