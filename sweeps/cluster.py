@@ -164,7 +164,8 @@ class RayPool:
     """`rope_sim.Pool` as Ray actors on an existing cluster: `run(jobs)` returns results in order.
 
     workers: the number of rope actors, one CPU each (default: the cluster's free CPUs).
-    address: the cluster (`auto`, `HOST:PORT` or `ray://HOST:10001`), as for `ray.init`.
+    address: the cluster (`auto`, or the head's `HOST:PORT`), as for `ray.init`; a Ray Client
+    address (`ray://HOST:10001`) needs the `ray[client]` extra, which knot does not install.
     If Ray is already initialised in this process, that connection is used and kept on close.
     """
 
