@@ -302,8 +302,8 @@ def _sac_pendulum_eval(policy, seed: int, episodes: int = 10) -> float:
     return total / episodes
 
 
-def _sac_pendulum_own(seed: int, steps: int, cfg) -> tuple[float, float]:
-    """Train our SAC for `steps` env steps; (train wall seconds, deterministic eval return)."""
+def _sac_pendulum_own(seed: int, steps: int, cfg) -> tuple[float, float, float]:
+    """Train our SAC for `steps` env steps: (train wall s, train CPU s, deterministic eval return)."""
     import time
 
     import gymnasium as gym
@@ -313,7 +313,7 @@ def _sac_pendulum_own(seed: int, steps: int, cfg) -> tuple[float, float]:
     low, high = env.action_space.low, env.action_space.high
     scale = lambda a: low + (a + 1.0) * 0.5 * (high - low)  # noqa: E731  [-1,1] -> env bounds
     agent, buf = SAC(3, 1, cfg, seed=seed), ReplayBuffer(3, 1, capacity=max(steps, 1), seed=seed)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     obs, _ = env.reset(seed=seed)
     for t in range(steps):
         act = agent.random_action() if t < cfg.learning_starts else agent.act(obs)
@@ -321,11 +321,11 @@ def _sac_pendulum_own(seed: int, steps: int, cfg) -> tuple[float, float]:
         buf.add(obs, act, r, next_obs, term)  # a time-out (trunc) is not terminal: it bootstraps
         obs = env.reset()[0] if term or trunc else next_obs
         agent.update(buf)
-    wall = time.perf_counter() - t0
-    return wall, _sac_pendulum_eval(lambda o: scale(agent.act(o, deterministic=True)), seed)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return wall, cpu, _sac_pendulum_eval(lambda o: scale(agent.act(o, deterministic=True)), seed)
 
 
-def _sac_pendulum_sb3(seed: int, steps: int, lr: float, hidden: tuple) -> tuple[float, float]:
+def _sac_pendulum_sb3(seed: int, steps: int, lr: float, hidden: tuple) -> tuple[float, float, float]:
     """The same with Stable-Baselines3's SAC (defaults except lr and net_arch)."""
     import time
 
@@ -334,15 +334,18 @@ def _sac_pendulum_sb3(seed: int, steps: int, lr: float, hidden: tuple) -> tuple[
 
     model = SB3SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_rate=lr, batch_size=256, learning_starts=100,
                    gamma=0.99, tau=0.005, policy_kwargs=dict(net_arch=list(hidden)), seed=seed, device="cpu", verbose=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
-    wall = time.perf_counter() - t0
-    return wall, _sac_pendulum_eval(lambda o: model.predict(o, deterministic=True)[0], seed)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return wall, cpu, _sac_pendulum_eval(lambda o: model.predict(o, deterministic=True)[0], seed)
 
 
-def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int, clock=None) -> tuple[float, float]:
-    """Updates/s (critic + actor + alpha + Polyak, batch 256) of ours and of SB3 with the same
-    network, one process, same threads; `rounds` alternating bursts of `n` updates, best of each."""
+def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> dict:
+    """Updates/s (critic + actor + alpha + Polyak, one minibatch) of ours (as configured, and with
+    float32 matmuls) and of SB3 with the same network, in one process with the same threads:
+    `rounds` alternating bursts of `n` updates each, best burst per contestant, by wall and by
+    CPU clock (the CPU figure is robust to other jobs on a shared machine)."""
+    import dataclasses
     import time
 
     import gymnasium as gym
@@ -355,34 +358,34 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int, clo
         observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
         action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
 
-    clock = clock or time.perf_counter
     size, rng = 10_000, np.random.default_rng(0)
     obs, nobs = rng.normal(size=(2, size, obs_dim)).astype(np.float32)
     act = rng.uniform(-1, 1, (size, act_dim)).astype(np.float32)
     rew, done = rng.normal(size=size).astype(np.float32), rng.random(size) < 0.05
-    ours, buf = SAC(obs_dim, act_dim, cfg, seed=0), ReplayBuffer(obs_dim, act_dim, size, seed=0)
+    buf = ReplayBuffer(obs_dim, act_dim, size, seed=0)
     buf.add(obs, act, rew, nobs, done)
+    ours = SAC(obs_dim, act_dim, cfg, seed=0)
+    ours_fp32 = SAC(obs_dim, act_dim, dataclasses.replace(cfg, bf16_matmul=False), seed=0)
     sb3 = SB3SAC("MlpPolicy", Box(), learning_rate=cfg.critic_lr, batch_size=cfg.batch_size, buffer_size=size,
                  policy_kwargs=dict(net_arch=list(cfg.hidden)), seed=0, device="cpu", verbose=0)
     sb3.set_logger(configure(None, []))
     for i in range(size):
         sb3.replay_buffer.add(obs[i:i + 1], nobs[i:i + 1], act[i:i + 1], rew[i:i + 1], done[i:i + 1], [{}])
-
-    def rate(step) -> float:
-        t0 = clock()
-        for _ in range(n):
-            step()
-        return n / (clock() - t0)
-
-    own_step = lambda: ours.update(buf)  # noqa: E731
-    sb3_step = lambda: sb3.train(gradient_steps=1, batch_size=cfg.batch_size)  # noqa: E731  what learn() does
-    for _ in range(5):
-        own_step(), sb3_step()  # warm-up
-    own, other = [], []
+    steps = {"own": lambda: ours.update(buf), "own_fp32": lambda: ours_fp32.update(buf),
+             "sb3": lambda: sb3.train(gradient_steps=1, batch_size=cfg.batch_size)}  # what SB3's learn() calls
+    best = {k: [0.0, 0.0] for k in steps}  # wall rate, CPU rate
+    for step in steps.values():
+        for _ in range(5):
+            step()  # warm-up
     for _ in range(rounds):
-        own.append(rate(own_step))
-        other.append(rate(sb3_step))
-    return max(own), max(other)
+        for name, step in steps.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(n):
+                step()
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            best[name] = [max(best[name][0], n / wall), max(best[name][1], n / max(cpu, 1e-9))]
+    return {"bf16_matmul": ours.bf16_matmul, **{f"{k}_updates_per_s": v[0] for k, v in best.items()},
+            **{f"{k}_updates_per_cpu_s": v[1] for k, v in best.items()}}
 
 
 @bench.command("sac")
@@ -394,12 +397,18 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int, clo
 @click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="torch threads")
 @click.option("--rope-obs", default=110, show_default=True, type=click.IntRange(min=1),
               help="observation size for the updates/s figure (rope points + move encoding)")
-@click.option("--update-rounds", default=5, show_default=True, type=click.IntRange(min=1),
-              help="alternating timing bursts of 50 updates each")
+@click.option("--update-rounds", default=6, show_default=True, type=click.IntRange(min=1),
+              help="alternating timing bursts of 40 updates per contestant")
 @click.option("--no-sb3", is_flag=True, help="our SAC only (no comparison, no updates/s)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
 def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3, as_json):
-    """Our SAC vs Stable-Baselines3's on Pendulum-v1, and updates/s at the rope size (DESIGN §10)."""
+    """Our SAC vs Stable-Baselines3's on Pendulum-v1, and updates/s at the rope size (DESIGN §10).
+
+    Same env steps, seeds, network, lr, batch 256, gamma, tau, learning_starts and one update per
+    env step for both; each evaluated on 10 deterministic episodes.  Takes about 6 min per seed
+    pair on one idle core (SB3 ~113 s per run).  Example: knot bench sac --json
+    """
+    import os
     import statistics
 
     import torch
@@ -413,44 +422,53 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
         fail(f"bad --seeds {seeds!r} or --hidden {hidden!r}: use comma-separated integers, e.g. 0,1,2 and 256,256")
     torch.set_num_threads(threads)
     cfg = _sac_bench_config(lr, hidden_t, threads)
+    load_start = os.getloadavg()[0]
     rows = []
     for seed in seed_list:
-        own_wall, own_ret = _sac_pendulum_own(seed, steps, cfg)
-        console.print(f"seed {seed}: ours {own_ret:8.1f} in {own_wall:6.1f} s")
-        sb3_wall, sb3_ret = (float("nan"), float("nan")) if no_sb3 else _sac_pendulum_sb3(seed, steps, lr, hidden_t)
+        own = _sac_pendulum_own(seed, steps, cfg)
+        console.print(f"seed {seed}: ours {own[2]:8.1f} in {own[0]:6.1f} s ({own[1]:.1f} CPU s)")
+        sb3 = (float("nan"),) * 3
         if not no_sb3:
-            console.print(f"seed {seed}: SB3  {sb3_ret:8.1f} in {sb3_wall:6.1f} s")
-        rows.append((seed, own_ret, sb3_ret, own_wall, sb3_wall))
-    own_ups = sb3_ups = float("nan")
-    if not no_sb3:
-        own_ups, sb3_ups = _sac_updates_per_s(rope_obs, 4, cfg, update_rounds, 50)
+            sb3 = _sac_pendulum_sb3(seed, steps, lr, hidden_t)
+            console.print(f"seed {seed}: SB3  {sb3[2]:8.1f} in {sb3[0]:6.1f} s ({sb3[1]:.1f} CPU s)")
+        rows.append((seed, own, sb3))
+    ups = {} if no_sb3 else _sac_updates_per_s(rope_obs, 4, cfg, update_rounds, 40)
+    nan = float("nan")
 
-    mean = lambda xs: statistics.fmean(xs)  # noqa: E731
+    mean = statistics.fmean
     res = {
         "steps": steps, "seeds": seed_list, "lr": lr, "hidden": list(hidden_t), "threads": threads,
-        "own_return": [r[1] for r in rows], "sb3_return": [r[2] for r in rows],
-        "own_mean_return": mean([r[1] for r in rows]), "sb3_mean_return": mean([r[2] for r in rows]),
-        "own_wall_s": mean([r[3] for r in rows]), "sb3_wall_s": mean([r[4] for r in rows]),
-        "own_wall_s_per_seed": [r[3] for r in rows], "sb3_wall_s_per_seed": [r[4] for r in rows],
+        "own_return": [o[2] for _, o, _ in rows], "sb3_return": [s[2] for _, _, s in rows],
+        "own_wall_s": mean(o[0] for _, o, _ in rows), "sb3_wall_s": mean(s[0] for _, _, s in rows),
+        "own_cpu_s": mean(o[1] for _, o, _ in rows), "sb3_cpu_s": mean(s[1] for _, _, s in rows),
+        "own_wall_s_per_seed": [o[0] for _, o, _ in rows], "sb3_wall_s_per_seed": [s[0] for _, _, s in rows],
         "rope_obs_dim": rope_obs, "rope_act_dim": 4, "batch_size": cfg.batch_size,
-        "own_updates_per_s": own_ups, "sb3_updates_per_s": sb3_ups, "updates_ratio": own_ups / sb3_ups,
-        "bf16_matmul": cfg.bf16_matmul,
+        "own_updates_per_s": ups.get("own_updates_per_s", nan), "sb3_updates_per_s": ups.get("sb3_updates_per_s", nan),
+        **{k: v for k, v in ups.items() if k not in ("own_updates_per_s", "sb3_updates_per_s")},
+        "loadavg_start": load_start, "loadavg_end": os.getloadavg()[0],
     }
+    res["own_mean_return"], res["sb3_mean_return"] = mean(res["own_return"]), mean(res["sb3_return"])
+    res["updates_ratio"] = res["own_updates_per_s"] / res["sb3_updates_per_s"]
     res["pass"] = bool(res["own_mean_return"] >= res["sb3_mean_return"] and res["own_wall_s"] < res["sb3_wall_s"]
-                       and own_ups >= 2 * sb3_ups)
+                       and res["updates_ratio"] >= 2)
     table = Table(title=f"SAC on Pendulum-v1, {steps} steps, lr {lr:g}, {'x'.join(map(str, hidden_t))}, "
-                        f"{threads} thread(s)")
+                        f"{threads} thread(s), load {load_start:.1f}")
     for col in ("seed", "ours: return", "SB3: return", "ours: wall s", "SB3: wall s"):
         table.add_column(col, justify="right")
-    for seed, o, s, ow, sw in rows:
-        table.add_row(str(seed), f"{o:.1f}", f"{s:.1f}", f"{ow:.1f}", f"{sw:.1f}")
+    for seed, o, s in rows:
+        table.add_row(str(seed), f"{o[2]:.1f}", f"{s[2]:.1f}", f"{o[0]:.1f}", f"{s[0]:.1f}")
     table.add_row("mean", f"{res['own_mean_return']:.1f}", f"{res['sb3_mean_return']:.1f}",
                   f"{res['own_wall_s']:.1f}", f"{res['sb3_wall_s']:.1f}")
     console.print(table)
-    console.print(f"updates/s at obs {rope_obs}, act 4, batch {cfg.batch_size}, {'x'.join(map(str, hidden_t))}: "
-                  f"ours {own_ups:.1f}, SB3 {sb3_ups:.1f} (x{res['updates_ratio']:.2f})")
+    if ups:
+        console.print(f"updates/s at obs {rope_obs}, act 4, batch {cfg.batch_size}, {'x'.join(map(str, hidden_t))}: "
+                      f"ours {res['own_updates_per_s']:.1f} (float32 matmuls {res['own_fp32_updates_per_s']:.1f}), "
+                      f"SB3 {res['sb3_updates_per_s']:.1f}: x{res['updates_ratio']:.2f}; per CPU second "
+                      f"ours {res['own_updates_per_cpu_s']:.1f}, SB3 {res['sb3_updates_per_cpu_s']:.1f}")
+    console.print("[green]pass[/]" if res["pass"] else "[red]not all targets met[/]")
     if as_json:
         emit_json(res)
+
 
 # ---- skills commands (skills.py) ----
 

@@ -4,13 +4,18 @@ Read top to bottom: the config, the replay buffer, the two networks, the agent (
 save / load).  Imports nothing of this project and knows nothing about ropes: observations are
 flat float vectors, actions live in [-1, 1]^act_dim (the environment scales them).
 
-Cheapness on a CPU core is a design goal (the learner competes with the simulator):
-  * the twin critics are one `QEnsemble` module, so both Q heads (and both targets) run in one
-    batched matmul per layer and are trained by one optimiser;
+Cheapness on a CPU core is a design goal (the learner competes with the simulator).  Measured
+at obs 110 / act 4 / 2x256 / batch 256 on one thread, an update costs about half of SB3's:
+  * the twin critics are one `QEnsemble` module: both Q heads (and both targets) run in one
+    batched matmul per layer, with one fused Adam and one fused Polyak op;
   * the actor's loss back-propagates through the critics with their weights frozen, so no
-    weight gradients are computed for them there;
+    weight gradients are computed for them there; the actor and alpha share one Adam step and
+    alpha's gradient is written out (its loss is linear in log alpha);
+  * on CPUs with AMX, float32 matmuls run as bf16 x bf16 -> fp32 (`bf16_matmul`, ~1.5x);
   * the buffer samples with numpy fancy indexing straight into preallocated float32 arrays;
   * no per-sample Python, no `.item()` inside the gradient step.
+Use one torch thread per process on a shared 2-core machine (`torch_threads=1`): with two, the
+OpenMP barriers stall whenever another job wants a core.
 
 Time-outs are not terminal: store `terminal=False` for a transition that ended an episode only
 because of a step limit, and it bootstraps from its next observation.
@@ -223,7 +228,7 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = obs
         for layer in self.body:
-            h = F.relu(layer(h))
+            h = F.relu(layer(h), inplace=True)
         mean, log_std = self.head(h).chunk(2, dim=-1)
         return mean, log_std.clamp(self.log_std_min, self.log_std_max)
 
@@ -238,14 +243,16 @@ class Actor(nn.Module):
 
 
 class QEnsemble(nn.Module):
-    """`n` independent Q(s, a) MLPs evaluated together: every layer is one batched matmul over
-    stacked weights (n, in, out).  forward(obs (B, o), act (B, a)) -> Q values (n, B)."""
+    """`n` independent Q(s, a) MLPs evaluated together: every hidden layer is one batched matmul
+    over stacked weights (n, in, out).  forward(obs (B, o), act (B, a)) -> Q values (n, B)."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig):
         super().__init__()
-        n, sizes = cfg.n_critics, (obs_dim + act_dim, *cfg.hidden, 1)
+        n, sizes = cfg.n_critics, (obs_dim + act_dim, *cfg.hidden)
         self.weights = nn.ParameterList(_uniform_(nn.Parameter(torch.empty(n, i, o)), i) for i, o in zip(sizes[:-1], sizes[1:]))
         self.biases = nn.ParameterList(_uniform_(nn.Parameter(torch.empty(n, 1, o)), i) for i, o in zip(sizes[:-1], sizes[1:]))
+        self.out_w = _uniform_(nn.Parameter(torch.empty(n, 1, sizes[-1])), sizes[-1])  # output layer, one row per head
+        self.out_b = _uniform_(nn.Parameter(torch.empty(n, 1)), sizes[-1])
         if cfg.critic_layernorm:  # per-head affine LayerNorm
             self.ln_w = nn.ParameterList(nn.Parameter(torch.ones(n, 1, o)) for o in cfg.hidden)
             self.ln_b = nn.ParameterList(nn.Parameter(torch.zeros(n, 1, o)) for o in cfg.hidden)
@@ -253,17 +260,16 @@ class QEnsemble(nn.Module):
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
         x = torch.cat([obs, act], dim=-1)
-        h = x.unsqueeze(0).expand(self.n, *x.shape)  # (n, B, in), no copy
-        last = len(self.weights) - 1
-        for k in range(last):
-            h = torch.baddbmm(self.biases[k], h, self.weights[k])
+        h = x.expand(self.n, *x.shape)  # (n, B, in): every head sees the same input, no copy
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = torch.baddbmm(b, h, w)
             if self.dropout > 0:  # dropout with our own generator, so training is reproducible
                 keep = torch.empty_like(h).bernoulli_(1.0 - self.dropout, generator=gen)
                 h = h * keep / (1.0 - self.dropout)
             if self.layernorm:
                 h = F.layer_norm(h, h.shape[-1:]) * self.ln_w[k] + self.ln_b[k]
-            h = F.relu(h)
-        return torch.baddbmm(self.biases[last], h, self.weights[last]).squeeze(-1)
+            h = F.relu(h, inplace=True)  # in place: the op before does not need its output
+        return torch.linalg.vecdot(h, self.out_w) + self.out_b  # a 1-wide layer: cheaper than a matmul
 
 
 # ----------------------------------------------------------------------------------------------
@@ -376,7 +382,7 @@ class SAC:
         # Critic: y = r + gamma (1 - terminal) (min_i Q'_i(s', a') - alpha log pi(a'|s')),  a' ~ pi(.|s')
         with torch.no_grad():
             next_act, next_logp = self.actor.sample(next_obs, self.gen)
-            q_next = self.critic_target(next_obs, next_act, self.gen).min(0).values - alpha * next_logp
+            q_next = self.critic_target(next_obs, next_act, self.gen).amin(0) - alpha * next_logp
             y = rew + cfg.gamma * (1.0 - term) * q_next
         q = self.critic(obs, act, self.gen)  # (n_critics, B)
         critic_loss = F.mse_loss(q, y.expand_as(q)) * q.shape[0]  # sum over heads of each head's MSE
@@ -392,7 +398,7 @@ class SAC:
         if self.n_updates % cfg.policy_delay == 0:
             new_act, logp = self.actor.sample(obs, self.gen)
             self.critic.requires_grad_(False)
-            q_pi = self.critic(obs, new_act, self.gen).min(0).values
+            q_pi = self.critic(obs, new_act, self.gen).amin(0)
             self.critic.requires_grad_(True)
             actor_loss = (alpha * logp - q_pi).mean()
             self.actor_opt.zero_grad(set_to_none=True)

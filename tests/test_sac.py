@@ -123,16 +123,20 @@ def test_fixed_alpha_and_variants_run():
             assert agent.alpha == pytest.approx(0.2)
 
 
-def test_critic_regresses_to_the_bellman_target():
-    """Constant reward r, all terminal: Q(s,a) -> r."""
+@pytest.mark.parametrize("terminal, expected", [(1.0, 3.0), (0.0, 6.0)])
+def test_critic_regresses_to_the_bellman_target(terminal, expected):
+    """Constant reward 3, gamma 0.5, alpha ~ 0: terminal transitions -> Q = 3; non-terminal ones
+    (time-outs) bootstrap -> Q = 3 / (1 - 0.5) = 6."""
     n = 256
     rng = np.random.default_rng(0)
     buf = ReplayBuffer(4, 1, n)
-    buf.add(rng.normal(size=(n, 4)), rng.uniform(-1, 1, (n, 1)), np.full(n, 3.0), rng.normal(size=(n, 4)), np.ones(n))
-    agent = SAC(4, 1, dataclasses.replace(SMALL, batch_size=64))
-    for _ in range(300):
+    buf.add(rng.normal(size=(n, 4)), rng.uniform(-1, 1, (n, 1)), np.full(n, 3.0), rng.normal(size=(n, 4)),
+            np.full(n, terminal))
+    cfg = dataclasses.replace(SMALL, batch_size=64, gamma=0.5, tau=0.05, autotune=False, init_alpha=1e-8)
+    agent = SAC(4, 1, cfg)
+    for _ in range(600):
         info = agent.update(buf)
-    assert info["q"] == pytest.approx(3.0, abs=0.1)
+    assert info["q"] == pytest.approx(expected, abs=0.15)
 
 
 # ---- checkpoints ------------------------------------------------------------------------------
@@ -215,3 +219,46 @@ def test_pendulum_learns_quickly():
     untrained = pendulum_return(SAC(3, 1, cfg, seed=0), seed=0, episodes=3)
     trained = pendulum_return(train_pendulum(cfg, 3000, seed=0), seed=0, episodes=3)
     assert untrained < -900 and trained > untrained + 500, (untrained, trained)
+
+
+@pytest.mark.slow
+def test_pendulum_full_budget_swings_up():
+    """The bar from reference/ray_tune_and_sac.md: >= -150 at 8000 steps (SB3 lr 1e-3: -110 on seed 0)."""
+    cfg = SACConfig(torch_threads=1)
+    assert pendulum_return(train_pendulum(cfg, 8000, seed=0), seed=0, episodes=10) > -150
+
+
+def test_sac_imports_nothing_of_ours():
+    import ast
+    import pathlib
+
+    tree = ast.parse((pathlib.Path(__file__).parents[1] / "sac.py").read_text())
+    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    assert names <= {"__future__", "dataclasses", "json", "math", "os", "tempfile", "warnings", "contextlib",
+                     "numpy", "torch"}, names
+
+
+@pytest.mark.slow
+def test_bench_sac_cli_smoke():
+    import json
+
+    from click.testing import CliRunner
+
+    from knot import cli
+
+    res = CliRunner().invoke(cli, ["bench", "sac", "--steps", "300", "--seeds", "0", "--update-rounds", "1", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output.strip().splitlines()[-1])
+    for key in ("own_return", "sb3_return", "own_wall_s", "sb3_wall_s", "own_updates_per_s", "sb3_updates_per_s"):
+        assert key in out
+    assert len(out["own_return"]) == 1 and out["own_updates_per_s"] > 0 and out["sb3_updates_per_s"] > 0
+
+
+def test_bench_sac_bad_input():
+    from click.testing import CliRunner
+
+    from knot import cli
+
+    res = CliRunner().invoke(cli, ["bench", "sac", "--seeds", "0,x"])
+    assert res.exit_code == 2 and "bad --seeds" in res.output
