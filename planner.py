@@ -608,6 +608,7 @@ def _draw_rope(ax, points, title="", half_width=0.3):
 
 
 def _half_width(frames) -> float:
+    """Half the side of a square panel that holds every frame's rope."""
     return 0.55 * max(float(np.ptp(np.asarray(f[0])[:, :2], axis=0).max()) for f in frames) + 0.03
 
 
@@ -632,12 +633,11 @@ def draw_strip(traj: dict, path) -> None:
     cols = min(len(frames), 6)
     rows = math.ceil(len(frames) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
-    hw = _half_width(frames)
     for ax in axes.flat:
         ax.axis("off")
-    for ax, (pts, title) in zip(axes.flat, frames):
+    for ax, (pts, title) in zip(axes.flat, frames):  # each panel zoomed on its rope, so knots stay legible
         ax.axis("on")
-        _draw_rope(ax, pts, title, hw)
+        _draw_rope(ax, pts, title, _half_width([(pts, title)]))
     fig.suptitle(f"{traj.get('target') or ''}  {'solved' if traj['success'] else 'not solved'}  "
                  f"({len(traj['steps'])} curves)", fontsize=9)
     fig.tight_layout()
