@@ -535,16 +535,58 @@ def run_sequence(sim: RopeSim, snap: np.ndarray, curves) -> list[CurveResult]:
 _WORKER_SIM: RopeSim | None = None
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MUJOCO_NUM_THREADS")
+
+
 def _worker_init(cfg: PhysicsConfig) -> None:
     global _WORKER_SIM
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MUJOCO_NUM_THREADS"):
+    for var in _THREAD_VARS:
         os.environ[var] = "1"
     _WORKER_SIM = RopeSim(cfg)
+
+
+def _worker_ping(i):
+    return i
 
 
 def _worker_run(job):
     snap, curve = job
     return run_curve(_WORKER_SIM, snap, curve)
+
+
+_WORKER_PREFIX = "RopeSim"
+
+
+class _SpawnContext:
+    """The spawn context, with our worker processes named RopeSim...: they need only this module,
+    so they start without re-importing the parent's __main__ (which may be stdin, a notebook or an
+    unguarded script, and would otherwise be re-run in every worker, also when one is replaced)."""
+
+    def __init__(self):
+        import multiprocessing
+        import multiprocessing.spawn as mp_spawn
+
+        self._ctx = multiprocessing.get_context("spawn")
+        if not getattr(mp_spawn.get_preparation_data, "_rope_sim", False):
+            orig = mp_spawn.get_preparation_data
+
+            def prep(name):
+                data = orig(name)
+                if str(name).startswith(_WORKER_PREFIX):
+                    data.pop("init_main_from_path", None)
+                    data.pop("init_main_from_name", None)
+                return data
+
+            prep._rope_sim = True
+            mp_spawn.get_preparation_data = prep
+
+    def Process(self, *args, **kwargs):
+        p = self._ctx.Process(*args, **kwargs)
+        p.name = _WORKER_PREFIX + p.name
+        return p
+
+    def __getattr__(self, name):
+        return getattr(self._ctx, name)
 
 
 class Pool:
@@ -565,27 +607,27 @@ class Pool:
         if workers == 1:
             self._sim = RopeSim(self.cfg)
         else:
-            import multiprocessing as mp
+            self._start()
 
-            # spawn: no inherited threads (torch/OpenMP, Ray's gRPC) or locks from the parent.
-            # The workers need only this module, so they are started without re-importing the
-            # parent's __main__ (which may be stdin, a notebook, or an unguarded script).
-            import multiprocessing.spawn as mp_spawn
+    def _start(self) -> None:
+        from concurrent.futures import ProcessPoolExecutor
 
-            ctx = mp.get_context("spawn")
-            orig = mp_spawn.get_preparation_data
-
-            def prep(name):
-                data = orig(name)
-                data.pop("init_main_from_path", None)
-                data.pop("init_main_from_name", None)
-                return data
-
-            mp_spawn.get_preparation_data = prep
-            try:
-                self._pool = ctx.Pool(workers, initializer=_worker_init, initargs=(self.cfg,))
-            finally:
-                mp_spawn.get_preparation_data = orig
+        # spawn: no inherited threads (torch/OpenMP, Ray's gRPC) or locks from the parent.
+        # Single-threaded BLAS/OpenMP in the workers: the variables must be in the environment the
+        # children start with (before they import numpy), so set them while the workers start.
+        saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+        os.environ.update({v: "1" for v in _THREAD_VARS})
+        try:
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=_SpawnContext(), initializer=_worker_init, initargs=(self.cfg,)
+            )
+            list(self._pool.map(_worker_ping, range(self.workers)))  # start them all now
+        finally:
+            for v, old in saved.items():
+                if old is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = old
 
     def run(self, jobs) -> list[CurveResult]:
         jobs = [(np.asarray(s, dtype=np.float64), c) for s, c in jobs]
@@ -596,13 +638,29 @@ class Pool:
             return [run_curve(self._sim, s, c) for s, c in jobs]
         if self._pool is None:
             raise RuntimeError("Pool is closed")
+        from concurrent.futures.process import BrokenProcessPool
+
         chunk = max(1, len(jobs) // (self.workers * 8))
-        return self._pool.map(_worker_run, jobs, chunksize=chunk)
+        try:
+            return list(self._pool.map(_worker_run, jobs, chunksize=chunk))
+        except BrokenProcessPool as e:
+            # a worker died (killed, out of memory, crashed): start fresh workers and tell the caller
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._start()
+            raise RuntimeError("a rope worker process died during Pool.run; the pool was restarted") from e
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.close()
-            self._pool.join()
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._sim = None
+
+    def terminate(self) -> None:
+        """Stop the workers now (e.g. on Ctrl-C), without waiting for running curves."""
+        if self._pool is not None:
+            for proc in list(getattr(self._pool, "_processes", {}).values()):
+                proc.terminate()
+            self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
         self._sim = None
 

@@ -319,6 +319,26 @@ def test_pool_equals_serial(sim):
             assert (a.steps, a.stable, a.settled) == (r.steps, r.stable, r.settled)
 
 
+def test_pool_survives_a_dead_worker_and_terminates():
+    import os
+    import signal
+
+    snap = RopeSim().reset()
+    jobs = [(snap, Curve(i, 0.05, 0.05, 0.01)) for i in (3, 17)]
+    pool = Pool(2)
+    try:
+        first = pool.run(jobs)
+        os.kill(next(iter(pool._pool._processes)), signal.SIGKILL)
+        with pytest.raises(RuntimeError, match="worker process died"):
+            pool.run(jobs * 4)
+        again = pool.run(jobs)  # restarted
+        assert all(np.array_equal(a.snapshot, b.snapshot) for a, b in zip(first, again))
+    finally:
+        pool.terminate()
+    with pytest.raises(RuntimeError):
+        pool.run(jobs)
+
+
 def test_pool_rejects_bad_input():
     with pytest.raises(ValueError):
         Pool(0)
