@@ -12,6 +12,8 @@ Pieces, top to bottom:
   * `step_outcome(...)`: the reward and termination rule (+1 goal, 0 stay, -1 other change;
     time-out at M is truncation, not termination).
   * `her_copies(...)`: hindsight relabelling to every move that yields the achieved legal successor.
+  * `transform_episode(e, sym)`: the episode under the rope's mirror / reversal symmetries (data
+    augmentation: every curve is stored 4 times, each with its hindsight copies).
   * `agent_key(partition, src, move)`: THE partition mapping (G, A, C, AC).
   * `Archive`: reachable configurations keyed by P-data, capped per state, saved atomically.
   * `run_episodes(pool, starts, moves, policy, M, rng)`: a batch of episodes in lockstep on a
@@ -1113,6 +1115,10 @@ def train(
     cfg = cfg or TrainConfig()
     sac_cfg = sac_cfg or default_sac_config()
     level_sources(partition, level)
+    if not 0.0 <= cfg.random_frac <= 1.0:
+        raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
+    if cfg.M < 1 or cfg.n_envs < 1 or cfg.eval_episodes < 1:
+        raise ValueError("M, n_envs and eval_episodes must be >= 1")
     if steps < 1:
         raise ValueError(f"steps={steps} must be >= 1")
     if workers < 1:
