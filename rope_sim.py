@@ -64,7 +64,8 @@ class PhysicsConfig:
     # grasp weld
     weld_solref: tuple = (0.02, 1.0)
     weld_solimp: tuple = (0.9, 0.95, 0.001)
-    # integration (measured: reference/mujoco_rope_speed.md)
+    # integration (measured: reference/mujoco_rope_speed.md). With these settings the P-data after a
+    # walk curve equals a dt = 1 ms, 100-iteration run in 78/80 curves (the prototype's: 76/80).
     timestep: float = 0.005
     integrator: str = "Euler"  # equals implicitfast here; only joint damping is velocity-dependent
     solver: str = "Newton"
@@ -74,7 +75,7 @@ class PhysicsConfig:
     jacobian: str = "sparse"  # measured 10 % cheaper per step than dense for this tree, same results
     island: bool = False  # constraint islands off: one island anyway once the rope touches itself; 5 % cheaper
     # the hand
-    hand_speed: float = 0.5  # mean speed of each segment (lift, carry, lower), m/s
+    hand_speed: float = 0.5  # mean speed of the lift and the carry, m/s (peak pi/2 x this)
     # mean speed of the lowering segment, m/s: half the carry speed, so a link lowered onto rope does
     # not hit it fast (worst overlap over 300 walk curves 4.1 mm -> 1.9 mm, with the skin and solimp)
     lower_speed: float = 0.25
@@ -85,9 +86,10 @@ class PhysicsConfig:
     hold_tol: float = 0.002  # after lowering, hold until the link is this close to the hand, m
     hold_cap_steps: int = 60  # ... or at most this many steps
     # rest rule: the fastest of the 22 points, by finite difference over rest_every steps
-    # 10 mm/s: measured against 5 mm/s on 40 walk curves, the P-data after the curve was the same in
-    # 40/40 and the settle phase 2.5x shorter (118 -> 46 steps median); the reference note found the
-    # same agreement with a 1 ms reference (0.92) at 2, 5 and 10 mm/s. The rope may creep on slowly.
+    # 10 mm/s: against 5 mm/s on 150 walk curves the P-data after the curve was the same in 148/150
+    # (the 1e-6 chaos floor is 0.98) and the curve 26 % shorter (mean 335 -> 247 steps); the reference
+    # note found the same agreement with a 1 ms reference (0.92) at 2, 5 and 10 mm/s. The rope may
+    # creep on slowly afterwards (it does at 5 mm/s too).
     rest_speed: float = 0.01  # m/s
     rest_every: int = 4  # steps per rest check (window 20 ms at dt 5 ms)
     settle_cap_steps: int = 1000  # 5 s at dt 5 ms; hitting it gives settled=False
