@@ -479,7 +479,7 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
         while search.goal_node is None and time.monotonic() < deadline:
             search.step(deadline)
             if log is not None and time.monotonic() >= next_log:
-                next_log += log_every_s
+                next_log = time.monotonic() + log_every_s
                 el = search.elapsed()
                 log(f"{el:6.0f}s  curves {search.stats['curves']:6d} ({search.stats['curves'] / el:.1f}/s)  "
                     f"nodes {len(search.tree)}  states by crossings {search.reached()}")
@@ -799,7 +799,7 @@ def collect_inverse_data(n_samples: int, pool: Pool, seed: int = 0, max_src_cros
                 else:
                     lvl[int(rng.integers(len(lvl)))] = item
         if log is not None and time.monotonic() >= next_log:
-            next_log += log_every_s
+            next_log = time.monotonic() + log_every_s
             log(f"{time.monotonic() - t0:6.0f}s  curves {tried}  samples {len(curves)}/{n_samples}  "
                 f"sources by crossings { {k: len(v) for k, v in sorted(levels.items())} }")
     return {"points": np.stack(pts), "src": np.array(srcs), "dst": np.array(dsts),
