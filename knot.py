@@ -395,8 +395,8 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> 
               help="learning rate of both (rl-zoo Pendulum setting)")
 @click.option("--hidden", default="256,256", show_default=True, help="hidden widths of both")
 @click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="torch threads")
-@click.option("--rope-obs", default=110, show_default=True, type=click.IntRange(min=1),
-              help="observation size for the updates/s figure (rope points + move encoding)")
+@click.option("--rope-obs", default=115, show_default=True, type=click.IntRange(min=1),
+              help="observation size for the updates/s figure (skills.OBS_DIM: 66 rope coordinates + move encoding)")
 @click.option("--update-rounds", default=6, show_default=True, type=click.IntRange(min=1),
               help="alternating timing bursts of 40 updates per contestant")
 @click.option("--no-sb3", is_flag=True, help="our SAC only (no comparison, no updates/s)")

@@ -473,8 +473,9 @@ class SAC:
 
     @classmethod
     def load(cls, path: str | os.PathLike, with_buffer: bool = False):
-        """Rebuild an agent from `save()`.  Returns the agent, or (agent, buffer or None) when
-        `with_buffer`.  A corrupt or foreign file raises ValueError."""
+        """Rebuild an agent from `save()` (leaving the process's torch threads alone).  Returns the
+        agent, or (agent, buffer or None) when `with_buffer`.  A corrupt or foreign file raises
+        ValueError."""
         sd = load_checkpoint(path)
         try:
             cfg = SACConfig(**{**sd["config"], "torch_threads": 0})
@@ -482,7 +483,8 @@ class SAC:
             agent.load_state_dict(sd)
             buffer = ReplayBuffer.from_state_dict(sd["buffer"]) if with_buffer and "buffer" in sd else None
         except (KeyError, TypeError, RuntimeError) as e:
-            raise ValueError(f"{os.fspath(path)}: damaged {CHECKPOINT_FORMAT} checkpoint ({type(e).__name__}: {e})") from None
+            msg = " ".join(str(e).split())[:300]  # one line
+            raise ValueError(f"{os.fspath(path)}: damaged {CHECKPOINT_FORMAT} checkpoint ({type(e).__name__}: {msg})") from None
         return (agent, buffer) if with_buffer else agent
 
 

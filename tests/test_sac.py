@@ -179,6 +179,12 @@ def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
     torch.save(sd, tmp_path / "damaged.pt")
     with pytest.raises(ValueError, match="damaged"):
         SAC.load(tmp_path / "damaged.pt")
+    sd = torch.load(good, weights_only=True)
+    sd["critic"]["weights.0"] = torch.zeros(3)  # wrong shape: torch's multi-line error, one line here
+    torch.save(sd, tmp_path / "shape.pt")
+    with pytest.raises(ValueError, match="damaged") as e:
+        SAC.load(tmp_path / "shape.pt")
+    assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="obs_dim"):
         SAC(6, 2, SMALL).load_state_dict(load_checkpoint(good))
     with pytest.raises(FileNotFoundError):
