@@ -1419,6 +1419,12 @@ class Skills:
     def keys(self) -> list:
         return sorted(self.agents)
 
+    def reseed(self, seed: int) -> None:
+        """Reseed every agent's sampling generator (SAC samples with its own torch.Generator, not
+        torch's global one), so stochastic actions are reproducible from here on."""
+        for i, k in enumerate(self.keys()):
+            self.agents[k].gen.manual_seed(_agent_seed(int(seed), k) + i)
+
     def key_for(self, src, move) -> str:
         """The agent key serving (src, move): the partition's own key, else (C, AC) the same with
         fewer crossings, else (AC) the crossing-only key... as the reference's G{c}_{m} -> G{c} fallbacks."""

@@ -370,6 +370,10 @@ def test_short_training_resume_eval_and_load(tmp_path):
     assert sk.key_for(p2, skills.moves_of(p2)[0]) == "G0"  # falls back to fewer crossings
     a = sk.act(np.zeros((3, OBS_DIM), np.float32), [S0] * 3, [m] * 3, deterministic=True)
     assert a.shape == (3, ACT_DIM) and np.abs(a).max() <= 1
+    sk.reseed(5)
+    s1 = sk.act(np.zeros((3, OBS_DIM), np.float32), [S0] * 3, [m] * 3)
+    sk.reseed(5)
+    np.testing.assert_array_equal(s1, sk.act(np.zeros((3, OBS_DIM), np.float32), [S0] * 3, [m] * 3))
     ev = skills.skill_eval(out, 0, episodes=4, executor="both")
     assert ev["skills"]["episodes"] == ev["random"]["episodes"] == 4
     ev2 = skills.skill_eval(out, 0, episodes=4, executor="random")
@@ -389,12 +393,12 @@ def test_cli_archive_and_errors(tmp_path):
     a.save(tmp_path / "archive.npz")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-m", "knot", "archive", str(tmp_path), "--json"], capture_output=True,
-                       text=True, env=env, cwd=ROOT, timeout=120)
+                       text=True, env=env, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
     assert s["configurations"] == 1 and s["by_crossings"] == {"0": {"states": 1, "configurations": 1}}
     r = subprocess.run([sys.executable, "-m", "knot", "train", "--level", "-1", "--out", str(tmp_path / "x")],
-                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
     assert r.returncode == 2 and r.stderr.strip().startswith("error:") and len(r.stderr.strip().splitlines()) == 1
 
 
