@@ -778,10 +778,11 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
     ckpt, info = planner.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
     planner.save_inverse(ckpt, out / "inverse.pt")
     console.print(f"{info['samples']} samples ({int(data['curves_tried'])} curves tried), "
-                  f"{info['train_rows']} training rows with symmetric images, val loss {info['val_loss']:.3f}; wrote {out}")
+                  f"{info['train_rows']} training rows with symmetric images, val loss {info['val_loss']:.3f} "
+                  f"(link part {info['val_link_nll']:.3f} vs {info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
     if as_json:
         emit_json({"out": str(out), "samples": info["samples"], "val_loss": info["val_loss"],
-                   "curves_tried": int(data["curves_tried"])})
+                   "val_link_nll": info["val_link_nll"], "curves_tried": int(data["curves_tried"])})
 
 
 # ---- sweep commands (sweeps/) ----

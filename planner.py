@@ -876,9 +876,13 @@ def train_inverse(data: dict, seed: int = 0, epochs: int = 300, batch: int = 256
             log(f"epoch {epoch:4d}  train {loss.item():.3f}  val {val:.3f}  best {best:.3f}")
         if since >= patience:
             break
+    net.load_state_dict(best_state)
+    with torch.no_grad():  # the link head alone, against a uniform choice of link (ln 21)
+        val_link = float(torch.nn.functional.cross_entropy(_inverse_heads(net(xv))[0], lv))
     ckpt = {"format": INVERSE_FORMAT, "hidden": hidden, "layers": layers, "enc_max_crossings": ENC_MAX_CROSSINGS,
             "state_dict": best_state, "val_loss": best, "samples": n, "train_rows": len(xt), "epochs": epoch + 1}
-    return ckpt, {"val_loss": best, "samples": n, "train_rows": len(xt), "val_rows": len(xv), "epochs": epoch + 1}
+    return ckpt, {"val_loss": best, "val_link_nll": val_link, "uniform_link_nll": math.log(N_LINKS),
+                  "samples": n, "train_rows": len(xt), "val_rows": len(xv), "epochs": epoch + 1}
 
 
 def save_inverse(ckpt: dict, path) -> None:
