@@ -7,10 +7,9 @@ import pytest
 
 import topology as T
 
-TESTSETS = json.loads((pathlib.Path(__file__).resolve().parents[2] / "shared" / "testsets.json")
-                      .read_text()) if (pathlib.Path(__file__).resolve().parents[2] / "shared" /
-                                        "testsets.json").exists() else None
-TEST_STATES = [s for v in (TESTSETS or {"sets": {}})["sets"].values() for s in v]
+# the published test sets, shipped with the repository (a copy of ../shared/testsets.json)
+TESTSETS = json.loads((pathlib.Path(__file__).resolve().parents[1] / "testsets.json").read_text())
+TEST_STATES = [s for v in TESTSETS["sets"].values() for s in v]
 
 
 # ---------------------------------------------------------------- parametric curves
