@@ -75,10 +75,10 @@ def test_random_executor_ties_a_one_crossing_goal_and_replay_matches(pool):
     assert [str(p) for p in rep.pdatas] == [s["pdata"] for s in steps]
 
 
-@pytest.mark.slow
 def test_random_executor_ties_a_3easy_goal_and_replans(pool):
+    """3-easy #6, seed 0: about 270 curves with the current rope (~15 s on one core)."""
     goal = topology.parse_pdata(EASY[5])
-    res = planner.tie([goal], "random", budget_s=300, seed=0, pool=pool)
+    res = planner.tie([goal], "random", budget_s=120, seed=0, pool=pool)
     assert res.success, res.stats
     assert planner.replay(res.trajectory).matches
     # the loop started from states reached on the way, not only from the straight rope
