@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 import rope_sim
-from rope_sim import D_RANGE, N_LINKS, N_POINTS, Z_RANGE, Curve, PhysicsConfig, Pool, RopeSim, random_curve
+from rope_sim import N_LINKS, N_POINTS, Z_RANGE, Curve, PhysicsConfig, Pool, RopeSim, random_curve
 import topology
 from topology import PData, pdata_from_points
 
@@ -702,15 +702,17 @@ def encode_pdata(p: PData) -> np.ndarray:
 
 
 def _curve_to_target(c: Curve) -> tuple[int, np.ndarray]:
-    lo, hi = Z_RANGE
-    return c.link, np.array([c.dx / D_RANGE[1], c.dy / D_RANGE[1], 2.0 * (c.z_max - lo) / (hi - lo) - 1.0], dtype=np.float32)
+    """-> (link, (dx, dy, z_max) scaled to [-1, 1]) with skills' action map."""
+    from skills import curve_to_action
+
+    return c.link, curve_to_action(c)[1:]
 
 
 def _target_to_curve(link: int, a: np.ndarray) -> Curve:
-    lo, hi = Z_RANGE
-    a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
-    return Curve(int(link), float(a[0] * D_RANGE[1]), float(a[1] * D_RANGE[1]),
-                 float(np.clip(lo + (a[2] + 1.0) * 0.5 * (hi - lo), lo, hi)))
+    from skills import action_to_curve, curve_to_action
+
+    a0 = curve_to_action(Curve(int(link), 0.0, 0.0, Z_RANGE[0]))[0]  # the centre of the link's share
+    return action_to_curve(np.concatenate([[a0], np.asarray(a, dtype=np.float64)]))
 
 
 def inverse_input(points: np.ndarray, src: PData, goal: PData) -> np.ndarray:
@@ -952,6 +954,3 @@ class InverseExecutor(Executor):
     def episodes(self, node, dst, moves, rng, pool, deadline):
         curves = self.sample_curves(node.points, node.pdata, dst, self.batch, rng)
         return single_curve_episodes(pool, node.snapshot, curves)
-
-    def describe(self):
-        return "inverse"

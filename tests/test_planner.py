@@ -181,6 +181,9 @@ def test_inverse_model_collects_trains_saves_and_proposes(tmp_path, pool):
     assert ex.edge_ok(UNKNOT, ONE) and not ex.edge_ok(UNKNOT, topology.parse_pdata(EASY[0]))
     curves = ex.sample_curves(np.asarray(data["points"][0]), UNKNOT, ONE, 5, np.random.default_rng(0))
     assert len(curves) == 5 and all(isinstance(c, Curve) for c in curves)
+    c = Curve(3, 0.25, -0.1, 0.05)
+    back = planner._target_to_curve(*planner._curve_to_target(c))
+    assert back.link == 3 and np.allclose(back.to_list(), c.to_list(), atol=1e-6)
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError):
         planner.load_inverse(tmp_path / "bad.pt")
