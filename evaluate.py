@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 import topology
-from planner import Executor, Plans, REPO, tie, write_json_atomic
+from planner import REPO, Executor, Plans, tie, write_json_atomic, write_text_atomic
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
 NAMED_SETS = ("overhand", "overhand-left", "overhand-right", "figure8")
@@ -247,9 +247,7 @@ def write_reports(out) -> dict:
     out = Path(out)
     tab = table(out)
     write_json_atomic(out / "table.json", tab)
-    tmp = out / f".table.md.tmp{os.getpid()}"
-    tmp.write_text(table_markdown(tab))
-    os.replace(tmp, out / "table.md")
+    write_text_atomic(out / "table.md", table_markdown(tab))
     for s in tab:
         anytime_plot(out, s, out / f"anytime_{s}.png")
     return tab

@@ -539,12 +539,16 @@ def _physics_from_json(d: dict | None) -> PhysicsConfig:
     return PhysicsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-def write_json_atomic(path, obj) -> None:
+def write_text_atomic(path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json_atomic(path, obj) -> None:
+    write_text_atomic(path, json.dumps(obj, indent=1, default=float))
 
 
 def load_trajectory(path) -> dict:
