@@ -602,6 +602,16 @@ def archive_cmd(path, as_json):
         emit_json(s)
 
 # ---- planner commands (planner.py) ----
+def _make_pool(workers, address):
+    """The rope worker pool: local processes, or Ray actors on the cluster at `address`."""
+    from sweeps.cluster import make_pool
+
+    try:
+        return make_pool(workers, address)
+    except (ValueError, ConnectionError, RuntimeError) as e:
+        fail(str(e))
+
+
 def _planner_executor(name, policies):
     import planner
 
@@ -620,8 +630,9 @@ def _planner_executor(name, policies):
 @click.option("--out", type=click.Path(), default=None, help="output folder (default runs/tie/<target>_<executor>_s<seed>)")
 @click.option("--gif", is_flag=True, help="also write an animation of the rope after each curve")
 @click.option("--workers", default=None, type=int, help="simulator processes (default: all cores)")
+@click.option("--address", default=None, help="run the simulator workers as Ray actors on this existing cluster")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, as_json):
+def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address, as_json):
     """Tie a knot: plan in the high-level graph and execute the moves on the simulated rope.
 
     Writes trajectory.json (the curves from the straight rope and the P-data after each), strip.png
@@ -641,7 +652,11 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, as_json
     ex = _planner_executor(executor, policies)
     out = Path(out) if out else Path("runs") / "tie" / f"{label.replace('/', '_')}_{executor}_s{seed}"
     console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:.0f}s, seed {seed}")
-    res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, workers=workers, log=console.log, label=label)
+    pool = _make_pool(workers, address)
+    try:
+        res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label)
+    finally:
+        pool.close()
     traj_path = out / "trajectory.json"
     planner.write_json_atomic(traj_path, res.trajectory)
     planner.draw_strip(res.trajectory, out / "strip.png")
