@@ -908,13 +908,14 @@ class TrainConfig:
 
 
 def default_sac_config(**overrides):
-    """SAC settings for skills on a small CPU: 2x256 networks, lr 1e-3, batch 256, UTD 1,
-    gamma 0.95 (episodes are at most 7 curves), alpha starting at 0.1 (so the entropy bonus
-    does not swamp +-1 rewards early on)."""
+    """SAC settings for skills on a small CPU: 2x256 networks, lr 1e-3, batch 256, UTD 2 (gradient
+    steps per real curve), gamma 0.95 (episodes are at most 7 curves), alpha starting at 0.1 (so the
+    entropy bonus does not swamp +-1 rewards early on), entropy target -2. These are the settings of
+    the measured level-0 run (64k curves in 58 min: eval success 0.37 against random curves' 0.037)."""
     import sac as sac_mod
 
     base = dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, gamma=0.95, tau=0.005,
-                batch_size=256, learning_starts=500, utd=1.0, init_alpha=0.1)
+                batch_size=256, learning_starts=500, utd=2.0, init_alpha=0.1, target_entropy=-2.0)
     base.update(overrides)
     return sac_mod.SACConfig(**base).validate()
 
