@@ -506,10 +506,11 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
 @click.option("--eval-every", type=int, default=2000, show_default=True, help="Evaluate every N steps (0: at the end).")
 @click.option("--eval-episodes", type=int, default=64, show_default=True)
 @click.option("--quiet", is_flag=True, help="No progress display.")
+@click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
 def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, M, reward_goal, reward_stay,
               reward_other, no_her, no_augment, n_envs, random_steps, random_frac, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
-              quiet, as_json):
+              quiet, address, as_json):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
     Example: knot train --partition C --level 0 --steps 20000 --out runs/skills-C
@@ -526,9 +527,14 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
         sac_cfg = skills.default_sac_config(hidden=widths, actor_lr=lr, critic_lr=lr, alpha_lr=lr, utd=utd,
                                             batch_size=batch, gamma=gamma,
                                             target_entropy=target_entropy, init_alpha=init_alpha)
-        res = skills.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
-                           archive, cfg, sac_cfg, progress=not quiet,
-                           max_seconds=parse_duration(max_time) if max_time else None)
+        pool = _make_pool(workers, address) if address else None
+        try:
+            res = skills.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
+                               archive, cfg, sac_cfg, progress=not quiet,
+                               max_seconds=parse_duration(max_time) if max_time else None, pool=pool)
+        finally:
+            if pool is not None:
+                pool.close()
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
     if res.get("interrupted"):

@@ -1101,6 +1101,7 @@ def train(
     sac_cfg=None,
     progress: bool = True,
     max_seconds: float | None = None,
+    pool=None,
 ) -> dict:
     """Train the agents of `partition` on `level` for `steps` real curves (hindsight copies and
     evaluation curves not counted) and write DIR/level{K}/ (see the module docstring).
@@ -1108,6 +1109,7 @@ def train(
     archive: the .npz to start from; default: level 0 builds its own (straight rope + random-curve
     variants), level k > 0 reads DIR/level{k-1}/archive.npz. resume: continue DIR/level{K}/checkpoint.pt
     up to `steps` in total. max_seconds: stop (saving everything) after this much wall time.
+    pool: a rope worker pool to use (e.g. `sweeps.cluster.RayPool`); the caller keeps and closes it.
     Ctrl-C / SIGTERM save a checkpoint and return with 'interrupted': True.
     Returns {'out', 'steps', 'success_rate' (last evaluation), 'best_success_rate', 'curves_per_s',
     'updates_per_s', 'episodes', 'archive', 'interrupted', ...}."""
@@ -1143,7 +1145,9 @@ def train(
     except ValueError:  # not the main thread
         pass
 
-    pool = rope_sim.Pool(workers)
+    own_pool = pool is None
+    if own_pool:
+        pool = rope_sim.Pool(workers)
     interrupted = False
     t0 = time.time()
     try:
@@ -1199,14 +1203,15 @@ def train(
         result = _result(tr, out, wall, interrupted)
         _jsonl(metrics, {"kind": "end", **result})
     finally:
-        if interrupted:
-            term = getattr(pool, "terminate", None) or getattr(getattr(pool, "_pool", None), "terminate", None)
-            if term:
-                term()
-        try:
-            pool.close()
-        except Exception:
-            pass
+        if own_pool:  # a pool passed in is the caller's to close
+            if interrupted:
+                term = getattr(pool, "terminate", None) or getattr(getattr(pool, "_pool", None), "terminate", None)
+                if term:
+                    term()
+            try:
+                pool.close()
+            except Exception:
+                pass
     return result
 
 

@@ -430,3 +430,23 @@ def test_interrupted_sweep_resumes(tmp_path):
                 if '"end"' in line]
         # level 0 ended in the first run; the rerun only re-opened its finished checkpoint
         assert len(ends) == 2 and ends[0]["steps"] == ends[1]["steps"]
+
+
+@pytest.mark.slow
+def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
+    """`knot train --address` and `knot tie --address` run their rope workers as Ray actors."""
+    env = _env()
+    env["RAY_AUTH_TOKEN"] = ray_head["token"]
+    r = subprocess.run([PY, "-m", "knot", "train", "--level", "0", "--steps", "40", "--workers", "2",
+                        "--address", ray_head["address"], "--n-envs", "4", "--random-steps", "20",
+                        "--eval-every", "0", "--eval-episodes", "4", "--hidden", "32,32", "--batch", "16",
+                        "--quiet", "--out", str(tmp_path / "skills"), "--json"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout.strip().splitlines()[-1])["steps"] >= 40
+    r = subprocess.run([PY, "-m", "knot", "tie", "--target", "overhand", "--executor", "random", "--budget", "5s",
+                        "--workers", "2", "--address", ray_head["address"], "--out", str(tmp_path / "tie"), "--json"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    traj = json.loads((tmp_path / "tie" / "trajectory.json").read_text())
+    assert traj["workers"] == 2 and json.loads(r.stdout.strip().splitlines()[-1])["curves"] > 0
