@@ -1,7 +1,8 @@
 # sweeps/partitions.yaml: the paper's central comparison, partitions G / A / C / AC x 5 seeds
-# (20 trials). Sized for at most about 2 hours on this 2-core machine: 2 trials at a time (1 CPU
-# each), 10 rounds of at most about 11.5 minutes (2 levels of at most 200 s of training plus their
-# closing skill evaluation, then the evaluation: 10 goals x 1 seed x at most 20 s).
+# (20 trials). Sized for about 45 minutes on this 2-core machine: 2 trials at a time (1 CPU each),
+# 10 rounds of at most about 4.5 minutes (level 0, at most 110 s of training plus its closing skill
+# evaluation, then the evaluation: 5 goals x 1 seed x at most 20 s). For the paper's comparison at a
+# real budget, raise levels/steps/max_time (about 2 hours: levels [0, 1], 3500 steps, 200 s, 10 goals).
 # Run it with:   knot sweep sweeps/partitions.yaml
 #
 # Schema (sweeps/runner.py has the full list):
@@ -23,13 +24,14 @@ grid:
   other_reward: -1.0
   max_curves: 7
 train:
-  levels: [0, 1]
-  steps: 3500           # real curves per level: ~3 min at ~20 curves/s (1 core, SAC 2x256, UTD 1)
-  max_time: 200s        # cap per level on a busy machine (the trial then has fewer steps: see the table)
-  eval_every: 1750      # training's own skill evaluation: at mid-level and at the end
+  levels: [0]
+  steps: 2000           # real curves per level: ~100 s at ~20 curves/s (1 core, SAC 2x256, UTD 1)
+  max_time: 110s        # cap per level on a busy machine (the trial then has fewer steps: see the table)
+  eval_every: 1000      # training's own skill evaluation: at mid-level and at the end
   eval_episodes: 32
 eval:
   set: 3-easy
+  goals: 5
   seeds: [0]
   cap: 20s
 resources:
