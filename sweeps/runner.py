@@ -480,10 +480,9 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from planner import write_text_atomic  # the project's one atomic writer (tmp + os.replace)
+
+    write_text_atomic(path, text)
 
 
 def _write_json(path: Path, obj) -> None:
