@@ -581,6 +581,28 @@ def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, whi
         emit_json(res)
 
 
+@cli.command("export-policies")
+@click.argument("src", type=click.Path(exists=True, file_okay=False))
+@click.argument("dst", type=click.Path(file_okay=False))
+@click.option("--which", type=click.Choice(["best", "last"]), default="best", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON on the last line.")
+def export_policies_cmd(src, dst, which, as_json):
+    """Write a trained run's actors as a small policies folder (what ships in policies/).
+
+    Example: knot export-policies runs/C policies
+    """
+    import skills
+
+    try:
+        m = skills.export_policies(src, dst, which)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    for name, lv in m["levels"].items():
+        console.print(f"{name}: {', '.join(f'{k} ({b / 1e3:.0f} kB)' for k, b in lv['bytes'].items())}")
+    if as_json:
+        emit_json(m)
+
+
 @cli.command("archive")
 @click.argument("path", type=click.Path(exists=True))
 @click.option("--json", "as_json", is_flag=True, help="Print the counts as JSON on the last line.")

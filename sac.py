@@ -37,6 +37,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 CHECKPOINT_FORMAT = "knot-sac-v1"
+POLICY_FORMAT = "knot-sac-policy-v1"  # the actor only: what ships, for acting
 
 
 # ----------------------------------------------------------------------------------------------
@@ -331,6 +332,7 @@ class SAC:
         self.n_updates = 0  # critic gradient steps taken
         self.n_actor_updates = 0
         self.utd_credit = 0.0  # fractional gradient steps owed (utd accumulation)
+        self.policy_only = False  # loaded from a `save_policy` file: acts, cannot learn
 
     @property
     def alpha(self) -> float:
@@ -362,6 +364,8 @@ class SAC:
 
         Returns the losses of the last step taken ({} when none was taken, e.g. before
         `learning_starts`)."""
+        if self.policy_only:
+            raise ValueError("this agent was loaded from a policy-only file: it can act but not learn")
         if len(buffer) < max(self.cfg.learning_starts, 1):
             return {}
         self.utd_credit += self.cfg.utd * env_steps
@@ -458,34 +462,49 @@ class SAC:
         sd = self.state_dict()
         if buffer is not None:
             sd["buffer"] = buffer.state_dict()
-        path = os.fspath(path)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".sac-", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                torch.save(sd, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        _save_atomic(sd, path)
+
+    def save_policy(self, path: str | os.PathLike) -> None:
+        """Write the actor alone (about a tenth of `save`), atomically.  `SAC.load` reads it back as
+        an agent that can `act` but not `update` (its critics are untrained)."""
+        _save_atomic({"format": POLICY_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
+                      "config": dataclasses.asdict(self.cfg), "actor": self.actor.state_dict()}, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike, with_buffer: bool = False):
-        """Rebuild an agent from `save()` (leaving the process's torch threads alone).  Returns the
-        agent, or (agent, buffer or None) when `with_buffer`.  A corrupt or foreign file raises
-        ValueError."""
+        """Rebuild an agent from `save()` or `save_policy()` (leaving the process's torch threads
+        alone).  Returns the agent, or (agent, buffer or None) when `with_buffer`.  A corrupt or
+        foreign file raises ValueError."""
         sd = load_checkpoint(path)
         try:
             cfg = SACConfig(**{**sd["config"], "torch_threads": 0})
             agent = cls(sd["obs_dim"], sd["act_dim"], cfg, seed=sd["seed"])
-            agent.load_state_dict(sd)
+            if sd["format"] == POLICY_FORMAT:
+                agent.actor.load_state_dict(sd["actor"])
+                agent.policy_only = True
+            else:
+                agent.load_state_dict(sd)
             buffer = ReplayBuffer.from_state_dict(sd["buffer"]) if with_buffer and "buffer" in sd else None
         except (KeyError, TypeError, RuntimeError) as e:
             msg = " ".join(str(e).split())[:300]  # one line
-            raise ValueError(f"{os.fspath(path)}: damaged {CHECKPOINT_FORMAT} checkpoint ({type(e).__name__}: {msg})") from None
+            raise ValueError(f"{os.fspath(path)}: damaged {sd.get('format')} file ({type(e).__name__}: {msg})") from None
         return (agent, buffer) if with_buffer else agent
+
+
+def _save_atomic(sd: dict, path: str | os.PathLike) -> None:
+    """torch.save to a temporary file in the same folder, fsync, rename: never a half-written file."""
+    path = os.fspath(path)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".sac-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(sd, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:
@@ -501,6 +520,6 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     except Exception as e:  # pickle/zip errors of every kind
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ValueError(f"{path}: not a readable torch checkpoint ({first[:200]})") from None
-    if not isinstance(sd, dict) or sd.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(sd, dict) or sd.get("format") not in (CHECKPOINT_FORMAT, POLICY_FORMAT):
         raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (foreign file)")
     return sd

@@ -1466,6 +1466,38 @@ class Skills:
         return action_to_curve(a)
 
 
+def export_policies(src, dst, which: str = "best") -> dict:
+    """Write the actors of a `train` output folder SRC as a small policies folder DST that
+    `Skills.load` reads: DST/level{K}/config.json and DST/level{K}/best/{key}.pt (actor-only
+    `sac` files, about a tenth of a full agent), and DST/MANIFEST.json: per level, its keys, the
+    last 'end' record of metrics.jsonl (steps, wall time, success) and the file sizes."""
+    import sac as sac_mod
+
+    src, dst = Path(src), Path(dst)
+    dirs = _level_dirs(src)
+    if not dirs:
+        raise ValueError(f"{src}: no trained skills (expected level*/config.json from `knot train`)")
+    manifest = {"format": "knot-policies-v1", "source": str(src), "which": which, "levels": {}}
+    for d in dirs:
+        conf = json.loads((d / "config.json").read_text())
+        files = {f.stem: f for f in sorted((d / which).glob("*.pt"))}
+        if not files:
+            raise ValueError(f"{d}: no agent files in {which}/")
+        out = dst / d.name
+        (out / "best").mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(out / "config.json", json.dumps(conf, indent=1))
+        sizes = {}
+        for k, f in files.items():
+            sac_mod.SAC.load(f).save_policy(out / "best" / f"{k}.pt")
+            sizes[k] = (out / "best" / f"{k}.pt").stat().st_size
+        ends = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()
+                if '"kind": "end"' in x] if (d / "metrics.jsonl").exists() else []
+        manifest["levels"][d.name] = {"level": conf["level"], "partition": conf["partition"], "keys": sorted(files),
+                                      "bytes": sizes, "end": ends[-1] if ends else None}
+    _atomic_write_text(dst / "MANIFEST.json", json.dumps(manifest, indent=1, default=float))
+    return manifest
+
+
 def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skills", workers: int = 1,
                deterministic: bool = True, which: str = "best") -> dict:
     """Success of the trained skills (or of random curves, same M) on the level's fixed goal set:

@@ -160,6 +160,25 @@ def test_save_load_continue_is_bit_identical(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]  # no temporary left behind
 
 
+def test_policy_only_file_acts_the_same_and_refuses_to_learn(tmp_path):
+    agent, buf = SAC(5, 2, SMALL, seed=3), filled_buffer()
+    for _ in range(5):
+        agent.update(buf)
+    agent.save(tmp_path / "full.pt")
+    agent.save_policy(tmp_path / "policy.pt")
+    pol = SAC.load(tmp_path / "policy.pt")
+    obs = np.random.default_rng(0).normal(size=(4, 5))
+    np.testing.assert_array_equal(agent.act(obs, deterministic=True), pol.act(obs, deterministic=True))
+    assert (tmp_path / "policy.pt").stat().st_size < (tmp_path / "full.pt").stat().st_size / 3
+    with pytest.raises(ValueError, match="policy-only"):
+        pol.update(buf)
+    sd = torch.load(tmp_path / "policy.pt", weights_only=True)
+    del sd["actor"]
+    torch.save(sd, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="damaged"):
+        SAC.load(tmp_path / "bad.pt")
+
+
 def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
     agent = SAC(5, 2, SMALL)
     good = tmp_path / "good.pt"

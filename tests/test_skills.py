@@ -374,6 +374,14 @@ def test_short_training_resume_eval_and_load(tmp_path):
     s1 = sk.act(np.zeros((3, OBS_DIM), np.float32), [S0] * 3, [m] * 3)
     sk.reseed(5)
     np.testing.assert_array_equal(s1, sk.act(np.zeros((3, OBS_DIM), np.float32), [S0] * 3, [m] * 3))
+    # the shippable form: actors only, read by the same loader, acting the same
+    man = skills.export_policies(out, tmp_path / "ship")
+    assert man["levels"]["level0"]["keys"] == ["G0"] and man["levels"]["level0"]["end"]["steps"] == r2["steps"]
+    shipped = skills.Skills.load(tmp_path / "ship")
+    o = np.random.default_rng(1).normal(size=(3, OBS_DIM)).astype(np.float32)
+    np.testing.assert_array_equal(shipped.act(o, [S0] * 3, [m] * 3, True), sk.act(o, [S0] * 3, [m] * 3, True))
+    with pytest.raises(ValueError, match="no trained skills"):
+        skills.export_policies(tmp_path / "ship" / "level0" / "best", tmp_path / "x")
     ev = skills.skill_eval(out, 0, episodes=4, executor="both")
     assert ev["skills"]["episodes"] == ev["random"]["episodes"] == 4
     ev2 = skills.skill_eval(out, 0, episodes=4, executor="random")
