@@ -280,14 +280,13 @@ class SkillsExecutor(Executor):
         return ok
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
-        import torch
 
         import skills as skills_mod
 
         moves = self._servable(node.pdata, moves)
         if not moves:
             return []
-        torch.manual_seed(int(rng.integers(2**62)))  # the policies sample with torch's generator
+        self.skills.reseed(int(rng.integers(2**62)))  # each agent samples with its own generator
         start = skills_mod.Start(node.snapshot, node.points, node.pdata)
         mv = [moves[int(rng.integers(len(moves)))] for _ in range(self.batch)]
         eps = skills_mod.run_episodes(pool, [start] * self.batch, mv, self.skills.policy(self.deterministic),

@@ -230,3 +230,7 @@ def test_skills_executor_runs_agent_episodes_in_the_planner(pool):
     res = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
     assert res.success, res.stats
     assert planner.replay(res.trajectory).matches
+    # the agents' sampling is reseeded from the search's rng: the same seed, the same run, even
+    # with an executor that has already been used (as in `knot eval`, where runs share it)
+    again = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
+    assert again.trajectory["steps"] == res.trajectory["steps"] and again.curves == res.curves
