@@ -280,7 +280,6 @@ class SkillsExecutor(Executor):
         return ok
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
-
         import skills as skills_mod
 
         moves = self._servable(node.pdata, moves)
