@@ -180,9 +180,26 @@ def _cell(entry) -> dict:
     m, recs = entry["manifest"], entry["records"]
     total = len(m["goals"]) * len(m["seeds"])
     solved = [r for r in recs if r.get("status") == "solved" and r["seconds"] <= m["cap_s"]]
+    med = (lambda k: float(np.median([r[k] for r in solved])) if solved else None)
     return {"success_rate": len(solved) / total, "solved": len(solved), "done": len(recs), "total": total,
-            "cap_s": m["cap_s"], "median_seconds_solved": float(np.median([r["seconds"] for r in solved])) if solved else None,
-            "crashes": sum(r.get("status") == "crash" for r in recs)}
+            "cap_s": m["cap_s"], "seeds": list(m["seeds"]), "median_seconds_solved": med("seconds"),
+            "median_curves_solved": med("curves"), "crashes": sum(r.get("status") == "crash" for r in recs)}
+
+
+def paired_speedups(cols: dict) -> dict:
+    """For every two columns of a set: over the (goal, seed) runs both solved within their caps, the
+    median of (time of the first / time of the second): how many times faster the second solved.
+    {"a/b": {"pairs": n, "median_speedup": x}}."""
+    solved = {c: {(r["goal"], r["seed"]): r["seconds"] for r in e["records"]
+                  if r.get("status") == "solved" and r["seconds"] <= e["manifest"]["cap_s"]} for c, e in cols.items()}
+    out = {}
+    for a in sorted(solved):
+        for b in sorted(solved):
+            both = sorted(set(solved[a]) & set(solved[b]))
+            if a < b and both:
+                out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": float(np.median(
+                    [solved[a][k] / max(solved[b][k], 1e-9) for k in both]))}
+    return out
 
 
 def table(out) -> dict:
@@ -190,7 +207,7 @@ def table(out) -> dict:
     return {s: {c: _cell(e) for c, e in cols.items()} for s, cols in collect(out).items()}
 
 
-def table_markdown(tab: dict) -> str:
+def table_markdown(tab: dict, speedups: dict | None = None) -> str:
     cols = sorted({c for row in tab.values() for c in row})
     lines = ["| set | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for s in sorted(tab):
@@ -202,14 +219,22 @@ def table_markdown(tab: dict) -> str:
                 continue
             txt = f"{100 * x['success_rate']:.0f}% ({x['solved']}/{x['total']})"
             if x["median_seconds_solved"] is not None:
-                txt += f", median {x['median_seconds_solved']:.0f}s"
+                txt += f", median {x['median_seconds_solved']:.1f}s / {x['median_curves_solved']:.0f} curves"
+            txt += f"; cap {x['cap_s'] / 60:g}m, seeds {','.join(map(str, x.get('seeds', [])))}"
             if x["done"] < x["total"]:
                 txt += f" [{x['done']}/{x['total']} run]"
             cells.append(txt)
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Success = solved within the cap / (goals × seeds); crashes and runs past the cap are failures; "
-                 "median = median wall time of the solved runs.")
+                 "medians are over the solved runs (wall time, and curves simulated by the whole search).")
+    if speedups:
+        lines += ["", "Paired: over the (goal, seed) runs both columns solved, the median of (time of A / time of B),",
+                  "i.e. how many times faster B solved.",
+                  "", "| set | A / B | pairs | B's median speedup over A |", "|---|---|---|---|"]
+        for s in sorted(speedups):
+            for k, v in speedups[s].items():
+                lines.append(f"| {s} | {k.replace('/', ' / ')} | {v['pairs']} | {v['median_speedup']:.2f}× |")
     return "\n".join(lines) + "\n"
 
 
@@ -246,8 +271,9 @@ def anytime_plot(out, set_name: str, path) -> None:
 def write_reports(out) -> dict:
     out = Path(out)
     tab = table(out)
-    write_json_atomic(out / "table.json", tab)
-    write_text_atomic(out / "table.md", table_markdown(tab))
+    speedups = {s: paired_speedups(cols) for s, cols in collect(out).items()}
+    write_json_atomic(out / "table.json", {"table": tab, "paired_speedups": speedups})
+    write_text_atomic(out / "table.md", table_markdown(tab, speedups))
     for s in tab:
         anytime_plot(out, s, out / f"anytime_{s}.png")
     return tab

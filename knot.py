@@ -695,7 +695,7 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address
                   f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
                   f"reached {res.stats['reached']}; wrote {out}")
     if as_json:
-        emit_json({"success": res.success, "seconds": res.seconds, "curves": res.curves,
+        emit_json({"success": res.success, "executor": ex.describe(), "seconds": res.seconds, "curves": res.curves,
                    "solution_curves": len(res.trajectory["steps"]), "final_pdata": str(res.final_pdata),
                    "trajectory": str(traj_path)})
 

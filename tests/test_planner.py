@@ -149,6 +149,22 @@ def test_eval_resume_skips_finished_runs(tmp_path, pool):
     assert not evaluate._settled({"status": "solved", "seconds": 9, "policies": "other"}, 60)
 
 
+def test_paired_speedups_use_only_runs_both_columns_solved():
+    def col(times, cap=60):  # times per (goal, seed 0); None = failed
+        recs = [{"goal": g, "seed": 0, "status": "failed" if t is None else "solved", "seconds": t or cap,
+                 "curves": 10 * (t or cap)}
+                for g, t in enumerate(times)]
+        return {"manifest": {"cap_s": cap, "goals": times, "seeds": [0]}, "records": recs}
+    cols = {"random": col([10.0, 40.0, None, 30.0]), "skills-C": col([2.0, 20.0, 5.0, None])}
+    sp = evaluate.paired_speedups(cols)
+    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2}}
+    cell = evaluate._cell(cols["skills-C"])
+    assert cell["solved"] == 3 and cell["median_seconds_solved"] == 5.0 and cell["seeds"] == [0]
+    md = evaluate.table_markdown({"s": {k: evaluate._cell(v) for k, v in cols.items()}}, {"s": sp})
+    assert "| s | random / skills-C | 2 | 3.50× |" in md and "cap 1m, seeds 0" in md
+    assert cell["median_curves_solved"] == 50.0
+
+
 def test_sets_load_from_the_repo_copy():
     goals, cap = evaluate.set_goals("3-easy")
     assert len(goals) == 10 and cap == 1800
