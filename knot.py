@@ -496,6 +496,7 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
 @click.option("--n-envs", type=int, default=8, show_default=True, help="Episodes run in lockstep per round.")
 @click.option("--random-steps", type=int, default=1000, show_default=True, help="Uniform random actions for the first N curves.")
 @click.option("--random-frac", type=float, default=0.2, show_default=True, help="Share of later episodes run with random actions.")
+@click.option("--warm-start", is_flag=True, help="C/AC, level > 0: new agents start from the previous level's best agent.")
 @click.option("--target-entropy", type=float, default=-2.0, show_default=True, help="SAC entropy target.")
 @click.option("--init-alpha", type=float, default=0.1, show_default=True, help="SAC initial entropy coefficient.")
 @click.option("--utd", type=float, default=2.0, show_default=True, help="SAC gradient steps per real curve.")
@@ -509,7 +510,7 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
 def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, M, reward_goal, reward_stay,
-              reward_other, no_her, no_augment, n_envs, random_steps, random_frac, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
+              reward_other, no_her, no_augment, n_envs, random_steps, random_frac, warm_start, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
               quiet, address, as_json):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
@@ -521,7 +522,7 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
         widths = tuple(int(h) for h in hidden.split(",") if h.strip())
         cfg = skills.TrainConfig(M=M, reward_goal=reward_goal, reward_stay=reward_stay, reward_other=reward_other,
                                  her=not no_her, augment=not no_augment, n_envs=n_envs, random_steps=random_steps, random_frac=random_frac, eval_every=eval_every,
-                                 eval_episodes=eval_episodes)
+                                 eval_episodes=eval_episodes, warm_start=warm_start)
         if M < 1 or n_envs < 1 or eval_episodes < 1 or batch < 1:
             raise ValueError("--M, --n-envs, --eval-episodes and --batch must be >= 1")
         sac_cfg = skills.default_sac_config(hidden=widths, actor_lr=lr, critic_lr=lr, alpha_lr=lr, utd=utd,

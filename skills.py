@@ -901,6 +901,10 @@ class TrainConfig:
     """Window (episodes) of the rolling success rate per agent."""
     torch_threads: int = 1
     """torch.set_num_threads for the learner (1 suits a shared 2-core box)."""
+    warm_start: bool = False
+    """C / AC, level k > 0: a new agent starts from the weights (actor, critics, alpha; fresh
+    optimisers) of the previous levels' best agent serving the fewest-crossings fallback of its key
+    (G{k-1}, then G{k-2}, ...), instead of from scratch."""
 
     @property
     def rewards(self) -> Rewards:
@@ -970,6 +974,7 @@ class _Trainer:
         self.eval_curves = 0
         self.elapsed = 0.0  # wall seconds of earlier sessions (resume)
         self.last_eval: dict = {}
+        self.warm_started: dict = {}  # key -> the agent file it started from
         self.rng = np.random.default_rng([seed, level, 11])
 
     # -- agents ----------------------------------------------------------------------------------
@@ -978,10 +983,31 @@ class _Trainer:
 
         if key not in self.agents:
             self.agents[key] = sac_mod.SAC(OBS_DIM, ACT_DIM, self.sac_cfg, seed=_agent_seed(self.seed, key))
+            if self.cfg.warm_start:
+                self._warm_start(key, self.agents[key])
             self.buffers[key] = sac_mod.ReplayBuffer(OBS_DIM, ACT_DIM, self.cfg.buffer_capacity,
                                                      seed=_agent_seed(self.seed + 1, key))
             self.rolling.setdefault(key, deque(maxlen=self.cfg.rolling))
         return self.agents[key]
+
+    def _warm_start(self, key: str, agent) -> None:
+        import torch
+
+        import sac as sac_mod
+
+        if self.partition not in ("C", "AC") or self.level == 0:
+            return
+        rest = key.split("_", 1)[1:]  # AC keys are G{n}_{move type}
+        for c in range(self.level - 1, -1, -1):
+            f = level_dir(self.dir.parent, c) / "best" / ("_".join([f"G{c}", *rest]) + ".pt")
+            if f.is_file():
+                src = sac_mod.SAC.load(f)
+                for name in ("actor", "critic", "critic_target"):
+                    getattr(agent, name).load_state_dict(getattr(src, name).state_dict())
+                with torch.no_grad():
+                    agent.log_alpha.copy_(src.log_alpha)
+                self.warm_started[key] = str(f)
+                return
 
     def policy(self, deterministic: bool) -> Policy:
         def pol(obs, srcs, moves):
@@ -1229,6 +1255,7 @@ def _result(tr: _Trainer, out, wall, interrupted) -> dict:
         "seconds": wall,
         "archive": {"states": len(tr.archive.states()), "configurations": len(tr.archive)} if hasattr(tr, "archive") else {},
         "interrupted": interrupted,
+        "warm_started": dict(tr.warm_started),
     }
 
 

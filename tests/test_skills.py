@@ -2,6 +2,7 @@
 real training / resume / evaluation runs on the real simulator."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,6 +16,7 @@ import pytest
 
 import rope_sim
 import skills
+import torch
 import topology
 from skills import (ACT_DIM, OBS_DIM, RHO_DIM, Archive, Episode, Rewards, Start, action_to_curve, agent_key,
                     curve_to_action, encode_move, episode_transitions, her_copies, observe, step_outcome)
@@ -444,3 +446,19 @@ def test_kill_and_resume_continues_the_step_counter(tmp_path):
     assert step + 40 <= r["steps"] < step + 40 + 4 * 4 + 1
     lines = [json.loads(x) for x in (out / "level0" / "metrics.jsonl").read_text().splitlines()]
     assert [x["steps"] for x in lines if x["kind"] == "end"] == [r["steps"]]
+
+
+def test_warm_start_copies_the_previous_levels_agent(tmp_path):
+    import sac
+
+    cfg, sac_cfg = _tiny()
+    (tmp_path / "level0" / "best").mkdir(parents=True)
+    g0 = sac.SAC(OBS_DIM, ACT_DIM, sac_cfg, seed=123)
+    g0.save(tmp_path / "level0" / "best" / "G0.pt")
+    warm = skills._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True), sac_cfg, None, False)
+    cold = skills._Trainer("C", 1, tmp_path, 0, 1, cfg, sac_cfg, None, False)
+    a, b = warm.agent("G1"), cold.agent("G1")
+    for p, q in zip(a.actor.parameters(), g0.actor.parameters()):
+        assert torch.equal(p, q)
+    assert warm.warm_started == {"G1": str(tmp_path / "level0" / "best" / "G0.pt")} and not cold.warm_started
+    assert not all(torch.equal(p, q) for p, q in zip(b.actor.parameters(), g0.actor.parameters()))
