@@ -904,7 +904,9 @@ class TrainConfig:
     warm_start: bool = False
     """C / AC, level k > 0: a new agent starts from the weights (actor, critics, alpha; fresh
     optimisers) of the previous levels' best agent serving the fewest-crossings fallback of its key
-    (G{k-1}, then G{k-2}, ...), instead of from scratch."""
+    (G{k-1}, then G{k-2}, ...), instead of from scratch. Measured worse for C level 1 (0/64 eval
+    goals at 9k steps against 3/64 at 6k from scratch): G0's alpha had fallen to 0.007, so the
+    copied policy hardly explores the new level. Not used for the shipped policies."""
 
     @property
     def rewards(self) -> Rewards:
