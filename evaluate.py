@@ -15,6 +15,7 @@ run again (a crash is a failure in the tables until then).
 """
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
@@ -176,10 +177,15 @@ def collect(out) -> dict:
     return res
 
 
+def _solved(entry) -> list:
+    """The records of one column that solved within its cap."""
+    return [r for r in entry["records"] if r.get("status") == "solved" and r["seconds"] <= entry["manifest"]["cap_s"]]
+
+
 def _cell(entry) -> dict:
     m, recs = entry["manifest"], entry["records"]
     total = len(m["goals"]) * len(m["seeds"])
-    solved = [r for r in recs if r.get("status") == "solved" and r["seconds"] <= m["cap_s"]]
+    solved = _solved(entry)
     med = (lambda k: float(np.median([r[k] for r in solved])) if solved else None)
     return {"success_rate": len(solved) / total, "solved": len(solved), "done": len(recs), "total": total,
             "cap_s": m["cap_s"], "seeds": list(m["seeds"]), "median_seconds_solved": med("seconds"),
@@ -190,21 +196,21 @@ def paired_speedups(cols: dict) -> dict:
     """For every two columns of a set: over the (goal, seed) runs both solved within their caps, the
     median of (time of the first / time of the second): how many times faster the second solved.
     {"a/b": {"pairs": n, "median_speedup": x}}."""
-    solved = {c: {(r["goal"], r["seed"]): r["seconds"] for r in e["records"]
-                  if r.get("status") == "solved" and r["seconds"] <= e["manifest"]["cap_s"]} for c, e in cols.items()}
+    solved = {c: {(r["goal"], r["seed"]): r["seconds"] for r in _solved(e)} for c, e in cols.items()}
     out = {}
-    for a in sorted(solved):
-        for b in sorted(solved):
-            both = sorted(set(solved[a]) & set(solved[b]))
-            if a < b and both:
-                out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": float(np.median(
-                    [solved[a][k] / max(solved[b][k], 1e-9) for k in both]))}
+    for a, b in itertools.combinations(sorted(solved), 2):
+        both = sorted(set(solved[a]) & set(solved[b]))
+        if both:
+            out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": float(np.median(
+                [solved[a][k] / max(solved[b][k], 1e-9) for k in both]))}
     return out
 
 
-def table(out) -> dict:
-    """Table I: {set: {column: cell}}; a cell gives the success rate over goals × seeds."""
-    return {s: {c: _cell(e) for c, e in cols.items()} for s, cols in collect(out).items()}
+def table(out, collected: dict | None = None) -> dict:
+    """Table I: {set: {column: cell}}; a cell gives the success rate over goals × seeds.
+    `collected`: the output of `collect(out)`, if the caller has read it already."""
+    collected = collect(out) if collected is None else collected
+    return {s: {c: _cell(e) for c, e in cols.items()} for s, cols in collected.items()}
 
 
 def table_markdown(tab: dict, speedups: dict | None = None) -> str:
@@ -238,21 +244,21 @@ def table_markdown(tab: dict, speedups: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def anytime_plot(out, set_name: str, path) -> None:
-    """Cumulative success (solved / (goals × seeds)) against wall time, one step curve per column.
-    Times are the runs' own wall times, unscaled; each curve ends at its cap."""
+def anytime_plot(cols: dict, set_name: str, path) -> None:
+    """Cumulative success (solved / (goals × seeds)) against wall time, one step curve per column
+    of `cols` (one set of `collect()`). Times are the runs' own wall times, unscaled; each curve
+    ends at its cap."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from planner import _save_fig
 
-    cols = collect(out).get(set_name, {})
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for column, entry in sorted(cols.items()):
         m = entry["manifest"]
         total = len(m["goals"]) * len(m["seeds"])
-        times = sorted(r["seconds"] for r in entry["records"] if r.get("status") == "solved" and r["seconds"] <= m["cap_s"])
+        times = sorted(r["seconds"] for r in _solved(entry))
         xs = [0.0] + [t / 60 for t in times] + [m["cap_s"] / 60]
         ys = [0.0] + [(k + 1) / total for k in range(len(times))] + [len(times) / total]
         ax.step(xs, ys, where="post", label=f"{column} ({len(times)}/{total})")
@@ -270,10 +276,11 @@ def anytime_plot(out, set_name: str, path) -> None:
 
 def write_reports(out) -> dict:
     out = Path(out)
-    tab = table(out)
-    speedups = {s: paired_speedups(cols) for s, cols in collect(out).items()}
+    collected = collect(out)  # every record, read once
+    tab = table(out, collected)
+    speedups = {s: paired_speedups(cols) for s, cols in collected.items()}
     write_json_atomic(out / "table.json", {"table": tab, "paired_speedups": speedups})
     write_text_atomic(out / "table.md", table_markdown(tab, speedups))
-    for s in tab:
-        anytime_plot(out, s, out / f"anytime_{s}.png")
+    for s, cols in collected.items():
+        anytime_plot(cols, s, out / f"anytime_{s}.png")
     return tab

@@ -999,9 +999,9 @@ class _Trainer:
 
         if self.partition not in ("C", "AC") or self.level == 0:
             return
-        rest = key.split("_", 1)[1:]  # AC keys are G{n}_{move type}
+        mtype = key.partition("_")[2]  # AC keys are G{n}_{move type}
         for c in range(self.level - 1, -1, -1):
-            f = level_dir(self.dir.parent, c) / "best" / ("_".join([f"G{c}", *rest]) + ".pt")
+            f = level_dir(self.dir.parent, c) / "best" / f"{_key(self.partition, c, mtype)}.pt"
             if f.is_file():
                 src = sac_mod.SAC.load(f)
                 for name in ("actor", "critic", "critic_target"):
@@ -1519,8 +1519,8 @@ def export_policies(src, dst, which: str = "best") -> dict:
         for k, f in files.items():
             sac_mod.SAC.load(f).save_policy(out / "best" / f"{k}.pt")
             sizes[k] = (out / "best" / f"{k}.pt").stat().st_size
-        ends = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()
-                if '"kind": "end"' in x] if (d / "metrics.jsonl").exists() else []
+        lines = (d / "metrics.jsonl").read_text().splitlines() if (d / "metrics.jsonl").exists() else []
+        ends = [r for r in map(json.loads, lines) if r.get("kind") == "end"]
         manifest["levels"][d.name] = {"level": conf["level"], "partition": conf["partition"], "keys": sorted(files),
                                       "bytes": sizes, "end": ends[-1] if ends else None}
     _atomic_write_text(dst / "MANIFEST.json", json.dumps(manifest, indent=1, default=float))
