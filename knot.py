@@ -504,13 +504,15 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
 @click.option("--hidden", default="256,256", show_default=True, help="Hidden layer widths.")
 @click.option("--batch", type=int, default=256, show_default=True)
 @click.option("--gamma", type=float, default=0.95, show_default=True)
+@click.option("--sequential-update", is_flag=True,
+              help="SAC: step the critic before the actor's loss runs it (as SB3; how the shipped policies were trained).")
 @click.option("--eval-every", type=int, default=2000, show_default=True, help="Evaluate every N steps (0: at the end).")
 @click.option("--eval-episodes", type=int, default=64, show_default=True)
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
 def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, M, reward_goal, reward_stay,
-              reward_other, no_her, no_augment, n_envs, random_steps, random_frac, warm_start, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, eval_every, eval_episodes,
+              reward_other, no_her, no_augment, n_envs, random_steps, random_frac, warm_start, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, sequential_update, eval_every, eval_episodes,
               quiet, address, as_json):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
@@ -526,7 +528,7 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
         if M < 1 or n_envs < 1 or eval_episodes < 1 or batch < 1:
             raise ValueError("--M, --n-envs, --eval-episodes and --batch must be >= 1")
         sac_cfg = skills.default_sac_config(hidden=widths, actor_lr=lr, critic_lr=lr, alpha_lr=lr, utd=utd,
-                                            batch_size=batch, gamma=gamma,
+                                            batch_size=batch, gamma=gamma, sequential_update=sequential_update,
                                             target_entropy=target_entropy, init_alpha=init_alpha)
         pool = _make_pool(workers, address) if address else None
         try:

@@ -1,16 +1,17 @@
 """Soft Actor-Critic (Haarnoja et al. 2018), CleanRL-style, as a small importable class.
 
-Read top to bottom: the config, the replay buffer, the two networks, the agent (act / update /
-save / load).  Imports nothing of this project and knows nothing about ropes: observations are
+Read top to bottom: the config, the replay buffer, the two networks, the optimiser, the agent
+(act / update / save / load).  Imports nothing of this project and knows nothing about ropes: observations are
 flat float vectors, actions live in [-1, 1]^act_dim (the environment scales them).
 
 Cheapness on a CPU core is a design goal (the learner competes with the simulator).  Measured
-at obs 110 / act 4 / 2x256 / batch 256 on one thread, an update costs about half of SB3's:
+at obs 115 / act 4 / 2x256 / batch 256 on one thread, an update costs well under half of SB3's:
   * the twin critics are one `QEnsemble` module: both Q heads (and both targets) run in one
-    batched matmul per layer, with one fused Adam and one fused Polyak op;
-  * the actor's loss back-propagates through the critics with their weights frozen, so no
-    weight gradients are computed for them there; the actor and alpha share one Adam step and
-    alpha's gradient is written out (its loss is linear in log alpha);
+    batched matmul per layer, with one fused Polyak op;
+  * the critic's and the actor's losses are summed and take one backward pass and one step of
+    our `Adam` (torch's fused kernel, without `torch.optim`'s per-call bookkeeping); the actor's
+    loss runs the critics with their weights frozen, so it trains no critic weight and computes
+    no weight gradient there; alpha's gradient is written out (its loss is linear in log alpha);
   * on CPUs with AMX, float32 matmuls run as bf16 x bf16 -> fp32 (`bf16_matmul`, ~1.5x);
   * the buffer samples with numpy fancy indexing straight into preallocated float32 arrays;
   * no per-sample Python, no `.item()` inside the gradient step.
@@ -36,7 +37,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-CHECKPOINT_FORMAT = "knot-sac-v1"
+CHECKPOINT_FORMAT = "knot-sac-v2"
+_OLD_FORMAT = "knot-sac-v1"  # two torch.optim.Adam, the critic updated before the actor: still read
 POLICY_FORMAT = "knot-sac-policy-v1"  # the actor only: what ships, for acting
 
 
@@ -69,6 +71,10 @@ class SACConfig:
     Fractions accumulate (0.5 = one gradient step every second call)."""
     policy_delay: int = 1
     """Update the actor and alpha once every this many critic steps (TD3-style delay; 1 = SAC)."""
+    sequential_update: bool = False
+    """True: the critic takes its Adam step first and the actor's loss runs the updated critic
+    (SB3, CleanRL, and knot-sac-v1 checkpoints, which load with it set).  False: the losses are
+    summed and take one backward pass and one Adam step (about 1.13x the updates/s)."""
     n_critics: int = 2
     """Number of Q heads in the ensemble; the target uses the minimum over them."""
     init_alpha: float = 1.0
@@ -274,6 +280,53 @@ class QEnsemble(nn.Module):
 
 
 # ----------------------------------------------------------------------------------------------
+# Optimiser
+# ----------------------------------------------------------------------------------------------
+class Adam:
+    """Adam (Kingma & Ba 2015) over parameter groups with their own learning rates.
+
+    The arithmetic and the kernel are those of `torch.optim.Adam(fused=True)` (bias-corrected, no
+    weight decay); what is left out is its per-call bookkeeping, which at this network size costs
+    as much as the kernel.  `step()` updates every group whose parameters have gradients, then
+    sets those gradients to None (there is no separate zero_grad)."""
+
+    def __init__(self, groups: list[tuple[list[torch.Tensor], float]], betas=(0.9, 0.999), eps: float = 1e-8):
+        self.groups = [(list(params), float(lr)) for params, lr in groups]
+        self.betas, self.eps = (float(betas[0]), float(betas[1])), float(eps)
+        self.exp_avg = [[torch.zeros_like(p) for p in ps] for ps, _ in self.groups]
+        self.exp_avg_sq = [[torch.zeros_like(p) for p in ps] for ps, _ in self.groups]
+        # the fused kernel takes one step counter per tensor (float32, on the tensor's device)
+        self.steps = [[torch.zeros((), device=p.device) for p in ps] for ps, _ in self.groups]
+
+    def step(self) -> None:
+        for (params, lr), m, v, t in zip(self.groups, self.exp_avg, self.exp_avg_sq, self.steps):
+            grads = [p.grad for p in params]
+            if grads[0] is None:  # this group took no part in the loss (e.g. a delayed actor)
+                continue
+            torch._foreach_add_(t, 1.0)
+            torch._fused_adam_(params, grads, m, v, [], t, lr=lr, beta1=self.betas[0], beta2=self.betas[1],
+                               weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
+            for p in params:
+                p.grad = None
+
+    def state_dict(self) -> dict:
+        return {"lr": [lr for _, lr in self.groups], "exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq,
+                "steps": self.steps}
+
+    def load_state_dict(self, sd: dict) -> None:
+        """Copy in a `state_dict()`; an entry None (a tensor never stepped) stays zero."""
+        for name in ("exp_avg", "exp_avg_sq", "steps"):
+            mine, theirs = getattr(self, name), sd[name]
+            if [len(g) for g in theirs] != [len(g) for g in mine] or any(
+                    x is not None and x.shape != y.shape for g, h in zip(theirs, mine) for x, y in zip(g, h)):
+                raise ValueError("optimiser state does not match the networks")
+            with torch.no_grad():
+                for g, h in zip(theirs, mine):
+                    for x, y in zip(g, h):
+                        y.copy_(x) if x is not None else y.zero_()
+
+
+# ----------------------------------------------------------------------------------------------
 # The agent
 # ----------------------------------------------------------------------------------------------
 def _has_amx() -> bool:
@@ -325,10 +378,9 @@ class SAC:
         self._target_params = list(self.critic_target.parameters())
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=True)
         self.target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
-        # One Adam for the actor and log(alpha) (two parameter groups: they step together).
-        self.actor_opt = torch.optim.Adam([{"params": self.actor.parameters(), "lr": cfg.actor_lr},
-                                           {"params": [self.log_alpha], "lr": cfg.alpha_lr}], fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
+        # One optimiser, three groups: the critics, the actor, log(alpha).
+        self.opt = Adam([(self._critic_params, cfg.critic_lr), (list(self.actor.parameters()), cfg.actor_lr),
+                         ([self.log_alpha], cfg.alpha_lr)])
         self.n_updates = 0  # critic gradient steps taken
         self.n_actor_updates = 0
         self.utd_credit = 0.0  # fractional gradient steps owed (utd accumulation)
@@ -378,7 +430,13 @@ class SAC:
 
     def gradient_step(self, batch) -> dict:
         """One critic step (+ actor and alpha step every `policy_delay`) + Polyak update, on
-        batch = (obs, act, rew, next_obs, terminal) numpy arrays.  Returns 0-d tensors."""
+        batch = (obs, act, rew, next_obs, terminal) numpy arrays.  Returns 0-d tensors.
+
+        By default the losses are summed and take one backward pass and one Adam step, so the
+        actor's loss sees the critic as it was before this step's update.  With
+        `sequential_update` the critic steps first and the actor's loss sees the updated critic,
+        as in SB3 and CleanRL.  Both descend the same losses; the first saves a backward pass
+        and an optimiser call."""
         cfg, dev = self.cfg, self.device
         obs, act, rew, next_obs, term = (torch.from_numpy(x).to(dev) for x in batch)
         alpha = self.log_alpha.detach().exp()
@@ -389,41 +447,48 @@ class SAC:
             q_next = self.critic_target(next_obs, next_act, self.gen).amin(0) - alpha * next_logp
             y = rew + cfg.gamma * (1.0 - term) * q_next
         q = self.critic(obs, act, self.gen)  # (n_critics, B)
-        critic_loss = F.mse_loss(q, y.expand_as(q)) * q.shape[0]  # sum over heads of each head's MSE
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        if cfg.grad_clip:
-            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
-        self.critic_opt.step()
+        loss = critic_loss = F.mse_loss(q, y.expand_as(q)) * q.shape[0]  # sum over heads of each head's MSE
         self.n_updates += 1
         info = {"critic_loss": critic_loss.detach(), "q": q.detach().mean()}
+        if cfg.sequential_update:
+            self._backward_step(critic_loss, actor_step=False)
+            loss = None
 
-        # Actor: minimise E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s); critic weights frozen
-        if self.n_updates % cfg.policy_delay == 0:
+        # Actor: minimise E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s).  The critic runs with
+        # its weights frozen, so this loss reaches the actor through a and trains no critic weight.
+        actor_step = self.n_updates % cfg.policy_delay == 0
+        if actor_step:
             new_act, logp = self.actor.sample(obs, self.gen)
             self.critic.requires_grad_(False)
             q_pi = self.critic(obs, new_act, self.gen).amin(0)
             self.critic.requires_grad_(True)
             actor_loss = (alpha * logp - q_pi).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            if cfg.grad_clip:
-                nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
-            # Alpha: minimise -log(alpha) (log pi + target_entropy), so alpha falls while the
-            # entropy is above its target and rises while below.  The loss is linear in
-            # log(alpha): its gradient is written out, no backward pass.
+            loss = actor_loss if loss is None else loss + actor_loss
             entropy = -logp.detach().mean()
+            info["actor_loss"], info["entropy"] = actor_loss.detach(), entropy
+            # Alpha: minimise -log(alpha) (log pi + target_entropy), so alpha falls while the entropy
+            # is above its target and rises while below.  The loss is linear in log(alpha): its
+            # gradient is written out, no backward pass.
             if cfg.autotune:
                 self.log_alpha.grad = entropy - self.target_entropy
-            self.actor_opt.step()  # actor and alpha
-            self.n_actor_updates += 1
-            info["actor_loss"], info["entropy"] = actor_loss.detach(), entropy
+        if loss is not None:
+            self._backward_step(loss, actor_step)
+        self.n_actor_updates += actor_step
 
         # Targets: Polyak averaging, target <- target + tau (online - target), one fused op
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
         info["alpha"] = alpha
         return info
+
+    def _backward_step(self, loss: torch.Tensor, actor_step: bool) -> None:
+        """Back-propagate, clip, and step every group that has gradients (critics; actor, alpha)."""
+        loss.backward()
+        if self.cfg.grad_clip:
+            nn.utils.clip_grad_norm_(self._critic_params, self.cfg.grad_clip)
+            if actor_step:
+                nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
+        self.opt.step()
 
     # -- checkpoints ----------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -434,13 +499,13 @@ class SAC:
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "critic_target": self.critic_target.state_dict(),
             "log_alpha": self.log_alpha.detach().clone(),
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "opt": self.opt.state_dict(),
             "n_updates": self.n_updates, "n_actor_updates": self.n_actor_updates, "utd_credit": self.utd_credit,
             "torch_rng": self.gen.get_state(), "np_rng": json.dumps(self.np_rng.bit_generator.state),
         }
 
     def load_state_dict(self, sd: dict) -> None:
-        if not isinstance(sd, dict) or sd.get("format") != CHECKPOINT_FORMAT:
+        if not isinstance(sd, dict) or sd.get("format") not in (CHECKPOINT_FORMAT, _OLD_FORMAT):
             raise ValueError(f"not a {CHECKPOINT_FORMAT} state dict")
         if (sd["obs_dim"], sd["act_dim"]) != (self.obs_dim, self.act_dim):
             raise ValueError(f"checkpoint is for obs_dim {sd['obs_dim']}, act_dim {sd['act_dim']}; "
@@ -450,8 +515,11 @@ class SAC:
         self.critic_target.load_state_dict(sd["critic_target"])
         with torch.no_grad():
             self.log_alpha.copy_(sd["log_alpha"])
-        self.actor_opt.load_state_dict(sd["actor_opt"])
-        self.critic_opt.load_state_dict(sd["critic_opt"])
+        if sd["format"] == _OLD_FORMAT:  # trained with the sequential update: resume it the same way
+            self.cfg = dataclasses.replace(self.cfg, sequential_update=True)
+            self.opt.load_state_dict(_opt_from_v1(sd))
+        else:
+            self.opt.load_state_dict(sd["opt"])
         self.n_updates, self.n_actor_updates = int(sd["n_updates"]), int(sd["n_actor_updates"])
         self.utd_credit = float(sd["utd_credit"])
         self.gen.set_state(sd["torch_rng"])
@@ -491,6 +559,18 @@ class SAC:
         return (agent, buffer) if with_buffer else agent
 
 
+def _opt_from_v1(sd: dict) -> dict:
+    """A knot-sac-v1 checkpoint's two torch.optim.Adam states (critics; actor + log alpha) as the
+    state of our `Adam` (groups critics, actor, log alpha), so that old runs resume."""
+    groups = [sd["critic_opt"]["param_groups"][0]["params"], *(g["params"] for g in sd["actor_opt"]["param_groups"])]
+    states = [sd["critic_opt"]["state"], sd["actor_opt"]["state"], sd["actor_opt"]["state"]]
+    out = {"exp_avg": [], "exp_avg_sq": [], "steps": []}
+    for ids, st in zip(groups, states):
+        for name, key in (("exp_avg", "exp_avg"), ("exp_avg_sq", "exp_avg_sq"), ("steps", "step")):
+            out[name].append([torch.as_tensor(st[i][key], dtype=torch.float32) if i in st else None for i in ids])
+    return out
+
+
 def _save_atomic(sd: dict, path: str | os.PathLike) -> None:
     """torch.save to a temporary file in the same folder, fsync, rename: never a half-written file."""
     path = os.fspath(path)
@@ -520,6 +600,6 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     except Exception as e:  # pickle/zip errors of every kind
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ValueError(f"{path}: not a readable torch checkpoint ({first[:200]})") from None
-    if not isinstance(sd, dict) or sd.get("format") not in (CHECKPOINT_FORMAT, POLICY_FORMAT):
+    if not isinstance(sd, dict) or sd.get("format") not in (CHECKPOINT_FORMAT, _OLD_FORMAT, POLICY_FORMAT):
         raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (foreign file)")
     return sd

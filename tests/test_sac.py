@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from sac import SAC, ReplayBuffer, SACConfig, load_checkpoint
+from sac import SAC, Adam, ReplayBuffer, SACConfig, load_checkpoint
 
 @pytest.fixture(autouse=True)
 def one_thread():
@@ -102,6 +102,55 @@ def test_learning_starts_utd_and_policy_delay():
     assert agent.n_updates == 7
 
 
+def test_actor_loss_trains_no_critic_weight():
+    """Actor and critic share one backward pass: the critic's gradients must be those of its own
+    loss alone, the same as on a critic-only step (policy_delay 2, first step)."""
+    grads = {}
+    for delay in (1, 2):
+        agent = SAC(5, 2, dataclasses.replace(SMALL, policy_delay=delay), seed=0)
+        step = agent.opt.step
+
+        def capture(agent=agent, step=step, delay=delay):
+            grads[delay] = [p.grad.clone() for p in agent.critic.parameters()]
+            grads[delay, "actor"] = [p.grad for p in agent.actor.parameters()]
+            step()
+
+        agent.opt.step = capture
+        assert "actor_loss" in agent.update(filled_buffer()) or delay == 2
+    assert all(torch.equal(x, y) for x, y in zip(grads[1], grads[2]))
+    assert all(g is not None for g in grads[1, "actor"]) and all(g is None for g in grads[2, "actor"])
+
+
+def test_sequential_update_shows_the_actor_the_updated_critic():
+    """After one update the two orders agree on the critic (same loss, same step) and differ on the
+    actor, whose loss ran the critic before (joint) or after (sequential) the critic's step."""
+    agents = [SAC(5, 2, dataclasses.replace(SMALL, sequential_update=seq), seed=0) for seq in (False, True)]
+    for agent in agents:
+        agent.update(filled_buffer())
+    joint, seq = agents
+    assert all(torch.equal(x, y) for x, y in zip(joint.critic.parameters(), seq.critic.parameters()))
+    assert not all(torch.equal(x, y) for x, y in zip(joint.actor.parameters(), seq.actor.parameters()))
+
+
+def test_adam_matches_torch_adam():
+    torch.manual_seed(0)
+    ours = [torch.randn(7, 3, requires_grad=True), torch.randn(5, requires_grad=True)]
+    ref = [p.detach().clone().requires_grad_() for p in ours]
+    mine, theirs = Adam([(ours[:1], 1e-2), (ours[1:], 3e-3)]), torch.optim.Adam(
+        [{"params": ref[:1], "lr": 1e-2}, {"params": ref[1:], "lr": 3e-3}], fused=True)
+    for _ in range(6):
+        g = [torch.randn_like(p) for p in ours]
+        for p, q, x in zip(ours, ref, g):
+            p.grad, q.grad = x.clone(), x.clone()
+        mine.step(), theirs.step()
+        assert all(p.grad is None for p in ours)  # step() clears the gradients it used
+    assert all(torch.allclose(p, q, rtol=0, atol=1e-7) for p, q in zip(ours, ref))
+    ours[1].grad = torch.ones(5)  # only the second group has gradients: the first is left alone
+    before = ours[0].detach().clone()
+    mine.step()
+    assert torch.equal(ours[0], before) and mine.steps[1][0] == 7 and mine.steps[0][0] == 6
+
+
 @pytest.mark.parametrize("target, direction", [(5.0, +1), (-20.0, -1)])
 def test_alpha_moves_toward_its_target(target, direction):
     agent = SAC(5, 2, dataclasses.replace(SMALL, target_entropy=target, alpha_lr=1e-2), seed=0)
@@ -140,9 +189,10 @@ def test_critic_regresses_to_the_bellman_target(terminal, expected):
 
 
 # ---- checkpoints ------------------------------------------------------------------------------
-def test_save_load_continue_is_bit_identical(tmp_path):
+@pytest.mark.parametrize("sequential", [False, True])
+def test_save_load_continue_is_bit_identical(tmp_path, sequential):
     cfg = dataclasses.replace(SMALL, critic_layernorm=True, critic_dropout=0.05, policy_delay=2, utd=1.5,
-                              grad_clip=5.0)
+                              grad_clip=5.0, sequential_update=sequential)
     agent, buf = SAC(5, 2, cfg, seed=7), filled_buffer(seed=7)
     for _ in range(5):
         agent.update(buf)
@@ -177,6 +227,29 @@ def test_policy_only_file_acts_the_same_and_refuses_to_learn(tmp_path):
     torch.save(sd, tmp_path / "bad.pt")
     with pytest.raises(ValueError, match="damaged"):
         SAC.load(tmp_path / "bad.pt")
+
+
+def test_v1_checkpoint_still_loads_and_resumes(tmp_path):
+    """knot-sac-v1 kept two torch.optim.Adam states (critics; actor + log alpha)."""
+    agent, buf = SAC(5, 2, SMALL, seed=2), filled_buffer()
+    for _ in range(4):
+        agent.update(buf)
+    sd = agent.state_dict()
+    critic_opt = torch.optim.Adam(agent.critic.parameters())
+    actor_opt = torch.optim.Adam([{"params": agent.actor.parameters()}, {"params": [agent.log_alpha]}])
+    for opt, group in ((critic_opt, 0), (actor_opt, 1), (actor_opt, 2)):
+        for p, m, v, t in zip(agent.opt.groups[group][0], *(getattr(agent.opt, k)[group] for k in ("exp_avg", "exp_avg_sq", "steps"))):
+            opt.state[p] = {"step": t.clone(), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+    del sd["opt"]
+    sd.update(format="knot-sac-v1", critic_opt=critic_opt.state_dict(), actor_opt=actor_opt.state_dict(),
+              buffer=buf.state_dict())
+    torch.save(sd, tmp_path / "v1.pt")
+    old, old_buf = SAC.load(tmp_path / "v1.pt", with_buffer=True)
+    assert old.cfg.sequential_update  # v1 was trained that way: it resumes that way
+    agent.cfg = dataclasses.replace(agent.cfg, sequential_update=True)
+    for name in ("exp_avg", "exp_avg_sq", "steps"):
+        assert all(torch.equal(x, y) for g, h in zip(getattr(agent.opt, name), getattr(old.opt, name)) for x, y in zip(g, h))
+    assert agent.update(buf) == old.update(old_buf)
 
 
 def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
