@@ -397,7 +397,7 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> 
 @click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="torch threads")
 @click.option("--rope-obs", default=115, show_default=True, type=click.IntRange(min=1),
               help="observation size for the updates/s figure (skills.OBS_DIM: 66 rope coordinates + move encoding)")
-@click.option("--update-rounds", default=6, show_default=True, type=click.IntRange(min=1),
+@click.option("--update-rounds", default=12, show_default=True, type=click.IntRange(min=1),
               help="alternating timing bursts of 40 updates per contestant")
 @click.option("--no-sb3", is_flag=True, help="our SAC only (no comparison, no updates/s)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")

@@ -459,9 +459,11 @@ class SAC:
         actor_step = self.n_updates % cfg.policy_delay == 0
         if actor_step:
             new_act, logp = self.actor.sample(obs, self.gen)
-            self.critic.requires_grad_(False)
+            for p in self._critic_params:
+                p.requires_grad_(False)
             q_pi = self.critic(obs, new_act, self.gen).amin(0)
-            self.critic.requires_grad_(True)
+            for p in self._critic_params:
+                p.requires_grad_(True)
             actor_loss = (alpha * logp - q_pi).mean()
             loss = actor_loss if loss is None else loss + actor_loss
             entropy = -logp.detach().mean()
