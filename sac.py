@@ -517,11 +517,9 @@ class SAC:
         self.critic_target.load_state_dict(sd["critic_target"])
         with torch.no_grad():
             self.log_alpha.copy_(sd["log_alpha"])
-        if sd["format"] == _OLD_FORMAT:  # trained with the sequential update: resume it the same way
-            self.cfg = dataclasses.replace(self.cfg, sequential_update=True)
-            self.opt.load_state_dict(_opt_from_v1(sd))
-        else:
-            self.opt.load_state_dict(sd["opt"])
+        self.opt.load_state_dict(_opt_from_v1(sd) if sd["format"] == _OLD_FORMAT else sd["opt"])
+        # A run resumes with the update order it was trained with (v1 knew only the sequential one).
+        self.cfg = dataclasses.replace(self.cfg, sequential_update=bool(sd["config"].get("sequential_update", True)))
         self.n_updates, self.n_actor_updates = int(sd["n_updates"]), int(sd["n_actor_updates"])
         self.utd_credit = float(sd["utd_credit"])
         self.gen.set_state(sd["torch_rng"])

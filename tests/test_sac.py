@@ -207,6 +207,9 @@ def test_save_load_continue_is_bit_identical(tmp_path, sequential):
     np.testing.assert_array_equal(agent.act(np.ones(5)), loaded.act(np.ones(5)))
     np.testing.assert_array_equal(agent.random_action(), loaded.random_action())
     assert SAC.load(tmp_path / "ck.pt").n_updates == 7  # without the buffer
+    other = SAC(5, 2, dataclasses.replace(cfg, sequential_update=not sequential))
+    other.load_state_dict(load_checkpoint(tmp_path / "ck.pt"))
+    assert other.cfg.sequential_update == sequential  # the update order travels with the run
     assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]  # no temporary left behind
 
 
@@ -240,7 +243,7 @@ def test_v1_checkpoint_still_loads_and_resumes(tmp_path):
     for opt, group in ((critic_opt, 0), (actor_opt, 1), (actor_opt, 2)):
         for p, m, v, t in zip(agent.opt.groups[group][0], *(getattr(agent.opt, k)[group] for k in ("exp_avg", "exp_avg_sq", "steps"))):
             opt.state[p] = {"step": t.clone(), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
-    del sd["opt"]
+    del sd["opt"], sd["config"]["sequential_update"]  # v1 had neither
     sd.update(format="knot-sac-v1", critic_opt=critic_opt.state_dict(), actor_opt=actor_opt.state_dict(),
               buffer=buf.state_dict())
     torch.save(sd, tmp_path / "v1.pt")
