@@ -902,11 +902,12 @@ class TrainConfig:
     torch_threads: int = 1
     """torch.set_num_threads for the learner (1 suits a shared 2-core box)."""
     warm_start: bool = False
-    """C / AC, level k > 0: a new agent starts from the weights (actor, critics, alpha; fresh
-    optimisers) of the previous levels' best agent serving the fewest-crossings fallback of its key
-    (G{k-1}, then G{k-2}, ...), instead of from scratch. Measured worse for C level 1 (0/64 eval
-    goals at 9k steps against 3/64 at 6k from scratch): G0's alpha had fallen to 0.007, so the
-    copied policy hardly explores the new level. Not used for the shipped policies."""
+    """C / AC, level k > 0: a new agent starts from the actor and critics (not alpha, which starts
+    at init_alpha; fresh optimisers) of the previous levels' best agent serving the fewest-crossings
+    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch. Copying alpha too
+    measured worse for C level 1 (0/64 eval goals at 9k steps against 3/64 at 6k from scratch):
+    G0's alpha had fallen to 0.007, so the copied policy hardly explored the new level. Not used
+    for the shipped policies."""
 
     @property
     def rewards(self) -> Rewards:
@@ -993,8 +994,6 @@ class _Trainer:
         return self.agents[key]
 
     def _warm_start(self, key: str, agent) -> None:
-        import torch
-
         import sac as sac_mod
 
         if self.partition not in ("C", "AC") or self.level == 0:
@@ -1006,8 +1005,6 @@ class _Trainer:
                 src = sac_mod.SAC.load(f)
                 for name in ("actor", "critic", "critic_target"):
                     getattr(agent, name).load_state_dict(getattr(src, name).state_dict())
-                with torch.no_grad():
-                    agent.log_alpha.copy_(src.log_alpha)
                 self.warm_started[key] = str(f)
                 return
 

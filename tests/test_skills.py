@@ -454,6 +454,8 @@ def test_warm_start_copies_the_previous_levels_agent(tmp_path):
     cfg, sac_cfg = _tiny()
     (tmp_path / "level0" / "best").mkdir(parents=True)
     g0 = sac.SAC(OBS_DIM, ACT_DIM, sac_cfg, seed=123)
+    with torch.no_grad():
+        g0.log_alpha.fill_(-5.0)  # a G0 whose alpha has collapsed
     g0.save(tmp_path / "level0" / "best" / "G0.pt")
     warm = skills._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True), sac_cfg, None, False)
     cold = skills._Trainer("C", 1, tmp_path, 0, 1, cfg, sac_cfg, None, False)
@@ -461,4 +463,5 @@ def test_warm_start_copies_the_previous_levels_agent(tmp_path):
     for p, q in zip(a.actor.parameters(), g0.actor.parameters()):
         assert torch.equal(p, q)
     assert warm.warm_started == {"G1": str(tmp_path / "level0" / "best" / "G0.pt")} and not cold.warm_started
+    assert a.alpha == pytest.approx(sac_cfg.init_alpha)  # alpha restarts: the new level needs exploring
     assert not all(torch.equal(p, q) for p, q in zip(b.actor.parameters(), g0.actor.parameters()))
