@@ -1,8 +1,8 @@
 """Soft Actor-Critic (Haarnoja et al. 2018), CleanRL-style, as a small importable class.
 
 Read top to bottom: the config, the replay buffer, the two networks, the optimiser, the agent
-(act / update / save / load).  Imports nothing of this project and knows nothing about ropes: observations are
-flat float vectors, actions live in [-1, 1]^act_dim (the environment scales them).
+(act / update / save / load).  Imports nothing of this project and knows nothing about ropes:
+observations are flat float vectors, actions live in [-1, 1]^act_dim (the environment scales them).
 
 Cheapness on a CPU core is a design goal (the learner competes with the simulator).  Measured
 at obs 115 / act 4 / 2x256 / batch 256 on one thread, an update costs well under half of SB3's:
@@ -553,7 +553,7 @@ class SAC:
             else:
                 agent.load_state_dict(sd)
             buffer = ReplayBuffer.from_state_dict(sd["buffer"]) if with_buffer and "buffer" in sd else None
-        except (KeyError, TypeError, RuntimeError) as e:
+        except (KeyError, TypeError, RuntimeError, ValueError, IndexError) as e:
             msg = " ".join(str(e).split())[:300]  # one line
             raise ValueError(f"{os.fspath(path)}: damaged {sd.get('format')} file ({type(e).__name__}: {msg})") from None
         return (agent, buffer) if with_buffer else agent

@@ -280,6 +280,11 @@ def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
     with pytest.raises(ValueError, match="damaged") as e:
         SAC.load(tmp_path / "shape.pt")
     assert "\n" not in str(e.value)
+    sd = torch.load(good, weights_only=True)
+    sd["opt"]["exp_avg"][0] = sd["opt"]["exp_avg"][0][:1]  # optimiser state for other networks
+    torch.save(sd, tmp_path / "opt.pt")
+    with pytest.raises(ValueError, match="damaged.*optimiser state"):
+        SAC.load(tmp_path / "opt.pt")
     with pytest.raises(ValueError, match="obs_dim"):
         SAC(6, 2, SMALL).load_state_dict(load_checkpoint(good))
     with pytest.raises(FileNotFoundError):
