@@ -580,6 +580,10 @@ def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, whi
         t.add_row(name, f"{r['success_rate']:.3f} ({r['successes']}/{r['episodes']})",
                   " ".join(f"{k} {v:.2f}" for k, v in r["per_move_type"].items()))
     console.print(t)
+    for name in (["skills", "random"] if executor == "both" else [executor]):
+        r = res[name] if executor == "both" else res
+        for mtype, kinds in r["failures"].items():
+            console.print(f"{name}, failed {mtype}: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
     if as_json:
         emit_json(res)
 

@@ -1075,6 +1075,30 @@ def _jsonl(path: Path, obj: dict) -> None:
         f.write(json.dumps(obj, default=float) + "\n")
 
 
+FAILURE_KINDS = ("no change", "fewer crossings", "same move type, other parameters", "another move type",
+                 "not one move", "invalid")
+
+
+def failure_kind(e: Episode) -> str:
+    """What a failed episode did instead of its move: nothing ('no change', a time-out); lost
+    crossings the move should have kept ('fewer crossings': no move here removes one); one legal
+    move, of the goal's type or of another; a change no single move makes ('not one move'); or an
+    unstable curve ('invalid')."""
+    if e.outcome == "invalid":
+        return "invalid"
+    src, got = e.src, e.achieved
+    if got == src:
+        return "no change"
+    if got.n < src.n:
+        return "fewer crossings"
+    moves = successor_moves(src).get(got)
+    if not moves:
+        return "not one move"
+    if any(move_type(m) == move_type(e.move) for m in moves):
+        return "same move type, other parameters"
+    return "another move type"
+
+
 def _evaluate(pool, goals, policy, M, rewards, partition, batch: int = 64):
     """Run the (Start, move) goals with `policy` (None: random, seeded per goal); success stats."""
     eps = []
@@ -1095,11 +1119,15 @@ def _evaluate(pool, goals, policy, M, rewards, partition, batch: int = 64):
     per_agent: dict = {}
     per_type: dict = {}
     outcomes: dict = {}
+    failures: dict = {}  # move type -> failure kind -> episodes
     for e in eps:
         k = agent_key(partition, e.src, e.move)
         per_agent.setdefault(k, []).append(e.success)
         per_type.setdefault(move_type(e.move), []).append(e.success)
         outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
+        if not e.success:
+            kinds = failures.setdefault(move_type(e.move), {})
+            kinds[failure_kind(e)] = kinds.get(failure_kind(e), 0) + 1
     n = len(eps)
     succ = sum(e.success for e in eps)
     return {
@@ -1109,6 +1137,7 @@ def _evaluate(pool, goals, policy, M, rewards, partition, batch: int = 64):
         "per_agent": {k: float(np.mean(v)) for k, v in sorted(per_agent.items())},
         "per_move_type": {k: float(np.mean(v)) for k, v in sorted(per_type.items())},
         "outcomes": outcomes,
+        "failures": {t: {k: v[k] for k in FAILURE_KINDS if k in v} for t, v in sorted(failures.items())},
         "curves": int(sum(len(e.actions) + (e.outcome == "invalid") for e in eps)),
     }
 

@@ -448,6 +448,25 @@ def test_kill_and_resume_continues_the_step_counter(tmp_path):
     assert [x["steps"] for x in lines if x["kind"] == "end"] == [r["steps"]]
 
 
+def test_failure_kind_names_what_happened_instead():
+    succ = skills.successor_moves(S0)
+    r1 = next(m for d, ms in succ.items() for m in ms if skills.move_type(m) == "R1")
+    src = topology.apply_move(S0, r1)  # one crossing
+    moves = skills.successor_moves(src)
+    r1s = [(m, d) for d, ms in moves.items() for m in ms if skills.move_type(m) == "R1"]
+    (goal, target), (_, other_r1) = r1s[0], next((m, d) for m, d in r1s if d != r1s[0][1])
+    r2 = next(d for d, ms in moves.items() if skills.move_type(ms[0]) == "R2" and d != target)
+    far = next(d for _, d in topology.successors(r2) if d not in moves)  # two moves away
+    kind = lambda got, outcome="other": skills.failure_kind(  # noqa: E731
+        skills.Episode(src, goal, target, None, pdatas=[got], outcome=outcome))
+    assert kind(src, "timeout") == "no change"
+    assert kind(S0) == "fewer crossings"
+    assert kind(other_r1) == "same move type, other parameters"
+    assert kind(r2) == "another move type"
+    assert kind(far) == "not one move"
+    assert kind(src, "invalid") == "invalid"
+
+
 def test_warm_start_copies_the_previous_levels_agent(tmp_path):
     import sac
 
