@@ -341,8 +341,9 @@ def _sac_pendulum_sb3(seed: int, steps: int, lr: float, hidden: tuple) -> tuple[
 
 
 def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> dict:
-    """Updates/s (critic + actor + alpha + Polyak, one minibatch) of ours (as configured, and with
-    float32 matmuls) and of SB3 with the same network, in one process with the same threads:
+    """Updates/s (critic + actor + alpha + Polyak, one minibatch) of ours (as configured, with
+    float32 matmuls, and with the sequential update order of SB3) and of SB3 with the same network,
+    in one process with the same threads:
     `rounds` alternating bursts of `n` updates each, best burst per contestant, by wall and by
     CPU clock (the CPU figure is robust to other jobs on a shared machine)."""
     import dataclasses
@@ -366,12 +367,14 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> 
     buf.add(obs, act, rew, nobs, done)
     ours = SAC(obs_dim, act_dim, cfg, seed=0)
     ours_fp32 = SAC(obs_dim, act_dim, dataclasses.replace(cfg, bf16_matmul=False), seed=0)
+    ours_seq = SAC(obs_dim, act_dim, dataclasses.replace(cfg, sequential_update=True), seed=0)
     sb3 = SB3SAC("MlpPolicy", Box(), learning_rate=cfg.critic_lr, batch_size=cfg.batch_size, buffer_size=size,
                  policy_kwargs=dict(net_arch=list(cfg.hidden)), seed=0, device="cpu", verbose=0)
     sb3.set_logger(configure(None, []))
     for i in range(size):
         sb3.replay_buffer.add(obs[i:i + 1], nobs[i:i + 1], act[i:i + 1], rew[i:i + 1], done[i:i + 1], [{}])
     steps = {"own": lambda: ours.update(buf), "own_fp32": lambda: ours_fp32.update(buf),
+             "own_sequential": lambda: ours_seq.update(buf),
              "sb3": lambda: sb3.train(gradient_steps=1, batch_size=cfg.batch_size)}  # what SB3's learn() calls
     best = {k: [0.0, 0.0] for k in steps}  # wall rate, CPU rate
     for step in steps.values():
@@ -400,14 +403,16 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> 
 @click.option("--update-rounds", default=12, show_default=True, type=click.IntRange(min=1),
               help="alternating timing bursts of 40 updates per contestant")
 @click.option("--no-sb3", is_flag=True, help="our SAC only (no comparison, no updates/s)")
+@click.option("--sequential-update", is_flag=True, help="train ours with SB3's update order (critic step first)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
-def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3, as_json):
+def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3, sequential_update, as_json):
     """Our SAC vs Stable-Baselines3's on Pendulum-v1, and updates/s at the rope size (DESIGN §10).
 
     Same env steps, seeds, network, lr, batch 256, gamma, tau, learning_starts and one update per
     env step for both; each evaluated on 10 deterministic episodes.  Takes about 6 min per seed
     pair on one idle core (SB3 ~113 s per run).  Example: knot bench sac --json
     """
+    import dataclasses
     import os
     import statistics
 
@@ -421,7 +426,7 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
     except (ValueError, AssertionError):
         fail(f"bad --seeds {seeds!r} or --hidden {hidden!r}: use comma-separated integers, e.g. 0,1,2 and 256,256")
     torch.set_num_threads(threads)
-    cfg = _sac_bench_config(lr, hidden_t, threads)
+    cfg = dataclasses.replace(_sac_bench_config(lr, hidden_t, threads), sequential_update=sequential_update)
     load_start = os.getloadavg()[0]
     rows = []
     for seed in seed_list:
@@ -438,6 +443,7 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
     mean = statistics.fmean
     res = {
         "steps": steps, "seeds": seed_list, "lr": lr, "hidden": list(hidden_t), "threads": threads,
+        "sequential_update": sequential_update,
         "own_return": [o[2] for _, o, _ in rows], "sb3_return": [s[2] for _, _, s in rows],
         "own_wall_s": mean(o[0] for _, o, _ in rows), "sb3_wall_s": mean(s[0] for _, _, s in rows),
         "own_cpu_s": mean(o[1] for _, o, _ in rows), "sb3_cpu_s": mean(s[1] for _, _, s in rows),
@@ -462,7 +468,8 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
     console.print(table)
     if ups:
         console.print(f"updates/s at obs {rope_obs}, act 4, batch {cfg.batch_size}, {'x'.join(map(str, hidden_t))}: "
-                      f"ours {res['own_updates_per_s']:.1f} (float32 matmuls {res['own_fp32_updates_per_s']:.1f}), "
+                      f"ours {res['own_updates_per_s']:.1f} (float32 matmuls {res['own_fp32_updates_per_s']:.1f}, "
+                      f"sequential update {res['own_sequential_updates_per_s']:.1f}), "
                       f"SB3 {res['sb3_updates_per_s']:.1f}: x{res['updates_ratio']:.2f}; per CPU second "
                       f"ours {res['own_updates_per_cpu_s']:.1f}, SB3 {res['sb3_updates_per_cpu_s']:.1f}")
     console.print("[green]pass[/]" if res["pass"] else "[red]not all targets met[/]")

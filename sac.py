@@ -8,10 +8,10 @@ Cheapness on a CPU core is a design goal (the learner competes with the simulato
 at obs 115 / act 4 / 2x256 / batch 256 on one thread, an update costs well under half of SB3's:
   * the twin critics are one `QEnsemble` module: both Q heads (and both targets) run in one
     batched matmul per layer, with one fused Polyak op;
-  * the critic's and the actor's losses are summed and take one backward pass and one step of
-    our `Adam` (torch's fused kernel, without `torch.optim`'s per-call bookkeeping); the actor's
-    loss runs the critics with their weights frozen, so it trains no critic weight and computes
-    no weight gradient there; alpha's gradient is written out (its loss is linear in log alpha);
+  * our `Adam` runs torch's fused kernel without `torch.optim`'s per-call bookkeeping (which
+    cost as much as the kernel here); the actor's loss runs the critics with their weights
+    frozen, so it trains no critic weight and computes no weight gradient there; alpha's gradient
+    is written out (its loss is linear in log alpha);
   * on CPUs with AMX, float32 matmuls run as bf16 x bf16 -> fp32 (`bf16_matmul`, ~1.5x);
   * the buffer samples with numpy fancy indexing straight into preallocated float32 arrays;
   * no per-sample Python, no `.item()` inside the gradient step.
@@ -74,7 +74,8 @@ class SACConfig:
     sequential_update: bool = False
     """True: the critic takes its Adam step first and the actor's loss runs the updated critic
     (SB3, CleanRL, and knot-sac-v1 checkpoints, which load with it set).  False: the losses are
-    summed and take one backward pass and one Adam step (about 1.13x the updates/s)."""
+    summed and take one backward pass and one Adam step.  Both run at the same rate (`knot bench
+    sac` prints both); the default was chosen on held-out Pendulum seeds (README, Performance)."""
     n_critics: int = 2
     """Number of Q heads in the ensemble; the target uses the minimum over them."""
     init_alpha: float = 1.0
@@ -435,8 +436,7 @@ class SAC:
         By default the losses are summed and take one backward pass and one Adam step, so the
         actor's loss sees the critic as it was before this step's update.  With
         `sequential_update` the critic steps first and the actor's loss sees the updated critic,
-        as in SB3 and CleanRL.  Both descend the same losses; the first saves a backward pass
-        and an optimiser call."""
+        as in SB3 and CleanRL.  Both descend the same losses."""
         cfg, dev = self.cfg, self.device
         obs, act, rew, next_obs, term = (torch.from_numpy(x).to(dev) for x in batch)
         alpha = self.log_alpha.detach().exp()
