@@ -582,13 +582,12 @@ def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, whi
     t.add_column("executor")
     t.add_column("success", justify="right")
     t.add_column("per move type")
-    for name in (["skills", "random"] if executor == "both" else [executor]):
-        r = res[name] if executor == "both" else res
+    runs = [(n, res[n]) for n in ("skills", "random")] if executor == "both" else [(executor, res)]
+    for name, r in runs:
         t.add_row(name, f"{r['success_rate']:.3f} ({r['successes']}/{r['episodes']})",
                   " ".join(f"{k} {v:.2f}" for k, v in r["per_move_type"].items()))
     console.print(t)
-    for name in (["skills", "random"] if executor == "both" else [executor]):
-        r = res[name] if executor == "both" else res
+    for name, r in runs:
         for mtype, kinds in r["failures"].items():
             console.print(f"{name}, failed {mtype}: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
     if as_json:

@@ -311,8 +311,7 @@ class Adam:
                 p.grad = None
 
     def state_dict(self) -> dict:
-        return {"lr": [lr for _, lr in self.groups], "exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq,
-                "steps": self.steps}
+        return {"exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "steps": self.steps}
 
     def load_state_dict(self, sd: dict) -> None:
         """Copy in a `state_dict()`; an entry None (a tensor never stepped) stays zero."""

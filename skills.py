@@ -904,10 +904,10 @@ class TrainConfig:
     warm_start: bool = False
     """C / AC, level k > 0: a new agent starts from the actor and critics (not alpha, which starts
     at init_alpha; fresh optimisers) of the previous levels' best agent serving the fewest-crossings
-    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch. Copying alpha too
-    measured worse for C level 1 (0/64 eval goals at 9k steps against 3/64 at 6k from scratch):
-    G0's alpha had fallen to 0.007, so the copied policy hardly explored the new level. Not used
-    for the shipped policies."""
+    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch. Measured no better
+    than from scratch for C level 1, with alpha copied (0/64 eval goals at 3k, 6k and 9k steps) and
+    with it restarted (0, 1 and 0 of 64; alpha fell to 0.008 by itself), against 1/64 and 3/64 at
+    3k and 6k from scratch (RESULTS.md §1). Not used for the shipped policies."""
 
     @property
     def rewards(self) -> Rewards:
@@ -1126,8 +1126,8 @@ def _evaluate(pool, goals, policy, M, rewards, partition, batch: int = 64):
         per_type.setdefault(move_type(e.move), []).append(e.success)
         outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
         if not e.success:
-            kinds = failures.setdefault(move_type(e.move), {})
-            kinds[failure_kind(e)] = kinds.get(failure_kind(e), 0) + 1
+            kinds, kind = failures.setdefault(move_type(e.move), {}), failure_kind(e)
+            kinds[kind] = kinds.get(kind, 0) + 1
     n = len(eps)
     succ = sum(e.success for e in eps)
     return {
