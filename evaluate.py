@@ -1,11 +1,11 @@
-"""The evaluation protocol (DESIGN §7): goal sets × seeds, a wall-time cap per run, success rate =
+"""The evaluation protocol: goal sets × seeds, a wall-time cap per run, success rate =
 solved / (goals × seeds), crashes and runs past the cap count as failures.
 
 Output folder layout (`run_eval(..., out=DIR)`):
   DIR/runs/<set>/<column>/manifest.json      the set's goals, seeds and cap for this column
   DIR/runs/<set>/<column>/g<i>_s<seed>.json   one run: status solved|failed|crash, seconds, curves, ...
   DIR/runs/<set>/<column>/g<i>_s<seed>.traj.json   its trajectory (to the goal, or to the closest state)
-  DIR/table.md, DIR/table.json               Table I layout: rows are sets, columns executors/partitions
+  DIR/table.md, DIR/table.json               the success table: rows are sets, columns executors/partitions
   DIR/anytime_<set>.png                      cumulative success vs wall time, one curve per column
 A column is what was evaluated: `random`, `inverse`, or `skills-<partition>`.
 
@@ -24,8 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+import knots
+import pictures
 import topology
-from planner import REPO, Executor, Plans, tie, write_json_atomic, write_text_atomic
+import util
+from planner import REPO, Executor, Plans, tie
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
 NAMED_SETS = ("overhand", "overhand-left", "overhand-right", "figure8")
@@ -58,7 +61,7 @@ def set_goals(name: str) -> tuple[list[tuple[str, list]], float]:
     if base in ts["sets"]:
         goals = [(f"{base}#{i + 1}", [topology.parse_pdata(s)]) for i, s in enumerate(ts["sets"][base])]
         return goals, 60.0 * caps.get(name, 30)
-    named = topology.named_targets()
+    named = knots.named_targets()
     if name == "knots":
         return [(k, list(named[k])) for k in ("overhand", "figure8")], 1800.0
     if name in NAMED_SETS:
@@ -84,7 +87,7 @@ def _settled(rec: dict, cap_s: float, policies: str | None = None) -> bool:
 def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
              workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None) -> dict:
     """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name).
-    Writes the per-run records, the Table I table and the anytime plot; returns the summary."""
+    Writes the per-run records, the success table and the anytime plot; returns the summary."""
     from rope_sim import Pool
 
     out = Path(out)
@@ -98,8 +101,8 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
     seeds = [int(s) for s in seeds]
     column = executor.describe()
     folder = out / "runs" / set_name / column
-    write_json_atomic(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds,
-                                                 "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
+    util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds,
+                                          "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
     own_pool = pool is None
     runs = []
     try:
@@ -125,7 +128,7 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
                 try:
                     r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label)
                     traj_path = path.with_suffix(".traj.json")
-                    write_json_atomic(traj_path, r.trajectory)
+                    util.write_json(traj_path, r.trajectory)
                     rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
                                final_pdata=str(r.final_pdata), solution_curves=len(r.trajectory["steps"]),
                                trajectory=str(traj_path), reached=r.stats["reached"])
@@ -136,7 +139,7 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
                         pool.close()
                         pool = None
                 rec["success"] = rec["status"] == "solved" and rec["seconds"] <= cap_s
-                write_json_atomic(path, rec)
+                util.write_json(path, rec)
                 runs.append(rec)
                 if log:
                     log(f"{label} seed {seed}: {rec['status']} in {rec['seconds']:.1f}s"
@@ -207,7 +210,7 @@ def paired_speedups(cols: dict) -> dict:
 
 
 def table(out, collected: dict | None = None) -> dict:
-    """Table I: {set: {column: cell}}; a cell gives the success rate over goals × seeds.
+    """The success table: {set: {column: cell}}; a cell gives the success rate over goals × seeds.
     `collected`: the output of `collect(out)`, if the caller has read it already."""
     collected = collect(out) if collected is None else collected
     return {s: {c: _cell(e) for c, e in cols.items()} for s, cols in collected.items()}
@@ -244,34 +247,11 @@ def table_markdown(tab: dict, speedups: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def anytime_plot(cols: dict, set_name: str, path) -> None:
-    """Cumulative success (solved / (goals × seeds)) against wall time, one step curve per column
-    of `cols` (one set of `collect()`). Times are the runs' own wall times, unscaled; each curve
-    ends at its cap."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from planner import _save_fig
-
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for column, entry in sorted(cols.items()):
-        m = entry["manifest"]
-        total = len(m["goals"]) * len(m["seeds"])
-        times = sorted(r["seconds"] for r in _solved(entry))
-        xs = [0.0] + [t / 60 for t in times] + [m["cap_s"] / 60]
-        ys = [0.0] + [(k + 1) / total for k in range(len(times))] + [len(times) / total]
-        ax.step(xs, ys, where="post", label=f"{column} ({len(times)}/{total})")
-    ax.set_xlabel("wall time (min)")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(0, 1.02)
-    ax.set_xlim(left=0)
-    ax.set_title(f"{set_name}: cumulative success vs wall time")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    _save_fig(fig, path)
-    plt.close(fig)
+def _anytime_curve(entry) -> tuple[list, int, float]:
+    """One column's input to `pictures.anytime_plot`: (wall times of the runs solved within the
+    cap, goals × seeds, the cap)."""
+    m = entry["manifest"]
+    return [r["seconds"] for r in _solved(entry)], len(m["goals"]) * len(m["seeds"]), m["cap_s"]
 
 
 def write_reports(out) -> dict:
@@ -279,8 +259,8 @@ def write_reports(out) -> dict:
     collected = collect(out)  # every record, read once
     tab = table(out, collected)
     speedups = {s: paired_speedups(cols) for s, cols in collected.items()}
-    write_json_atomic(out / "table.json", {"table": tab, "paired_speedups": speedups})
-    write_text_atomic(out / "table.md", table_markdown(tab, speedups))
+    util.write_json(out / "table.json", {"table": tab, "paired_speedups": speedups})
+    util.write_text(out / "table.md", table_markdown(tab, speedups))
     for s, cols in collected.items():
-        anytime_plot(cols, s, out / f"anytime_{s}.png")
+        pictures.anytime_plot({c: _anytime_curve(e) for c, e in cols.items()}, s, out / f"anytime_{s}.png")
     return tab

@@ -7,6 +7,8 @@ import sys
 import click
 from rich.console import Console
 
+import util
+
 console = Console(stderr=True)
 
 
@@ -22,15 +24,14 @@ def fail(msg: str, code: int = 2):
 
 
 def parse_duration(text: str) -> float:
-    """`90s`, `10m`, `1h` or a bare number of seconds -> seconds."""
-    t = str(text).strip().lower()
-    mult = {"s": 1, "m": 60, "h": 3600}
+    """`90s`, `10m`, `1h` or a bare number of seconds -> seconds (bad input: exit 2, one line)."""
     try:
-        if t and t[-1] in mult:
-            return float(t[:-1]) * mult[t[-1]]
-        return float(t)
-    except ValueError:
-        raise click.BadParameter(f"bad duration {text!r}: use e.g. 90s, 10m or 1h")
+        return util.parse_duration(text)
+    except util.BadInput as e:
+        fail(str(e))
+
+
+one_line = util.one_line
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -40,19 +41,10 @@ def cli():
 
 @cli.group()
 def bench():
-    """Benchmarks that print the DESIGN §10 figures."""
+    """Benchmarks that measure knot's performance figures against their targets (bench.py)."""
 
 
 # ---- rope simulator commands (rope_sim.py) ----
-_SIM_TARGETS = {  # DESIGN §10: key -> (comparison, target)
-    "ms_per_curve": ("<=", 25.0),
-    "overhead_ratio": ("<=", 1.3),
-    "scaling_2_workers": (">=", 1.8),
-    "max_overlap_mm": ("<=", 3.0),
-    "reversal_agreement": (">=", 0.95),
-}
-
-
 @bench.command("sim")
 @click.option("--curves", default=200, show_default=True, type=click.IntRange(min=10),
               help="random curves for the timing, overlap and scaling passes, and mirrored pairs for the reversal test")
@@ -60,35 +52,21 @@ _SIM_TARGETS = {  # DESIGN §10: key -> (comparison, target)
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--json", "as_json", is_flag=True, help="print the figures as one JSON object (last line)")
 def bench_sim_cmd(curves, workers, seed, as_json):
-    """The rope simulator's DESIGN §10 figures, measured in one run.
+    """The rope simulator's performance figures, measured in one run, against their targets.
 
-    ms_per_curve and steps_per_curve are medians over random curves from states reached by
-    short random walks (one process); overhead_ratio = curve wall / (steps x bare mj_step time on
-    states probed from the same curves); scaling_2_workers = curves/s with WORKERS processes over 1;
-    max_overlap_mm = worst overlap of non-adjacent capsules over every step; reversal_agreement =
-    share of mirrored pairs from the straight rope that give reversed diagrams.
-    Timings need an otherwise idle machine.
+    ms_per_curve (target <= 25) and steps_per_curve are medians over random curves from states
+    reached by short random walks (one process); overhead_ratio (<= 1.3) = curve wall / (steps x
+    bare mj_step time on states probed from the same curves); scaling_2_workers (>= 1.8) = curves/s
+    with WORKERS processes over 1; max_overlap_mm (<= 3) = worst overlap of non-adjacent capsules over
+    every step; reversal_agreement (>= 0.95) = share of mirrored pairs from the straight rope that give
+    reversed diagrams. Timings need an otherwise idle machine.
 
     Example: knot bench sim --curves 200 --json
     """
-    import rope_sim
+    import bench as bench_mod
 
-    fig = rope_sim.bench_sim(curves=curves, seed=seed, workers=workers, log=lambda msg: console.log(msg))
-    from rich.table import Table
-
-    tab = Table(title=f"rope simulator, {curves} curves (load average {fig['loadavg']})")
-    for col in ("figure", "value", "target", ""):
-        tab.add_column(col)
-    for key, (op, target) in _SIM_TARGETS.items():
-        v = fig[key]
-        ok = v <= target if op == "<=" else v >= target
-        tab.add_row(key, f"{v:.3g}", f"{op} {target:g}", "[green]ok[/]" if ok else "[red]missed[/]")
-    tab.add_row("steps_per_curve", f"{fig['steps_per_curve']:.0f}", "", "")
-    ph = fig["phase_steps_median"]
-    tab.add_row("median steps move/lower/hold/settle", "/".join(f"{ph[k]:.0f}" for k in ("move", "lower", "hold", "settle")), "", "")
-    if "ms_per_curve_tangled" in fig:
-        tab.add_row("ms_per_curve from states with crossings", f"{fig['ms_per_curve_tangled']:.3g}", "", "")
-    console.print(tab)
+    fig = bench_mod.bench_sim(curves=curves, seed=seed, workers=workers, log=lambda msg: console.log(msg))
+    console.print(bench_mod.sim_report(fig))
     if as_json:
         emit_json(fig)
 
@@ -107,9 +85,9 @@ def targets_cmd(as_json):
 
     Example: knot targets --json
     """
-    import topology
+    import knots
 
-    t = topology.named_targets()
+    t = knots.named_targets()
     if as_json:
         out = {name: [str(p) for p in ps] for name, ps in t.items()}
         out["counts"] = {name: len(ps) for name, ps in t.items()}
@@ -140,6 +118,8 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
     Example: knot show --pdata '1U4-_2U5+_3O6+_4O1-_5O2+_6U3+' --png state.png --json
     """
     import numpy as np
+    import knots
+    import pictures
     import topology
 
     if (pdata_text is None) == (points_file is None):
@@ -164,16 +144,16 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
         except ValueError as e:
             fail(str(e))
     d = topology.Diagram(p)
-    k = topology.knot_type(p)
+    k = knots.knot_type(p)
     out = _topo_state_dict(p, d, k)
     if params is not None:
         out["passage_params"] = [round(float(x), 6) for x in params]
     if png_out:
         try:
             if points_file is not None:
-                topology.draw_points(pts, png_out)
+                pictures.draw_points(pts, png_out)
             else:
-                topology.draw_pdata(p, png_out)
+                pictures.draw_pdata(p, png_out)
         except OSError as e:
             fail(f"cannot write {png_out}: {e.strerror or e}")
         out["png"] = png_out
@@ -233,164 +213,22 @@ def graph_cmd(max_crossings, list_states, reference, as_json):
               help="time spent measuring P-data conversions")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
 def bench_topology(seconds, as_json):
-    """P-data conversions per second (22 points) and the graph build time to 4 crossings.
+    """P-data conversions per second (22 points; target >= 20,000) and the graph build time to 4
+    crossings (target <= 10 s).
 
     Example: knot bench topology --json
     """
-    import time
-    import numpy as np
-    import topology
+    import bench as bench_mod
 
-    # rope-like 22-point configurations: 0.04 m links turning randomly (0-8 crossings, most 0-2)
-    rng = np.random.default_rng(0)
-    ropes = []
-    for _ in range(256):
-        ang = np.cumsum(rng.normal(0, rng.uniform(0.3, 1.5), 21)) + rng.uniform(0, 2 * np.pi)
-        xy = np.concatenate([[[0.0, 0.0]], np.cumsum(0.04 * np.stack([np.cos(ang), np.sin(ang)], 1), 0)])
-        z = 0.01 + np.abs(rng.normal(0, 0.02, 22))
-        ropes.append(np.column_stack([xy, z]))
-    mean_cr = float(np.mean([topology.pdata_from_points(r).n for r in ropes]))
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for r in ropes:
-            topology.pdata_from_points(r)
-        n += len(ropes)
-    pdata_per_s = n / (time.perf_counter() - t0)
-    topology._GRAPHS.clear()
-    t0 = time.perf_counter()
-    G = topology.build_graph(4)
-    graph4 = time.perf_counter() - t0
-    topology._GRAPHS.clear()
-    t0 = time.perf_counter()
-    topology.build_graph(4, complete=False)
-    graph4_ref = time.perf_counter() - t0
-    out = {"pdata_per_s": round(pdata_per_s, 1), "pdata_mean_crossings": round(mean_cr, 2),
-           "graph4_seconds": round(graph4, 3), "graph4_reference_seconds": round(graph4_ref, 3),
-           "graph4_states": G.number_of_nodes(), "graph4_edges": G.number_of_edges()}
+    out = bench_mod.bench_topology(seconds)
     if as_json:
         emit_json(out)
         return
-    console.print(f"P-data from 22 points: {pdata_per_s:,.0f} per second (mean {mean_cr:.2f} crossings; target >= 20,000)")
-    console.print(f"graph to 4 crossings: {graph4:.2f} s complete, {graph4_ref:.2f} s reference "
-                  f"({G.number_of_nodes()} states; target <= 10 s)")
+    for line in bench_mod.topology_report(out):
+        console.print(line)
 
 
 # ---- SAC commands (sac.py) ----
-# `knot bench sac`: our SAC against Stable-Baselines3's on gymnasium Pendulum-v1 (same budget,
-# seeds, network, learning rate, batch, gamma, tau, learning_starts; 1 update per env step), then
-# updates/s of both at the rope size.  gymnasium and SB3 are imported here only (bench/test deps).
-
-def _sac_bench_config(lr: float, hidden: tuple, threads: int):
-    from sac import SACConfig
-
-    return SACConfig(hidden=hidden, actor_lr=lr, critic_lr=lr, alpha_lr=lr, batch_size=256,
-                     learning_starts=100, gamma=0.99, tau=0.005, utd=1.0, torch_threads=threads)
-
-
-def _sac_pendulum_eval(policy, seed: int, episodes: int = 10) -> float:
-    """Mean return of `policy(obs) -> env action` over `episodes` episodes seeded 10000+seed+ep."""
-    import gymnasium as gym
-
-    env, total = gym.make("Pendulum-v1"), 0.0
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=10_000 + seed + ep)
-        done = False
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs))
-            total += float(r)
-            done = term or trunc
-    return total / episodes
-
-
-def _sac_pendulum_own(seed: int, steps: int, cfg) -> tuple[float, float, float]:
-    """Train our SAC for `steps` env steps: (train wall s, train CPU s, deterministic eval return)."""
-    import time
-
-    import gymnasium as gym
-    from sac import SAC, ReplayBuffer
-
-    env = gym.make("Pendulum-v1")
-    low, high = env.action_space.low, env.action_space.high
-    scale = lambda a: low + (a + 1.0) * 0.5 * (high - low)  # noqa: E731  [-1,1] -> env bounds
-    agent, buf = SAC(3, 1, cfg, seed=seed), ReplayBuffer(3, 1, capacity=max(steps, 1), seed=seed)
-    t0, c0 = time.perf_counter(), time.process_time()
-    obs, _ = env.reset(seed=seed)
-    for t in range(steps):
-        act = agent.random_action() if t < cfg.learning_starts else agent.act(obs)
-        next_obs, r, term, trunc, _ = env.step(scale(act))
-        buf.add(obs, act, r, next_obs, term)  # a time-out (trunc) is not terminal: it bootstraps
-        obs = env.reset()[0] if term or trunc else next_obs
-        agent.update(buf)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return wall, cpu, _sac_pendulum_eval(lambda o: scale(agent.act(o, deterministic=True)), seed)
-
-
-def _sac_pendulum_sb3(seed: int, steps: int, lr: float, hidden: tuple) -> tuple[float, float, float]:
-    """The same with Stable-Baselines3's SAC (defaults except lr and net_arch)."""
-    import time
-
-    import gymnasium as gym
-    from stable_baselines3 import SAC as SB3SAC
-
-    model = SB3SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_rate=lr, batch_size=256, learning_starts=100,
-                   gamma=0.99, tau=0.005, policy_kwargs=dict(net_arch=list(hidden)), seed=seed, device="cpu", verbose=0)
-    t0, c0 = time.perf_counter(), time.process_time()
-    model.learn(total_timesteps=steps)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return wall, cpu, _sac_pendulum_eval(lambda o: model.predict(o, deterministic=True)[0], seed)
-
-
-def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> dict:
-    """Updates/s (critic + actor + alpha + Polyak, one minibatch) of ours (as configured, with
-    float32 matmuls, and with the sequential update order of SB3) and of SB3 with the same network,
-    in one process with the same threads:
-    `rounds` alternating bursts of `n` updates each, best burst per contestant, by wall and by
-    CPU clock (the CPU figure is robust to other jobs on a shared machine)."""
-    import dataclasses
-    import time
-
-    import gymnasium as gym
-    import numpy as np
-    from stable_baselines3 import SAC as SB3SAC
-    from stable_baselines3.common.logger import configure
-    from sac import SAC, ReplayBuffer
-
-    class Box(gym.Env):  # spaces only: SB3 needs an env to build its model
-        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
-        action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
-
-    size, rng = 10_000, np.random.default_rng(0)
-    obs, nobs = rng.normal(size=(2, size, obs_dim)).astype(np.float32)
-    act = rng.uniform(-1, 1, (size, act_dim)).astype(np.float32)
-    rew, done = rng.normal(size=size).astype(np.float32), rng.random(size) < 0.05
-    buf = ReplayBuffer(obs_dim, act_dim, size, seed=0)
-    buf.add(obs, act, rew, nobs, done)
-    ours = SAC(obs_dim, act_dim, cfg, seed=0)
-    ours_fp32 = SAC(obs_dim, act_dim, dataclasses.replace(cfg, bf16_matmul=False), seed=0)
-    ours_seq = SAC(obs_dim, act_dim, dataclasses.replace(cfg, sequential_update=True), seed=0)
-    sb3 = SB3SAC("MlpPolicy", Box(), learning_rate=cfg.critic_lr, batch_size=cfg.batch_size, buffer_size=size,
-                 policy_kwargs=dict(net_arch=list(cfg.hidden)), seed=0, device="cpu", verbose=0)
-    sb3.set_logger(configure(None, []))
-    for i in range(size):
-        sb3.replay_buffer.add(obs[i:i + 1], nobs[i:i + 1], act[i:i + 1], rew[i:i + 1], done[i:i + 1], [{}])
-    steps = {"own": lambda: ours.update(buf), "own_fp32": lambda: ours_fp32.update(buf),
-             "own_sequential": lambda: ours_seq.update(buf),
-             "sb3": lambda: sb3.train(gradient_steps=1, batch_size=cfg.batch_size)}  # what SB3's learn() calls
-    best = {k: [0.0, 0.0] for k in steps}  # wall rate, CPU rate
-    for step in steps.values():
-        for _ in range(5):
-            step()  # warm-up
-    for _ in range(rounds):
-        for name, step in steps.items():
-            t0, c0 = time.perf_counter(), time.process_time()
-            for _ in range(n):
-                step()
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            best[name] = [max(best[name][0], n / wall), max(best[name][1], n / max(cpu, 1e-9))]
-    return {"bf16_matmul": ours.bf16_matmul, **{f"{k}_updates_per_s": v[0] for k, v in best.items()},
-            **{f"{k}_updates_per_cpu_s": v[1] for k, v in best.items()}}
-
-
 @bench.command("sac")
 @click.option("--steps", default=8000, show_default=True, type=click.IntRange(min=200), help="env steps per run")
 @click.option("--seeds", default="0,1,2", show_default=True, help="comma-separated seeds")
@@ -398,155 +236,182 @@ def _sac_updates_per_s(obs_dim: int, act_dim: int, cfg, rounds: int, n: int) -> 
               help="learning rate of both (rl-zoo Pendulum setting)")
 @click.option("--hidden", default="256,256", show_default=True, help="hidden widths of both")
 @click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="torch threads")
-@click.option("--rope-obs", default=115, show_default=True, type=click.IntRange(min=1),
-              help="observation size for the updates/s figure (skills.OBS_DIM: 66 rope coordinates + move encoding)")
+@click.option("--rope-obs", default=115, show_default=True, type=click.IntRange(min=1),  # = mdp.OBS_DIM
+              help="observation size for the updates/s figure (mdp.OBS_DIM: 66 rope coordinates + the 49-number move encoding)")
 @click.option("--update-rounds", default=12, show_default=True, type=click.IntRange(min=1),
               help="alternating timing bursts of 40 updates per contestant")
 @click.option("--no-sb3", is_flag=True, help="our SAC only (no comparison, no updates/s)")
 @click.option("--sequential-update", is_flag=True, help="train ours with SB3's update order (critic step first)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
 def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3, sequential_update, as_json):
-    """Our SAC vs Stable-Baselines3's on Pendulum-v1, and updates/s at the rope size (DESIGN §10).
+    """Our SAC vs Stable-Baselines3's on Pendulum-v1, and updates/s at the rope size.
 
     Same env steps, seeds, network, lr, batch 256, gamma, tau, learning_starts and one update per
-    env step for both; each evaluated on 10 deterministic episodes.  Takes about 6 min per seed
-    pair on one idle core (SB3 ~113 s per run).  Example: knot bench sac --json
+    env step for both; each evaluated on 10 deterministic episodes.  Targets: our mean return >=
+    SB3's in less wall time, and >= 2x SB3's updates/s.  Takes about 6 min per seed pair on one
+    idle core (SB3 ~113 s per run); needs the test extra (stable-baselines3) unless --no-sb3.
+    Example: knot bench sac --json
     """
-    import dataclasses
-    import os
-    import statistics
-
-    import torch
-    from rich.table import Table
+    import bench as bench_mod
+    from util import BadInput
 
     try:
         seed_list = [int(s) for s in seeds.split(",") if s.strip()]
         hidden_t = tuple(int(h) for h in hidden.split(","))
-        assert seed_list and all(h > 0 for h in hidden_t)
-    except (ValueError, AssertionError):
+    except ValueError:
+        seed_list, hidden_t = [], ()
+    if not seed_list or not all(h > 0 for h in hidden_t):
         fail(f"bad --seeds {seeds!r} or --hidden {hidden!r}: use comma-separated integers, e.g. 0,1,2 and 256,256")
-    torch.set_num_threads(threads)
-    cfg = dataclasses.replace(_sac_bench_config(lr, hidden_t, threads), sequential_update=sequential_update)
-    load_start = os.getloadavg()[0]
-    rows = []
-    for seed in seed_list:
-        own = _sac_pendulum_own(seed, steps, cfg)
-        console.print(f"seed {seed}: ours {own[2]:8.1f} in {own[0]:6.1f} s ({own[1]:.1f} CPU s)")
-        sb3 = (float("nan"),) * 3
-        if not no_sb3:
-            sb3 = _sac_pendulum_sb3(seed, steps, lr, hidden_t)
-            console.print(f"seed {seed}: SB3  {sb3[2]:8.1f} in {sb3[0]:6.1f} s ({sb3[1]:.1f} CPU s)")
-        rows.append((seed, own, sb3))
-    ups = {} if no_sb3 else _sac_updates_per_s(rope_obs, 4, cfg, update_rounds, 40)
-    nan = float("nan")
-
-    mean = statistics.fmean
-    res = {
-        "steps": steps, "seeds": seed_list, "lr": lr, "hidden": list(hidden_t), "threads": threads,
-        "sequential_update": sequential_update,
-        "own_return": [o[2] for _, o, _ in rows], "sb3_return": [s[2] for _, _, s in rows],
-        "own_wall_s": mean(o[0] for _, o, _ in rows), "sb3_wall_s": mean(s[0] for _, _, s in rows),
-        "own_cpu_s": mean(o[1] for _, o, _ in rows), "sb3_cpu_s": mean(s[1] for _, _, s in rows),
-        "own_wall_s_per_seed": [o[0] for _, o, _ in rows], "sb3_wall_s_per_seed": [s[0] for _, _, s in rows],
-        "rope_obs_dim": rope_obs, "rope_act_dim": 4, "batch_size": cfg.batch_size,
-        "own_updates_per_s": ups.get("own_updates_per_s", nan), "sb3_updates_per_s": ups.get("sb3_updates_per_s", nan),
-        **{k: v for k, v in ups.items() if k not in ("own_updates_per_s", "sb3_updates_per_s")},
-        "loadavg_start": load_start, "loadavg_end": os.getloadavg()[0],
-    }
-    res["own_mean_return"], res["sb3_mean_return"] = mean(res["own_return"]), mean(res["sb3_return"])
-    res["updates_ratio"] = res["own_updates_per_s"] / res["sb3_updates_per_s"]
-    res["pass"] = bool(res["own_mean_return"] >= res["sb3_mean_return"] and res["own_wall_s"] < res["sb3_wall_s"]
-                       and res["updates_ratio"] >= 2)
-    table = Table(title=f"SAC on Pendulum-v1, {steps} steps, lr {lr:g}, {'x'.join(map(str, hidden_t))}, "
-                        f"{threads} thread(s), load {load_start:.1f}")
-    for col in ("seed", "ours: return", "SB3: return", "ours: wall s", "SB3: wall s"):
-        table.add_column(col, justify="right")
-    for seed, o, s in rows:
-        table.add_row(str(seed), f"{o[2]:.1f}", f"{s[2]:.1f}", f"{o[0]:.1f}", f"{s[0]:.1f}")
-    table.add_row("mean", f"{res['own_mean_return']:.1f}", f"{res['sb3_mean_return']:.1f}",
-                  f"{res['own_wall_s']:.1f}", f"{res['sb3_wall_s']:.1f}")
-    console.print(table)
-    if ups:
-        console.print(f"updates/s at obs {rope_obs}, act 4, batch {cfg.batch_size}, {'x'.join(map(str, hidden_t))}: "
-                      f"ours {res['own_updates_per_s']:.1f} (float32 matmuls {res['own_fp32_updates_per_s']:.1f}, "
-                      f"sequential update {res['own_sequential_updates_per_s']:.1f}), "
-                      f"SB3 {res['sb3_updates_per_s']:.1f}: x{res['updates_ratio']:.2f}; per CPU second "
-                      f"ours {res['own_updates_per_cpu_s']:.1f}, SB3 {res['sb3_updates_per_cpu_s']:.1f}")
-    console.print("[green]pass[/]" if res["pass"] else "[red]not all targets met[/]")
+    try:
+        res = bench_mod.bench_sac(steps, seed_list, lr, hidden_t, threads, rope_obs, update_rounds, no_sb3,
+                                  sequential_update, log=console.print)
+    except BadInput as e:
+        fail(str(e))
+    for item in bench_mod.sac_report(res):
+        console.print(item)
     if as_json:
         emit_json(res)
 
 
-# ---- skills commands (skills.py) ----
+# ---- skills commands (train.py, skills.py) ----
+# `knot train`'s settings are generated from the fields of train.TrainConfig and sac.SACConfig: the
+# option is the field's name (--reward-goal, --hidden, --sequential-update/--no-sequential-update),
+# its default is the field's default and its help is the field's docstring, so each setting has
+# exactly one home.
 
 
-@cli.command("train")
+def _field_docs(cls) -> dict:
+    """{field: its docstring} for a dataclass whose fields carry string literals below them."""
+    import ast
+    import inspect
+    import textwrap
+
+    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
+    return {a.target.id: " ".join(b.value.value.split()) for a, b in zip(body, body[1:])
+            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+            and isinstance(b.value.value, str)}
+
+
+class FieldType(click.ParamType):
+    """A dataclass field's type as a click type: int, finite float, optional float ('auto' for None),
+    optional bool ('auto', 'on', 'off') or a tuple of ints ('256,256')."""
+
+    def __init__(self, kind):
+        self.kind = kind
+        self.name = {int: "integer", float: "float", float | None: "float|auto", bool | None: "auto|on|off",
+                     tuple[int, ...]: "ints"}[kind]
+
+    def convert(self, value, param, ctx):
+        import math
+
+        if not isinstance(value, str):
+            return value
+        t = value.strip().lower()
+        try:
+            if self.kind is int:
+                return int(t)
+            if self.kind == (bool | None):
+                return {"auto": None, "on": True, "true": True, "off": False, "false": False}[t]
+            if self.kind == tuple[int, ...]:
+                v = tuple(int(x) for x in t.split(","))
+                return v
+            v = None if self.kind == (float | None) and t in ("auto", "none") else float(t)
+        except (ValueError, KeyError):
+            self.fail(f"{value!r} is not a valid {self.name}", param, ctx)
+        if v is not None and not math.isfinite(v):
+            self.fail(f"{value!r} must be finite", param, ctx)
+        return v
+
+
+def _field_options(cls) -> list:
+    """One click option per field of dataclass `cls`: its name, default and docstring."""
+    import dataclasses
+    import typing
+
+    hints, docs, out = typing.get_type_hints(cls), _field_docs(cls), []
+    for fld in dataclasses.fields(cls):
+        name, kind, opt = fld.name, hints[fld.name], "--" + fld.name.replace("_", "-")
+        if kind is bool:
+            out.append(click.Option([f"{opt}/--no-{opt[2:]}", name], default=fld.default, show_default=True,
+                                    help=docs.get(name, "")))
+        else:
+            shown = ",".join(map(str, fld.default)) if isinstance(fld.default, tuple) else (
+                "auto" if fld.default is None else True)
+            out.append(click.Option([opt, name], type=FieldType(kind), default=fld.default, show_default=shown,
+                                    help=docs.get(name, "")))
+    return out
+
+
+class ConfigCommand(click.Command):
+    """A command with one option per field of some dataclasses, built when first needed (the
+    classes' modules import torch, which `knot --help` and the other commands need not wait for)."""
+
+    def __init__(self, *args, config_classes, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._config_classes = config_classes
+
+    def get_params(self, ctx):
+        if self._config_classes is not None:
+            classes, self._config_classes = self._config_classes(), None
+            at = next(i for i, p in enumerate(self.params) if p.name == "quiet")
+            self.params[at:at] = [opt for cls in classes for opt in _field_options(cls)]
+        return super().get_params(ctx)
+
+
+def build_config(cls, values: dict):
+    """An instance of dataclass `cls` from a command's parsed options (those named after its fields)."""
+    import dataclasses
+
+    return cls(**{f.name: values.pop(f.name) for f in dataclasses.fields(cls)})
+
+
+def _train_classes():
+    import sac
+    import train
+
+    return train.TrainConfig, sac.SACConfig
+
+
+@cli.command("train", cls=ConfigCommand, config_classes=lambda: _train_classes())
 @click.option("--partition", type=click.Choice(["G", "A", "C", "AC"]), default="C", show_default=True,
               help="How transitions are split among agents: G one agent, A by move type, C by crossings, AC both.")
-@click.option("--level", type=int, default=0, show_default=True,
+@click.option("--level", type=click.IntRange(0, 10), default=0, show_default=True,
               help="Curriculum level: source states with this many crossings (C, AC) or up to it (G, A).")
-@click.option("--steps", type=int, default=20000, show_default=True, help="Real curves to train for (in total, with --resume).")
-@click.option("--workers", type=int, default=1, show_default=True, help="Simulator worker processes.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--steps", type=click.IntRange(min=1), default=20000, show_default=True,
+              help="Real curves to train for (in total, with --resume).")
+@click.option("--workers", type=click.IntRange(1, 64), default=1, show_default=True, help="Simulator worker processes.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Policies folder (default runs/skills-PARTITION); the level writes OUT/levelK/.")
 @click.option("--resume", is_flag=True, help="Continue OUT/levelK/checkpoint.pt.")
 @click.option("--archive", type=click.Path(dir_okay=False), default=None,
               help="Archive .npz to start from (default: level 0 builds one, level k reads OUT/level{k-1}/archive.npz).")
 @click.option("--max-time", default=None, help="Stop (saving) after this wall time, e.g. 55m.")
-@click.option("--M", "M", type=int, default=7, show_default=True, help="Curves per episode at most.")
-@click.option("--reward-goal", type=float, default=1.0, show_default=True)
-@click.option("--reward-stay", type=float, default=0.0, show_default=True)
-@click.option("--reward-other", type=float, default=-1.0, show_default=True)
-@click.option("--no-her", is_flag=True, help="Switch hindsight relabelling off.")
-@click.option("--no-augment", is_flag=True, help="Do not also store episodes under the mirror/reversal symmetries.")
-@click.option("--n-envs", type=int, default=8, show_default=True, help="Episodes run in lockstep per round.")
-@click.option("--random-steps", type=int, default=1000, show_default=True, help="Uniform random actions for the first N curves.")
-@click.option("--random-frac", type=float, default=0.2, show_default=True, help="Share of later episodes run with random actions.")
-@click.option("--warm-start", is_flag=True, help="C/AC, level > 0: new agents start from the previous level's best agent.")
-@click.option("--target-entropy", type=float, default=-2.0, show_default=True, help="SAC entropy target.")
-@click.option("--init-alpha", type=float, default=0.1, show_default=True, help="SAC initial entropy coefficient.")
-@click.option("--utd", type=float, default=2.0, show_default=True, help="SAC gradient steps per real curve.")
-@click.option("--lr", type=float, default=1e-3, show_default=True, help="Actor, critic and alpha learning rate.")
-@click.option("--hidden", default="256,256", show_default=True, help="Hidden layer widths.")
-@click.option("--batch", type=int, default=256, show_default=True)
-@click.option("--gamma", type=float, default=0.95, show_default=True)
-@click.option("--sequential-update", is_flag=True,
-              help="SAC: step the critic before the actor's loss runs it (as SB3; how the shipped policies were trained).")
-@click.option("--eval-every", type=int, default=2000, show_default=True, help="Evaluate every N steps (0: at the end).")
-@click.option("--eval-episodes", type=int, default=64, show_default=True)
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
-def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, M, reward_goal, reward_stay,
-              reward_other, no_her, no_augment, n_envs, random_steps, random_frac, warm_start, target_entropy, init_alpha, utd, lr, hidden, batch, gamma, sequential_update, eval_every, eval_episodes,
-              quiet, address, as_json):
+def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, quiet, address, as_json, **settings):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
+
+    Every option from --M on is a field of train.TrainConfig or sac.SACConfig, with its default.
 
     Example: knot train --partition C --level 0 --steps 20000 --out runs/skills-C
     """
-    import skills
+    import train
 
+    tcls, scls = _train_classes()
     try:
-        widths = tuple(int(h) for h in hidden.split(",") if h.strip())
-        cfg = skills.TrainConfig(M=M, reward_goal=reward_goal, reward_stay=reward_stay, reward_other=reward_other,
-                                 her=not no_her, augment=not no_augment, n_envs=n_envs, random_steps=random_steps, random_frac=random_frac, eval_every=eval_every,
-                                 eval_episodes=eval_episodes, warm_start=warm_start)
-        if M < 1 or n_envs < 1 or eval_episodes < 1 or batch < 1:
-            raise ValueError("--M, --n-envs, --eval-episodes and --batch must be >= 1")
-        sac_cfg = skills.default_sac_config(hidden=widths, actor_lr=lr, critic_lr=lr, alpha_lr=lr, utd=utd,
-                                            batch_size=batch, gamma=gamma, sequential_update=sequential_update,
-                                            target_entropy=target_entropy, init_alpha=init_alpha)
+        cfg, sac_cfg = build_config(tcls, settings), build_config(scls, settings).validate()
+        max_seconds = parse_duration(max_time) if max_time else None
         pool = _make_pool(workers, address) if address else None
         try:
-            res = skills.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
-                               archive, cfg, sac_cfg, progress=not quiet,
-                               max_seconds=parse_duration(max_time) if max_time else None, pool=pool)
+            res = train.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
+                              archive, cfg, sac_cfg, progress=not quiet, max_seconds=max_seconds, pool=pool)
         finally:
             if pool is not None:
                 pool.close()
-    except (ValueError, KeyError, FileNotFoundError) as e:
-        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    except (ValueError, KeyError, FileNotFoundError, TypeError) as e:
+        fail(one_line(e))
     if res.get("interrupted"):
         console.print("[yellow]interrupted: checkpoint saved; continue with --resume")
     console.print(f"[bold]{res['dir']}[/]: {res['steps']} steps, eval success {res['success_rate']:.3f}, "
@@ -570,10 +435,10 @@ def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, whi
 
     Example: knot skill-eval --policies runs/skills-C --level 0 --episodes 200 --executor both --json
     """
-    import skills
+    import train
 
     try:
-        res = skills.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic, which=which)
+        res = train.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic, which=which)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
     from rich.table import Table
@@ -598,16 +463,19 @@ def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, whi
 @click.argument("src", type=click.Path(exists=True, file_okay=False))
 @click.argument("dst", type=click.Path(file_okay=False))
 @click.option("--which", type=click.Choice(["best", "last"]), default="best", show_default=True)
+@click.option("--force", is_flag=True, help="Write into a non-empty DST (its other levels are kept).")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON on the last line.")
-def export_policies_cmd(src, dst, which, as_json):
+def export_policies_cmd(src, dst, which, force, as_json):
     """Write a trained run's actors as a small policies folder (what ships in policies/).
 
-    Example: knot export-policies runs/C policies
+    DST/MANIFEST.json is written from the level folders DST then holds.
+
+    Example: knot export-policies runs/skills-C runs/policies-C
     """
     import skills
 
     try:
-        m = skills.export_policies(src, dst, which)
+        m = skills.export_policies(src, dst, which, force=force)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
     for name, lv in m["levels"].items():
@@ -624,10 +492,10 @@ def archive_cmd(path, as_json):
 
     Example: knot archive runs/skills-C/level0 --json
     """
-    import skills
+    import train
 
     try:
-        s = skills.archive_summary(path)
+        s = train.archive_summary(path)
     except (ValueError, KeyError) as e:
         fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
     from rich.table import Table
@@ -683,6 +551,7 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address
     """
     from pathlib import Path
 
+    import pictures
     import planner
 
     try:
@@ -699,10 +568,11 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address
     finally:
         pool.close()
     traj_path = out / "trajectory.json"
-    planner.write_json_atomic(traj_path, res.trajectory)
-    planner.draw_strip(res.trajectory, out / "strip.png")
+    util.write_json(traj_path, res.trajectory)
+    start = planner.straight_points(res.trajectory)
+    pictures.draw_strip(res.trajectory, out / "strip.png", start)
     if gif:
-        planner.draw_gif(res.trajectory, out / "tie.gif")
+        pictures.draw_gif(res.trajectory, out / "tie.gif", start)
     msg = "solved" if res.success else "not solved"
     console.print(f"[bold]{msg}[/bold] in {res.seconds:.1f}s after {res.curves} curves; solution "
                   f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
@@ -722,9 +592,7 @@ def replay_cmd(traj, points_out, as_json):
 
     Example: knot replay runs/tie/overhand_random_s0/trajectory.json --points-out final.npy
     """
-    import os
 
-    import numpy as np
 
     import planner
 
@@ -734,9 +602,7 @@ def replay_cmd(traj, points_out, as_json):
     except ValueError as e:
         fail(str(e))
     if points_out:
-        tmp = f"{points_out}.tmp{os.getpid()}.npy"
-        np.save(tmp, r.points)
-        os.replace(tmp, points_out)
+        util.save_npy(points_out, r.points)
     console.print(f"replayed {len(t['steps'])} curves: final {r.final_pdata.compact() or 'unknot'} "
                   f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
     if not r.same_code:
@@ -812,12 +678,10 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
 
     Example: knot train-inverse --samples 2000 --out runs/inverse
     """
-    import os
     from pathlib import Path
 
-    import numpy as np
 
-    import planner
+    import inverse
     from rope_sim import Pool
 
     if samples < 10:
@@ -827,12 +691,10 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
     data_path = out / "data.npz"
     with Pool(workers) as pool:
         console.log(f"collecting {samples} transitions with {pool.workers} worker(s)")
-        data = planner.collect_inverse_data(samples, pool, seed=seed, log=console.log)
-    tmp = out / f".data.tmp{os.getpid()}.npz"
-    np.savez(tmp, **data)
-    os.replace(tmp, data_path)
-    ckpt, info = planner.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
-    planner.save_inverse(ckpt, out / "inverse.pt")
+        data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log)
+    util.save_npz(data_path, **data)
+    ckpt, info = inverse.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
+    inverse.save_inverse(ckpt, out / "inverse.pt")
     console.print(f"{info['samples']} samples ({int(data['curves_tried'])} curves tried), "
                   f"{info['train_rows']} training rows with symmetric images, val loss {info['val_loss']:.3f} "
                   f"(link part {info['val_link_nll']:.3f} vs {info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
@@ -852,7 +714,7 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
               help="Results go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
 @click.option("--json", "as_json", is_flag=True, help="Print {out, csv, trials: [...]} as JSON on the last line.")
 def sweep_cmd(file, address, out, as_json):
-    """Run the Ray Tune sweep FILE.yaml: every grid point trains skills then evaluates them (DESIGN §8).
+    """Run the Ray Tune sweep FILE.yaml: every grid point trains skills then evaluates them.
 
     FILE is a path, or the name of a shipped sweep (smoke, partitions, rewards). The schema is in
     sweeps/runner.py. Writes OUT/NAME/results.csv and one folder per trial; rerunning the same sweep
@@ -881,7 +743,19 @@ def sweep_cmd(file, address, out, as_json):
 
 
 def main():
-    cli()
+    """The entry point: bad usage is one line and exit 2, Ctrl-C is exit 130 with a line on resuming."""
+    try:
+        code = cli.main(prog_name="knot", standalone_mode=False)
+    except click.UsageError as e:
+        click.echo(f"error: {' '.join(e.format_message().split())}", err=True)
+        sys.exit(2)
+    except click.ClickException as e:
+        click.echo(f"error: {' '.join(e.format_message().split())}", err=True)
+        sys.exit(e.exit_code)
+    except (click.Abort, KeyboardInterrupt):
+        click.echo("interrupted: rerun the same command to resume (train needs --resume)", err=True)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

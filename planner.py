@@ -1,4 +1,4 @@
-"""The TWISTED search (DESIGN §6): plans in the high-level graph, a tree of reached configurations,
+"""The TWISTED search: plans in the high-level graph, a tree of reached configurations,
 low-level executors behind one interface, replanning, random exploration and a hard time budget.
 
 How one run goes (`tie`):
@@ -21,17 +21,14 @@ How one run goes (`tie`):
   * The run stops when a goal diagram is in T or the wall-clock budget is spent. The budget is
     checked before every batch, and batches are short, so a run overshoots by at most one batch.
 
-Executors: `random` (random curves), `inverse` (TWISTED's single-step inverse model, trained here by
-`train_inverse` on random transitions that add one crossing), `skills` (the trained agents of
-skills.py).
+Executors: `random` (random curves), `inverse` (TWISTED's single-step inverse model of inverse.py,
+trained on random transitions that add one crossing), `skills` (the trained agents of skills.py).
 """
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
-import math
 import os
 import time
 from collections import Counter
@@ -40,9 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
+import inverse
+import knots
+import mdp
 import rope_sim
-from rope_sim import N_LINKS, N_POINTS, Z_RANGE, Curve, PhysicsConfig, Pool, RopeSim, random_curve
 import topology
+from rope_sim import Curve, PhysicsConfig, Pool, RopeSim, random_curve
 from topology import PData, pdata_from_points
 
 MAX_GOAL_CROSSINGS = 4  # the high-level graph is built up to this many crossings (8,541 states)
@@ -63,16 +63,10 @@ CODE_DIGEST = {"rope_sim": _digest(rope_sim), "topology": _digest(topology)}
 # ---------------------------------------------------------------------------------------------
 # plans: a DAG over the high-level graph
 # ---------------------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=4)
-def high_level_graph(max_crossings: int):
-    """The high-level graph to `max_crossings` (built once per process)."""
-    return topology.build_graph(max_crossings)
-
-
 def resolve_goals(target: str) -> tuple[str, list[PData]]:
     """A target name or P-data string -> (label, goal diagrams). ValueError with a one-line message
     for an unknown name, malformed P-data or a diagram the planner cannot reach."""
-    goals = topology.resolve_target(target)
+    goals = knots.resolve_target(target)
     if not goals:
         raise ValueError(f"target {target!r} has no diagrams")
     Plans.check_goals(goals)
@@ -95,7 +89,7 @@ class Plans:
         goals = list(dict.fromkeys(goals))
         self.check_goals(goals)
         n_max = max(g.n for g in goals)
-        self.graph = graph if graph is not None else high_level_graph(max(n_max, 1))
+        self.graph = graph if graph is not None else topology.build_graph(max(n_max, 1))
         self.goals = frozenset(g for g in goals if g in self.graph)
         if not self.goals:
             raise ValueError("target is not reachable: no goal diagram is a state of the high-level graph")
@@ -265,7 +259,7 @@ class SkillsExecutor(Executor):
 
     @classmethod
     def load(cls, policies=None, batch: int = 12) -> "SkillsExecutor":
-        import skills as skills_mod
+        import skills as skills_mod  # loads torch and the agents: only when asked for
 
         return cls(skills_mod.Skills.load(Path(policies) if policies is not None else DEFAULT_POLICIES), batch)
 
@@ -280,21 +274,45 @@ class SkillsExecutor(Executor):
         return ok
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
-        import skills as skills_mod
-
         moves = self._servable(node.pdata, moves)
         if not moves:
             return []
         self.skills.reseed(int(rng.integers(2**62)))  # each agent samples with its own generator
-        start = skills_mod.Start(node.snapshot, node.points, node.pdata)
+        start = mdp.Start(node.snapshot, node.points, node.pdata)
         mv = [moves[int(rng.integers(len(moves)))] for _ in range(self.batch)]
-        eps = skills_mod.run_episodes(pool, [start] * self.batch, mv, self.skills.policy(self.deterministic),
-                                      self.skills.M, rng)
+        eps = mdp.run_episodes(pool, [start] * self.batch, mv, self.skills.policy(self.deterministic),
+                               self.skills.M, rewards=self.skills.rewards)
         return [Episode(list(e.curves), list(e.pdatas), list(e.points), e.snapshots[-1] if e.snapshots else None,
                         stable=e.outcome != "invalid" and bool(e.curves)) for e in eps]
 
     def describe(self):
         return f"skills-{self.skills.partition}"
+
+
+class InverseExecutor(Executor):
+    """TWISTED's baseline: sample a batch of single curves from the inverse model conditioned on the
+    configuration and the planned next state. It was trained on +1 transitions only, so the plans
+    it follows are restricted to R1 and Cross moves."""
+
+    name = "inverse"
+
+    def __init__(self, net, batch: int = 6, path: str = ""):
+        self.net, self.batch, self.path = net, int(batch), str(path)
+
+    @classmethod
+    def load(cls, policies=None, batch: int = 6) -> "InverseExecutor":
+        path = Path(policies) if policies is not None else DEFAULT_POLICIES
+        if path.is_dir() or not path.suffix:
+            path = path / "inverse.pt"
+        net, _ = inverse.load_inverse(path)
+        return cls(net, batch, path)
+
+    def edge_ok(self, src, dst):
+        return dst.n == src.n + 1
+
+    def episodes(self, node, dst, moves, rng, pool, deadline):
+        curves = inverse.sample_curves(self.net, node.points, node.pdata, dst, self.batch, rng)
+        return single_curve_episodes(pool, node.snapshot, curves)
 
 
 def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) -> Executor:
@@ -499,7 +517,7 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
 
 
 # ---------------------------------------------------------------------------------------------
-# trajectories: file format, replay, pictures
+# trajectories: file format, replay
 # ---------------------------------------------------------------------------------------------
 def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, budget_s, physics, label="",
                     workers=None) -> dict:
@@ -535,18 +553,6 @@ def _physics_from_json(d: dict | None) -> PhysicsConfig:
     if unknown:
         raise ValueError(f"trajectory physics has unknown fields {unknown}")
     return PhysicsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
-
-
-def write_text_atomic(path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def write_json_atomic(path, obj) -> None:
-    write_text_atomic(path, json.dumps(obj, indent=1, default=float))
 
 
 def load_trajectory(path) -> dict:
@@ -587,372 +593,9 @@ def replay(traj: dict, sim: RopeSim | None = None) -> ReplayResult:
                         traj.get("code") == CODE_DIGEST)
 
 
-def _draw_rope(ax, points, title="", half_width=0.3):
-    """The rope seen from above, centred in the panel. Segments are painted from low to high, each
-    with a white rim around its middle, so the upper strand visibly hides the lower one."""
-    pts = np.asarray(points, dtype=float)
-    centre = 0.5 * (pts[:, :2].min(0) + pts[:, :2].max(0))
-    xy = pts[:, :2] - centre
-    z = 0.5 * (pts[:-1, 2] + pts[1:, 2])
-    for rank, i in enumerate(np.argsort(z, kind="stable")):
-        a, b = xy[i], xy[i + 1]
-        mid = np.stack([a + 0.2 * (b - a), a + 0.8 * (b - a)])
-        ax.plot(mid[:, 0], mid[:, 1], color="white", lw=9, solid_capstyle="butt", zorder=2 * rank)
-        ax.plot([a[0], b[0]], [a[1], b[1]], color="#1f77b4", lw=4.5, solid_capstyle="round", zorder=2 * rank + 1)
-    ax.plot(*xy[0], "o", color="#d62728", ms=4, zorder=10_000)  # link 0's end
-    ax.plot(*xy[-1], "s", color="#2ca02c", ms=4, zorder=10_000)  # link 20's end
-    ax.set_xlim(-half_width, half_width)
-    ax.set_ylim(-half_width, half_width)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_title(title, fontsize=7)
-
-
-def _half_width(frames) -> float:
-    """Half the side of a square panel that holds every frame's rope."""
-    return 0.55 * max(float(np.ptp(np.asarray(f[0])[:, :2], axis=0).max()) for f in frames) + 0.03
-
-
-def _frames(traj: dict):
-    """(points, title) for the straight rope and after each curve."""
-    straight = RopeSim(_physics_from_json(traj.get("physics")))
-    straight.reset()
-    out = [(straight.points(), "start: unknot")]
-    for k, s in enumerate(traj["steps"]):
-        p = topology.parse_pdata(s["pdata"])
-        out.append((np.asarray(s["points"]), f"{k + 1}: {p.compact() or 'unknot'}"))
-    return out
-
-
-def draw_strip(traj: dict, path) -> None:
-    """A PNG strip: the rope diagram before the first and after every curve."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    frames = _frames(traj)
-    cols = min(len(frames), 6)
-    rows = math.ceil(len(frames) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
-    for ax in axes.flat:
-        ax.axis("off")
-    for ax, (pts, title) in zip(axes.flat, frames):  # each panel zoomed on its rope, so knots stay legible
-        ax.axis("on")
-        _draw_rope(ax, pts, title, _half_width([(pts, title)]))
-    fig.suptitle(f"{traj.get('target') or ''}  {'solved' if traj['success'] else 'not solved'}  "
-                 f"({len(traj['steps'])} curves)", fontsize=9)
-    fig.tight_layout()
-    _save_fig(fig, path)
-    plt.close(fig)
-
-
-def _save_fig(fig, path, **kw):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    fig.savefig(tmp, dpi=kw.pop("dpi", 110), **kw)
-    os.replace(tmp, path)
-
-
-def draw_gif(traj: dict, path, seconds_per_frame: float = 0.8) -> None:
-    """An animated GIF of the rest configurations, rendered from the saved points (no MuJoCo renderer)."""
-    import io
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from PIL import Image
-
-    frames = _frames(traj)
-    hw = _half_width(frames)
-    images = []
-    for pts, title in frames:
-        fig, ax = plt.subplots(figsize=(3.2, 3.2))
-        _draw_rope(ax, pts, title, hw)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=80)
-        plt.close(fig)
-        buf.seek(0)
-        images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE))
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.gif")
-    images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 * seconds_per_frame), loop=0)
-    os.replace(tmp, path)
-
-
-# ---------------------------------------------------------------------------------------------
-# the inverse-model baseline (TWISTED's "S2A"): curve ~ f(points, current P-data, goal P-data)
-# ---------------------------------------------------------------------------------------------
-INVERSE_FORMAT = "knot-inverse/1"
-ENC_MAX_CROSSINGS = 8  # the P-data encoding holds up to 8 crossings (TWISTED's held 3)
-_ENC_SLOTS = 2 * ENC_MAX_CROSSINGS
-ENC_DIM = _ENC_SLOTS * (3 + _ENC_SLOTS)  # per passage: present, over(+1)/under(-1), sign, partner one-hot
-
-
-def encode_pdata(p: PData) -> np.ndarray:
-    """A fixed-length encoding of a diagram with up to ENC_MAX_CROSSINGS crossings."""
-    if p.n > ENC_MAX_CROSSINGS:
-        raise ValueError(f"the inverse model encodes up to {ENC_MAX_CROSSINGS} crossings, got {p.n}")
-    enc = np.zeros((_ENC_SLOTS, 3 + _ENC_SLOTS), dtype=np.float32)
-    for i, (over, partner, sign) in enumerate(p.passages):
-        enc[i, 0] = 1.0
-        enc[i, 1] = 1.0 if over else -1.0
-        enc[i, 2] = sign
-        enc[i, 3 + partner - 1] = 1.0
-    return enc.reshape(-1)
-
-
-def _curve_to_target(c: Curve) -> tuple[int, np.ndarray]:
-    """-> (link, (dx, dy, z_max) scaled to [-1, 1]) with skills' action map."""
-    from skills import curve_to_action
-
-    return c.link, curve_to_action(c)[1:]
-
-
-def _target_to_curve(link: int, a: np.ndarray) -> Curve:
-    from skills import action_to_curve, curve_to_action
-
-    a0 = curve_to_action(Curve(int(link), 0.0, 0.0, Z_RANGE[0]))[0]  # the centre of the link's share
-    return action_to_curve(np.concatenate([[a0], np.asarray(a, dtype=np.float64)]))
-
-
-def inverse_input(points: np.ndarray, src: PData, goal: PData) -> np.ndarray:
-    from skills import observe
-
-    return np.concatenate([observe(points), encode_pdata(src), encode_pdata(goal)]).astype(np.float32)
-
-
-INVERSE_IN_DIM = N_POINTS * 3 + 2 * ENC_DIM
-
-
-def _inverse_net(hidden: int = 256, layers: int = 3):
-    """An MLP: input -> 21 link logits, and per link a Gaussian (mean, log-std) over (dx, dy, z)."""
-    import torch.nn as nn
-
-    dims = [INVERSE_IN_DIM] + [hidden] * layers
-    mods = []
-    for a, b in zip(dims[:-1], dims[1:]):
-        mods += [nn.Linear(a, b), nn.ReLU()]
-    mods.append(nn.Linear(dims[-1], N_LINKS * 7))
-    return nn.Sequential(*mods)
-
-
-def _inverse_heads(out):
-    logits = out[:, :N_LINKS]
-    rest = out[:, N_LINKS:].reshape(-1, N_LINKS, 6)
-    return logits, rest[..., :3], rest[..., 3:].clamp(-5.0, 1.0)
-
-
-def _inverse_loss(net, x, link, a):
-    """Mean negative log-likelihood: categorical link + Gaussian (dx, dy, z) under that link's head."""
-    import torch
-    import torch.nn.functional as F
-
-    logits, mu, log_std = _inverse_heads(net(x))
-    idx = torch.arange(len(link))
-    mu, log_std = mu[idx, link], log_std[idx, link]
-    nll_a = (0.5 * ((a - mu) / log_std.exp()) ** 2 + log_std + 0.5 * math.log(2 * math.pi)).sum(-1)
-    return (F.cross_entropy(logits, link, reduction="none") + nll_a).mean()
-
-
-def collect_inverse_data(n_samples: int, pool: Pool, seed: int = 0, max_src_crossings: int = 3,
-                         batch: int | None = None, keep_same_prob: float = 0.2, level_cap: int = 3000,
-                         log=None, log_every_s: float = 15.0) -> dict:
-    """Random curves from a growing set of configurations; every stable result that adds exactly one
-    crossing is a sample (source points, source P-data, result P-data, curve). Results with up to
-    `max_src_crossings` crossings become sources in turn (chains 0 -> 1 -> 2 -> 3 -> 4), and a share
-    of the results that keep their crossing count too (bent ropes cross more easily).
-    Source levels are drawn uniformly, so the crossing counts are balanced."""
-    rng = np.random.default_rng(seed)
-    sim = RopeSim(pool.cfg)
-    snap = sim.reset()
-    root_pts = sim.points()
-    levels: dict[int, list] = {0: [(snap, root_pts, pdata_from_points(root_pts))]}
-    batch = batch or 4 * pool.workers
-    pts, srcs, dsts, curves = [], [], [], []
-    tried = 0
-    t0 = time.monotonic()
-    next_log = t0 + log_every_s
-    while len(curves) < n_samples:
-        ks = sorted(levels)
-        jobs, meta = [], []
-        for _ in range(batch):
-            lvl = levels[ks[int(rng.integers(len(ks)))]]
-            src = lvl[int(rng.integers(len(lvl)))]
-            c = random_curve(rng)
-            jobs.append((src[0], c))
-            meta.append((src, c))
-        tried += len(jobs)
-        for (src, c), r in zip(meta, pool.run(jobs)):
-            if not r.stable:
-                continue
-            p = pdata_from_points(r.points)
-            n0 = src[2].n
-            keep = p.n == n0 + 1 or (p.n == n0 and rng.random() < keep_same_prob)
-            if p.n == n0 + 1 and len(curves) < n_samples:
-                pts.append(np.asarray(src[1], dtype=np.float32))
-                srcs.append(str(src[2]))
-                dsts.append(str(p))
-                curves.append(c.to_list())
-            if keep and p.n <= max_src_crossings:
-                lvl = levels.setdefault(p.n, [])
-                item = (r.snapshot, r.points, p)
-                if len(lvl) < level_cap:
-                    lvl.append(item)
-                else:
-                    lvl[int(rng.integers(len(lvl)))] = item
-        if log is not None and time.monotonic() >= next_log:
-            next_log = time.monotonic() + log_every_s
-            log(f"{time.monotonic() - t0:6.0f}s  curves {tried}  samples {len(curves)}/{n_samples}  "
-                f"sources by crossings { {k: len(v) for k, v in sorted(levels.items())} }")
-    return {"points": np.stack(pts), "src": np.array(srcs), "dst": np.array(dsts),
-            "curves": np.array(curves, dtype=np.float64), "curves_tried": np.array(tried)}
-
-
-def _symmetric_copies(points, src: PData, dst: PData, c: Curve):
-    """The sample and its images under the rope's exact symmetries: reversal (link i <-> 20 - i,
-    rotated 180° about z) and the mirror y -> -y. An image is kept only if the diagram read from its
-    points is the transformed diagram (so the labels stay right whatever the conventions)."""
-    pts = np.asarray(points, dtype=np.float64)
-    rev = pts[::-1] * np.array([-1.0, -1.0, 1.0])
-    mir = pts * np.array([1.0, -1.0, 1.0])
-    cands = [(pts, src, dst, c),
-             (rev, topology.reverse(src), topology.reverse(dst), c.mirrored()),
-             (mir, topology.mirror(src), topology.mirror(dst), Curve(c.link, c.dx, -c.dy, c.z_max))]
-    cands.append((rev * np.array([1.0, -1.0, 1.0]), topology.mirror(cands[1][1]), topology.mirror(cands[1][2]),
-                  Curve(cands[1][3].link, cands[1][3].dx, -cands[1][3].dy, c.z_max)))
-    return [cands[0]] + [x for x in cands[1:] if pdata_from_points(x[0]) == x[1]]
-
-
-def train_inverse(data: dict, seed: int = 0, epochs: int = 300, batch: int = 256, lr: float = 1e-3,
-                  hidden: int = 256, layers: int = 3, val_frac: float = 0.1, patience: int = 30,
-                  augment: bool = True, log=None) -> tuple[dict, dict]:
-    """Supervised training of the inverse model on `collect_inverse_data` output. The validation
-    split is by sample (its symmetric images stay with it). Returns (checkpoint dict, info)."""
-    import torch
-
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    n = len(data["curves"])
-    if n < 10:
-        raise ValueError(f"need at least 10 samples to train, got {n}")
-    order = rng.permutation(n)
-    n_val = max(1, int(round(val_frac * n)))
-    split = {"val": order[:n_val], "train": order[n_val:]}
-    tensors = {}
-    for name, idx in split.items():
-        xs, links, acts = [], [], []
-        for i in idx:
-            src, dst = topology.parse_pdata(str(data["src"][i])), topology.parse_pdata(str(data["dst"][i]))
-            c = Curve.from_list([int(data["curves"][i][0])] + [float(v) for v in data["curves"][i][1:]])
-            copies = _symmetric_copies(data["points"][i], src, dst, c) if augment else [(data["points"][i], src, dst, c)]
-            for p, s, d, cc in copies:
-                xs.append(inverse_input(p, s, d))
-                link, a = _curve_to_target(cc)
-                links.append(link)
-                acts.append(a)
-        tensors[name] = (torch.tensor(np.stack(xs)), torch.tensor(links), torch.tensor(np.stack(acts)))
-    net = _inverse_net(hidden, layers)
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    xt, lt, at = tensors["train"]
-    xv, lv, av = tensors["val"]
-    best, best_state, since = math.inf, None, 0
-    g = torch.Generator().manual_seed(seed)
-    for epoch in range(epochs):
-        net.train()
-        perm = torch.randperm(len(xt), generator=g)
-        for k in range(0, len(xt), batch):
-            b = perm[k : k + batch]
-            loss = _inverse_loss(net, xt[b], lt[b], at[b])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        net.eval()
-        with torch.no_grad():
-            val = float(_inverse_loss(net, xv, lv, av))
-        if val < best - 1e-4:
-            best, since = val, 0
-            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-        else:
-            since += 1
-        if log is not None and epoch % 10 == 0:
-            log(f"epoch {epoch:4d}  train {loss.item():.3f}  val {val:.3f}  best {best:.3f}")
-        if since >= patience:
-            break
-    net.load_state_dict(best_state)
-    with torch.no_grad():  # the link head alone, against a uniform choice of link (ln 21)
-        val_link = float(torch.nn.functional.cross_entropy(_inverse_heads(net(xv))[0], lv))
-    ckpt = {"format": INVERSE_FORMAT, "hidden": hidden, "layers": layers, "enc_max_crossings": ENC_MAX_CROSSINGS,
-            "state_dict": best_state, "val_loss": best, "samples": n, "train_rows": len(xt), "epochs": epoch + 1}
-    return ckpt, {"val_loss": best, "val_link_nll": val_link, "uniform_link_nll": math.log(N_LINKS),
-                  "samples": n, "train_rows": len(xt), "val_rows": len(xv), "epochs": epoch + 1}
-
-
-def save_inverse(ckpt: dict, path) -> None:
-    import torch
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(ckpt, tmp)
-    os.replace(tmp, path)
-
-
-def load_inverse(path):
-    """-> (torch module in eval mode, checkpoint dict). ValueError for a missing, corrupt or foreign file."""
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no inverse model at {path}: train one with `knot train-inverse --out DIR`")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # corrupt or not a torch file
-        raise ValueError(f"{path} is not a readable inverse-model checkpoint ({e.__class__.__name__})")
-    if not isinstance(ckpt, dict) or ckpt.get("format") != INVERSE_FORMAT:
-        raise ValueError(f"{path} is not a {INVERSE_FORMAT} checkpoint")
-    if ckpt.get("enc_max_crossings") != ENC_MAX_CROSSINGS:
-        raise ValueError(f"{path} encodes up to {ckpt.get('enc_max_crossings')} crossings, this code {ENC_MAX_CROSSINGS}")
-    net = _inverse_net(int(ckpt["hidden"]), int(ckpt["layers"]))
-    net.load_state_dict(ckpt["state_dict"])
-    net.eval()
-    return net, ckpt
-
-
-class InverseExecutor(Executor):
-    """TWISTED's baseline: sample a batch of single curves from the inverse model conditioned on the
-    configuration and the planned next state. It was trained on +1 transitions only, so the plans
-    it follows are restricted to R1 and Cross moves."""
-
-    name = "inverse"
-
-    def __init__(self, net, batch: int = 6, path: str = ""):
-        self.net, self.batch, self.path = net, int(batch), str(path)
-
-    @classmethod
-    def load(cls, policies=None, batch: int = 6) -> "InverseExecutor":
-        path = Path(policies) if policies is not None else DEFAULT_POLICIES
-        if path.is_dir() or not path.suffix:
-            path = path / "inverse.pt"
-        net, _ = load_inverse(path)
-        return cls(net, batch, path)
-
-    def edge_ok(self, src, dst):
-        return dst.n == src.n + 1
-
-    def sample_curves(self, points, src: PData, goal: PData, k: int, rng: np.random.Generator) -> list[Curve]:
-        import torch
-
-        x = torch.tensor(inverse_input(points, src, goal)).unsqueeze(0).repeat(k, 1)
-        g = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        with torch.no_grad():
-            logits, mu, log_std = _inverse_heads(self.net(x))
-            link = torch.multinomial(torch.softmax(logits, -1), 1, generator=g).squeeze(1)
-            idx = torch.arange(k)
-            a = mu[idx, link] + log_std[idx, link].exp() * torch.randn(k, 3, generator=g)
-        return [_target_to_curve(int(l), ai) for l, ai in zip(link.tolist(), a.numpy())]
-
-    def episodes(self, node, dst, moves, rng, pool, deadline):
-        curves = self.sample_curves(node.points, node.pdata, dst, self.batch, rng)
-        return single_curve_episodes(pool, node.snapshot, curves)
+def straight_points(traj: dict) -> np.ndarray:
+    """The straight rope's points under a trajectory's physics: the first frame of its pictures
+    (`pictures.draw_strip`, `pictures.draw_gif`)."""
+    sim = RopeSim(_physics_from_json(traj.get("physics")))
+    sim.reset()
+    return sim.points()

@@ -1,5 +1,5 @@
 """The MuJoCo rope: a 21-capsule chain on a table, the curve primitive, rest detection,
-snapshot/restore, the 22 rope points and a process pool (DESIGN §3).
+snapshot/restore, the 22 rope points and a process pool.
 
 Model. The chain is rooted at the middle link (free joint on link 10, its frame at the link centre)
 and every other link hangs outward from it by a z-then-y hinge pair at the joint point nearer the
@@ -46,7 +46,7 @@ Z_RANGE = (1e-4, 0.07)
 class PhysicsConfig:
     """Every physics constant of the rope, the hand and the rest rule."""
 
-    # geometry (as in the reference composite)
+    # geometry (as in TWISTED-RL's MuJoCo 2.x rope composite: 21 links 0.04 m apart, 0.84 m)
     radius: float = 0.01  # capsule radius, m
     half_length: float = 0.015  # capsule half-length (cylinder part), m
     spacing: float = 0.04  # distance between neighbouring link centres, m
@@ -64,8 +64,10 @@ class PhysicsConfig:
     # grasp weld
     weld_solref: tuple = (0.02, 1.0)
     weld_solimp: tuple = (0.9, 0.95, 0.001)
-    # integration (measured: reference/mujoco_rope_speed.md). With these settings the P-data after a
-    # walk curve equals a dt = 1 ms, 100-iteration run in 78/80 curves (the prototype's: 76/80).
+    # integration: dt 5 ms took a median 37 ms per curve against 83 ms at dt 2 ms, with the same
+    # diagram as a dt 1 ms, 100-iteration reference in 92 % of curves (94 % at 2 ms); fewer Newton
+    # iterations or a looser tolerance gained nothing. With these settings the P-data after a walk
+    # curve equals a dt = 1 ms, 100-iteration run in 78/80 curves (the prototype's: 76/80).
     timestep: float = 0.005
     integrator: str = "Euler"  # equals implicitfast here; only joint damping is velocity-dependent
     solver: str = "Newton"
@@ -87,8 +89,8 @@ class PhysicsConfig:
     hold_cap_steps: int = 60  # ... or at most this many steps
     # rest rule: the fastest of the 22 points, by finite difference over rest_every steps
     # 10 mm/s: against 5 mm/s on 150 walk curves the P-data after the curve was the same in 148/150
-    # (the 1e-6 chaos floor is 0.98) and the curve 26 % shorter (mean 335 -> 247 steps); the reference
-    # note found the same agreement with a 1 ms reference (0.92) at 2, 5 and 10 mm/s. The rope may
+    # (the 1e-6 chaos floor is 0.98) and the curve 26 % shorter (mean 335 -> 247 steps); against a
+    # dt 1 ms reference the agreement was the same (0.92) at 2, 5 and 10 mm/s. The rope may
     # creep on slowly afterwards (it does at 5 mm/s too).
     rest_speed: float = 0.01  # m/s
     rest_every: int = 4  # steps per rest check (window 20 ms at dt 5 ms)
@@ -280,7 +282,6 @@ class RopeSim:
         self._site_xpos = d.site_xpos
         self._mocap_pos, self._mocap_quat = d.mocap_pos, d.mocap_quat
         self._eq = d.eq_active
-        self.phase = "idle"  # the phase of the running curve (read by monitors)
         mujoco.mj_resetData(m, d)
         mujoco.mj_forward(m, d)
         self._straight = self.snapshot()
@@ -329,135 +330,33 @@ class RopeSim:
         if not isinstance(curve, Curve):
             raise TypeError("execute() needs a Curve")
         cpu0 = time.thread_time()
-        cfg, m, d = self.cfg, self.model, self.data
         self.restore(self.snapshot())  # results depend on (qpos, qvel, curve) only
-        dt = cfg.timestep
+        step, worst = self._stepper(track_overlap, monitor)
         link = curve.link
-        cid = self._c_ids[link]
-        sx = self._site_xpos
-        mpos = self._mocap_pos
+        start = self._grasp(link)
+        top1, top2, bottom = self._waypoints(curve, start)
         phase = {"move": 0, "lower": 0, "hold": 0, "settle": 0}
-        worst = [0.0]
-        reason = ""
-        steps = 0
-
-        if track_overlap or monitor is not None:
-            def step(n=1):
-                for _ in range(n):
-                    mujoco.mj_step(m, d)
-                    if track_overlap:
-                        worst[0] = max(worst[0], self._overlap())
-                    if monitor is not None:
-                        monitor(self)
-        else:
-            def step(n=1):
-                mujoco.mj_step(m, d, n)
-
-        # grasp
-        start = sx[cid].copy()
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, d.site_xmat[cid])
-        mpos[0] = start
-        self._mocap_quat[0] = quat
-        self._eq[:] = 0
-        self._eq[link] = 1
-        r = cfg.radius
-        w = cfg.workspace
-        tx = min(max(start[0] + curve.dx, -w), w)
-        ty = min(max(start[1] + curve.dy, -w), w)
-        ztop = max(start[2], r + curve.z_max)
-        top1 = np.array([start[0], start[1], ztop])
-        top2 = np.array([tx, ty, ztop])
-        bottom = np.array([tx, ty, r])
-        move = np.concatenate([self._segment(start, top1), self._segment(top1, top2)])
-        lower_des, lower_cmd = self._segment(top2, bottom, with_desired=True, speed=cfg.lower_speed)
-
-        blocked = False
-        # lift and carry
-        self.phase = "move"
-        for k in range(len(move)):
-            mpos[0] = move[k]
-            step()
-            if k % cfg.check_every == 0:
-                reason = self._unstable()
-                if reason:
-                    break
-        steps += len(move) if not reason else k + 1
-        phase["move"] = steps
-        # lower, stopping when blocked
-        self.phase = "lower"
+        blocked, settled = False, False
+        phase["move"], reason = self._lift_and_carry(start, top1, top2, step)
         if not reason:
-            n = 0
-            # after mj_step, site_xpos holds the positions at the start of that step, where the
-            # desired height was the previous one's
-            prev_z = top2[2]
-            for k in range(len(lower_cmd)):
-                mpos[0] = lower_cmd[k]
-                step()
-                n += 1
-                if sx[cid, 2] - prev_z > cfg.block_height or self._pressing(link):
-                    blocked = True
-                    break
-                prev_z = lower_des[k, 2]
-            steps += n
-            phase["lower"] = n
+            phase["lower"], blocked = self._lower(link, top2, bottom, step)
             reason = self._unstable()
-        # hold until the link has caught up with the hand
-        self.phase = "hold"
         if not reason and not blocked:
-            n = 0
-            mpos[0] = bottom
-            tol2 = cfg.hold_tol ** 2
-            while n < cfg.hold_cap_steps:
-                diff = sx[cid] - bottom
-                if diff @ diff < tol2:
-                    break
-                step()
-                n += 1
-            steps += n
-            phase["hold"] = n
-        # release and settle
-        self._eq[:] = 0
-        self.phase = "settle"
-        settled = False
+            phase["hold"] = self._hold(link, bottom, step)
+        self._eq[:] = 0  # release
         if not reason:
-            ids = self._p_ids
-            every = cfg.rest_every
-            thr = cfg.rest_speed * every * dt
-            thr2 = thr * thr
-            vmax2 = (cfg.max_point_speed * every * dt) ** 2
-            mujoco.mj_kinematics(m, d)
-            prev = sx[ids]
-            n = 0
-            while n < cfg.settle_cap_steps:
-                step(every)
-                n += every
-                cur = sx[ids]
-                dd = cur - prev
-                sp2 = np.einsum("ij,ij->i", dd, dd).max()
-                prev = cur
-                if not sp2 <= vmax2:  # NaN lands here too
-                    reason = "point speed" if np.isfinite(sp2) else "non-finite state"
-                    break
-                reason = self._unstable()
-                if reason:
-                    break
-                if sp2 < thr2:
-                    settled = True
-                    break
-            steps += n
-            phase["settle"] = n
+            phase["settle"], settled, reason = self._settle(step)
         if not reason:
             reason = self._unstable()
-        mujoco.mj_kinematics(m, d)
+        mujoco.mj_kinematics(self.model, self.data)
         pts = self.points()
-        if not reason and (pts[:, 2].max() > cfg.max_height or pts[:, 2].min() < -cfg.radius):
+        if not reason and (pts[:, 2].max() > self.cfg.max_height or pts[:, 2].min() < -self.cfg.radius):
             reason = "rope left the table region"
         stable = not reason
         return CurveResult(
             snapshot=self.snapshot(),
             points=pts,
-            steps=steps,
+            steps=sum(phase.values()),
             stable=stable,
             settled=settled and stable,
             phase_steps=phase,
@@ -466,6 +365,114 @@ class RopeSim:
             reason=reason,
             cpu_s=time.thread_time() - cpu0,
         )
+
+    def _stepper(self, track_overlap: bool, monitor):
+        """step(n=1) advancing the simulation n steps, and the list holding the worst overlap (m)."""
+        m, d = self.model, self.data
+        worst = [0.0]
+        if not (track_overlap or monitor is not None):
+            return (lambda n=1: mujoco.mj_step(m, d, n)), worst
+
+        def step(n=1):
+            for _ in range(n):
+                mujoco.mj_step(m, d)
+                if track_overlap:
+                    worst[0] = max(worst[0], self._overlap())
+                if monitor is not None:
+                    monitor(self)
+
+        return step, worst
+
+    def _grasp(self, link: int) -> np.ndarray:
+        """Weld the hand, placed at the centre of `link` with its orientation; returns that centre."""
+        cid = self._c_ids[link]
+        start = self._site_xpos[cid].copy()
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, self.data.site_xmat[cid])
+        self._mocap_pos[0] = start
+        self._mocap_quat[0] = quat
+        self._eq[:] = 0
+        self._eq[link] = 1
+        return start
+
+    def _waypoints(self, curve: Curve, start: np.ndarray):
+        """The hand path's corners: above the start, above the (clipped) target, on the table there."""
+        r, w = self.cfg.radius, self.cfg.workspace
+        tx = min(max(start[0] + curve.dx, -w), w)
+        ty = min(max(start[1] + curve.dy, -w), w)
+        ztop = max(start[2], r + curve.z_max)
+        return np.array([start[0], start[1], ztop]), np.array([tx, ty, ztop]), np.array([tx, ty, r])
+
+    def _lift_and_carry(self, start, top1, top2, step) -> tuple[int, str]:
+        """Lift the link to top1, carry it to top2. Returns (steps, why unstable or "")."""
+        move = np.concatenate([self._segment(start, top1), self._segment(top1, top2)])
+        mpos, every = self._mocap_pos, self.cfg.check_every
+        for k in range(len(move)):
+            mpos[0] = move[k]
+            step()
+            if k % every == 0:
+                reason = self._unstable()
+                if reason:
+                    return k + 1, reason
+        return len(move), ""
+
+    def _lower(self, link: int, top: np.ndarray, bottom: np.ndarray, step) -> tuple[int, bool]:
+        """Lower the link from top to bottom, stopping (blocked) when the rope below holds it up
+        or it presses into another link. Returns (steps, blocked)."""
+        cfg = self.cfg
+        des, cmd = self._segment(top, bottom, with_desired=True, speed=cfg.lower_speed)
+        sx, cid, mpos = self._site_xpos, self._c_ids[link], self._mocap_pos
+        # after mj_step, site_xpos holds the positions at the start of that step, where the
+        # desired height was the previous one's
+        prev_z = top[2]
+        for k in range(len(cmd)):
+            mpos[0] = cmd[k]
+            step()
+            if sx[cid, 2] - prev_z > cfg.block_height or self._pressing(link):
+                return k + 1, True
+            prev_z = des[k, 2]
+        return len(cmd), False
+
+    def _hold(self, link: int, bottom: np.ndarray, step) -> int:
+        """Hold the hand at bottom until the link has caught up (or the cap). Returns the steps."""
+        sx, cid = self._site_xpos, self._c_ids[link]
+        self._mocap_pos[0] = bottom
+        tol2 = self.cfg.hold_tol ** 2
+        n = 0
+        while n < self.cfg.hold_cap_steps:
+            diff = sx[cid] - bottom
+            if diff @ diff < tol2:
+                break
+            step()
+            n += 1
+        return n
+
+    def _settle(self, step) -> tuple[int, bool, str]:
+        """Simulate the released rope until the rest rule holds (or the cap).
+        Returns (steps, settled, why unstable or "")."""
+        cfg, sx, ids = self.cfg, self._site_xpos, self._p_ids
+        every = cfg.rest_every
+        thr = cfg.rest_speed * every * cfg.timestep
+        thr2 = thr * thr
+        vmax2 = (cfg.max_point_speed * every * cfg.timestep) ** 2
+        mujoco.mj_kinematics(self.model, self.data)
+        prev = sx[ids]
+        n = 0
+        while n < cfg.settle_cap_steps:
+            step(every)
+            n += every
+            cur = sx[ids]
+            dd = cur - prev
+            sp2 = np.einsum("ij,ij->i", dd, dd).max()
+            prev = cur
+            if not sp2 <= vmax2:  # NaN lands here too
+                return n, False, "point speed" if np.isfinite(sp2) else "non-finite state"
+            reason = self._unstable()
+            if reason:
+                return n, False, reason
+            if sp2 < thr2:
+                return n, True, ""
+        return n, False, ""
 
     def _segment(self, a: np.ndarray, b: np.ndarray, with_desired: bool = False, speed: float | None = None):
         """Cosine ease-in/out from a to b at mean speed hand_speed; mocap commands with the lead."""
@@ -672,199 +679,3 @@ class Pool:
     def __exit__(self, *exc):
         self.close()
         return False
-
-
-# ---- benchmark (DESIGN §10), used by `knot bench sim` ----
-def _walk_jobs(sim: RopeSim, n: int, rng: np.random.Generator, walk_len: int):
-    """Random curves from random reachable states: random walks of walk_len curves from the straight
-    rope (a walk also restarts after an unusable result). Times each curve as it runs."""
-
-    straight = sim.reset()
-    state, depth = straight, 0
-    out = []
-    for _ in range(n):
-        c = random_curve(rng)
-        t0, c0 = time.perf_counter(), time.thread_time()
-        res = run_curve(sim, state, c)
-        cpu = time.thread_time() - c0
-        wall = time.perf_counter() - t0
-        out.append((state, c, (wall, cpu), res))
-        depth += 1
-        if not res.ok or depth >= walk_len:
-            state, depth = straight, 0
-        else:
-            state = res.snapshot
-    return out
-
-
-def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | None = None,
-              walk_len: int = 10, cfg: PhysicsConfig | None = None, log=None) -> dict:
-    """Measure the DESIGN §10 rope figures in one run. Returns a dict of figures (plus details)."""
-    import copy
-
-    say = log or (lambda *_: None)
-    cfg = cfg or PhysicsConfig()
-    rng = np.random.default_rng(seed)
-    sim = RopeSim(cfg)
-    m = sim.model
-    # warm-up
-    _walk_jobs(sim, 5, np.random.default_rng(seed + 1000), walk_len)
-
-    # 1. timed curves, one process
-    say(f"timing {curves} curves from random-walk states (one process)")
-    runs = _walk_jobs(sim, curves, rng, walk_len)
-    walls = np.array([w for _, _, (w, _), _ in runs])
-    cpus = np.array([c for _, _, (_, c), _ in runs])
-    steps = np.array([r.steps for *_, r in runs])
-    jobs = [(s, c) for s, c, _, _ in runs]
-
-    # 2. the same curves monitored: overlap at every step, and MjData probes for the bare step time
-    say("overlap and bare mj_step time on the same curves")
-    probes = []
-    counter = [0]
-
-    def probe(s):
-        counter[0] += 1
-        if counter[0] % 7 == 0:
-            probes.append(copy.copy(s.data))
-
-    mon = [run_curve(sim, s, c, track_overlap=True, monitor=probe) for s, c in jobs]
-    same_physics = all(np.array_equal(a.points, r.points) for a, (*_, r) in zip(mon, runs))
-    # bare stepping from the probed states (CPU time of this thread, so that other processes on a
-    # busy machine do not distort the ratio; the curves are timed the same way)
-    work = mujoco.MjData(m)
-    k = 4
-    t_bare = 0.0
-    for p in probes:
-        mujoco.mj_copyData(work, m, p)
-        c0 = time.thread_time()
-        mujoco.mj_step(m, work, k)
-        t_bare += time.thread_time() - c0
-    bare_step = t_bare / (k * max(1, len(probes)))
-    overlaps = np.array([r.max_overlap_mm for r in mon])
-
-    # 3. scaling with workers
-    say(f"throughput with 1 and {workers} workers")
-    with Pool(1, cfg) as p1:
-        t0 = time.perf_counter()
-        serial = p1.run(jobs)
-        t1 = time.perf_counter() - t0
-    with Pool(workers, cfg) as pw:
-        pw.run(jobs[: 2 * workers])  # start-up and warm-up, not timed
-        t0 = time.perf_counter()
-        par = pw.run(jobs)
-        tw = time.perf_counter() - t0
-        pool_equal = all(np.array_equal(a.snapshot, b.snapshot) for a, b in zip(serial, par))
-        # CPU per curve inside the workers vs in-process: 1.0 means the pool itself costs nothing and
-        # the wall-clock scaling is limited only by free cores
-        worker_cpu_ratio = sum(r.cpu_s for r in par) / max(1e-12, sum(r.cpu_s for r in serial))
-
-        # 4. reversal symmetry from the straight rope
-        npairs = curves if pairs is None else pairs
-        say(f"reversal pairs: {npairs}")
-        rev = reversal_pairs(npairs, seed + 1, pool=pw, cfg=cfg)
-
-    fig = {
-        "ms_per_curve": float(np.median(walls) * 1e3),
-        "steps_per_curve": float(np.median(steps)),
-        "overhead_ratio": float(cpus.sum() / (steps.sum() * bare_step)),
-        "scaling_2_workers": float(t1 / tw),
-        "max_overlap_mm": float(overlaps.max()),
-        "reversal_agreement": rev["reversal_agreement"],
-    }
-    phases = {k2: float(np.median([r.phase_steps.get(k2, 0) for *_, r in runs])) for k2 in ("move", "lower", "hold", "settle")}
-    fig.update({
-        "curves": curves,
-        "workers": workers,
-        "ms_per_curve_cpu": float(np.median(cpus) * 1e3),
-        "ms_per_curve_mean": float(walls.mean() * 1e3),
-        "ms_per_curve_p90": float(np.percentile(walls, 90) * 1e3),
-        "steps_per_curve_mean": float(steps.mean()),
-        "phase_steps_median": phases,
-        "bare_step_us": bare_step * 1e6,
-        "curve_step_us": float(cpus.sum() / steps.sum() * 1e6),
-        "curve_step_wall_us": float(walls.sum() / steps.sum() * 1e6),
-        "settle_cap_hits": int(sum(not r.settled for *_, r in runs)),
-        "unstable": int(sum(not r.stable for *_, r in runs)),
-        "overlap_p90_mm": float(np.percentile(overlaps, 90)),
-        "overlap_curves_over_3mm": int((overlaps > 3.0).sum()),
-        "curves_per_s_1_worker": curves / t1,
-        f"curves_per_s_{workers}_workers": curves / tw,
-        "pool_equals_serial": bool(pool_equal),
-        "pool_worker_cpu_ratio": float(worker_cpu_ratio),
-        "monitor_same_physics": bool(same_physics),
-        "reversal": rev,
-        "loadavg": _loadavg(),
-    })
-    # the same figure restricted to start states with crossings, where topology is available
-    try:
-        import topology
-
-        ncross = np.array([topology.pdata_from_points(_points_of(sim, s)).n for s, *_ in runs])
-        tangled = ncross > 0
-        fig["start_state_crossings"] = {int(k2): int((ncross == k2).sum()) for k2 in np.unique(ncross)}
-        if tangled.any():
-            fig["ms_per_curve_tangled"] = float(np.median(walls[tangled]) * 1e3)
-            fig["steps_per_curve_tangled"] = float(np.median(steps[tangled]))
-    except ImportError:
-        pass
-    return fig
-
-
-def _points_of(sim: RopeSim, snap: np.ndarray) -> np.ndarray:
-    sim.restore(snap)
-    return sim.points()
-
-
-def _loadavg():
-    try:
-        return [float(x) for x in open("/proc/loadavg").read().split()[:3]]
-    except OSError:
-        return None
-
-
-def reversal_pairs(n: int, seed: int, pool: "Pool | None" = None, cfg: PhysicsConfig | None = None) -> dict:
-    """The pair test: curve c and its mirror (20-l, -dx, -dy, z) from the straight rope should give
-    reversed diagrams. Needs topology.py (imported here only)."""
-    import topology
-
-    rng = np.random.default_rng(seed)
-    sim = RopeSim(cfg)
-    straight = sim.reset()
-    curves = [random_curve(rng) for _ in range(n)]
-    jobs = [(straight, c) for c in curves] + [(straight, c.mirrored()) for c in curves]
-    res = pool.run(jobs) if pool is not None else [run_curve(sim, s, c) for s, c in jobs]
-    a, b = res[:n], res[n:]
-    agree = 0
-    valid = 0
-    crossed_low = crossed_high = low = high = 0
-    disagreements = []
-    for c, ra, rb in zip(curves, a, b):
-        if not (ra.stable and rb.stable):
-            continue
-        valid += 1
-        pa, pb = topology.pdata_from_points(ra.points), topology.pdata_from_points(rb.points)
-        if topology.reverse(pa) == pb:
-            agree += 1
-        elif len(disagreements) < 5:
-            disagreements.append({"curve": c.to_list(), "pdata": pa.compact(), "mirror_pdata": pb.compact()})
-        # crossing rates of the two halves: each curve counts for the half its link is in
-        for cur, p in ((c, pa), (c.mirrored(), pb)):
-            if cur.link < MID:
-                low += 1
-                crossed_low += p.n > 0
-            elif cur.link > MID:
-                high += 1
-                crossed_high += p.n > 0
-    return {
-        "reversal_agreement": agree / valid if valid else float("nan"),
-        "pairs": n,
-        "valid_pairs": valid,
-        "crossing_rate_low_half": crossed_low / low if low else 0.0,
-        "crossing_rate_high_half": crossed_high / high if high else 0.0,
-        "crossings_low_half": crossed_low,
-        "crossings_high_half": crossed_high,
-        "curves_low_half": low,
-        "curves_high_half": high,
-        "disagreements": disagreements,
-    }

@@ -1,7 +1,7 @@
 """Soft Actor-Critic (Haarnoja et al. 2018), CleanRL-style, as a small importable class.
 
 Read top to bottom: the config, the replay buffer, the two networks, the optimiser, the agent
-(act / update / save / load).  Imports nothing of this project and knows nothing about ropes:
+(act / update / state_dict / load).  Imports nothing of this project and knows nothing about ropes:
 observations are flat float vectors, actions live in [-1, 1]^act_dim (the environment scales them).
 
 Cheapness on a CPU core is a design goal (the learner competes with the simulator).  Measured
@@ -15,7 +15,7 @@ at obs 115 / act 4 / 2x256 / batch 256 on one thread, an update costs well under
   * on CPUs with AMX, float32 matmuls run as bf16 x bf16 -> fp32 (`bf16_matmul`, ~1.5x);
   * the buffer samples with numpy fancy indexing straight into preallocated float32 arrays;
   * no per-sample Python, no `.item()` inside the gradient step.
-Use one torch thread per process on a shared 2-core machine (`torch_threads=1`): with two, the
+Use one torch thread per process on a shared 2-core machine (`torch.set_num_threads(1)`): with two, the
 OpenMP barriers stall whenever another job wants a core.
 
 Time-outs are not terminal: store `terminal=False` for a transition that ended an episode only
@@ -27,7 +27,6 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -49,6 +48,10 @@ POLICY_FORMAT = "knot-sac-policy-v1"  # the actor only: what ships, for acting
 class SACConfig:
     """Every SAC hyper-parameter, in one place."""
 
+    # The defaults are the settings the rope skills train with (`knot train`'s options are generated
+    # from these fields): 2x256 networks, lr 1e-3, batch 256, two gradient steps per real curve,
+    # gamma 0.95 (episodes last at most 7 curves), alpha from 0.1 so that the entropy bonus does not
+    # swamp the +-1 rewards early on, entropy target -2.
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths, shared by the actor and each critic."""
     actor_lr: float = 1e-3
@@ -57,20 +60,18 @@ class SACConfig:
     """Adam learning rate of the (fused) twin critics."""
     alpha_lr: float = 1e-3
     """Adam learning rate of log(alpha), the entropy coefficient."""
-    gamma: float = 0.99
+    gamma: float = 0.95
     """Discount factor."""
     tau: float = 0.005
     """Polyak factor: target <- (1 - tau) * target + tau * online, after every critic step."""
     batch_size: int = 256
     """Transitions per gradient step."""
-    learning_starts: int = 100
+    learning_starts: int = 500
     """`update()` does nothing until the buffer holds this many transitions (the caller usually
     acts with `random_action()` until then)."""
-    utd: float = 1.0
+    utd: float = 2.0
     """Update-to-data ratio: critic gradient steps per environment step passed to `update()`.
     Fractions accumulate (0.5 = one gradient step every second call)."""
-    policy_delay: int = 1
-    """Update the actor and alpha once every this many critic steps (TD3-style delay; 1 = SAC)."""
     sequential_update: bool = False
     """True: the critic takes its Adam step first and the actor's loss runs the updated critic
     (SB3, CleanRL, and knot-sac-v1 checkpoints, which load with it set).  False: the losses are
@@ -78,32 +79,22 @@ class SACConfig:
     sac` prints both); the default was chosen on held-out Pendulum seeds (README, Performance)."""
     n_critics: int = 2
     """Number of Q heads in the ensemble; the target uses the minimum over them."""
-    init_alpha: float = 1.0
+    init_alpha: float = 0.1
     """Initial entropy coefficient."""
     autotune: bool = True
     """Learn alpha so that the policy entropy tracks `target_entropy`; else alpha stays fixed."""
-    target_entropy: float | None = None
-    """Entropy target; None means -act_dim."""
+    target_entropy: float | None = -2.0
+    """Entropy target; None (`auto` on the command line) means -act_dim."""
     log_std_min: float = -5.0
     """Lower bound of the actor's log standard deviation (clamped into [min, max])."""
     log_std_max: float = 2.0
     """Upper bound of the actor's log standard deviation."""
-    critic_layernorm: bool = False
-    """LayerNorm after every hidden critic layer (DroQ-style critics)."""
-    critic_dropout: float = 0.0
-    """Dropout probability in every hidden critic layer, targets included (DroQ uses 0.01-0.1)."""
-    grad_clip: float | None = None
-    """Clip the actor's and the critics' gradient norms to this value; None = no clipping."""
     bf16_matmul: bool | None = None
     """CPU: let oneDNN compute float32 matmuls with bfloat16 inputs and float32 accumulation (AMX),
     inside `act` and `update` only.  Every tensor, weight and optimiser state stays float32; the
-    products lose precision as with TF32 on GPUs (relative error ~3e-3).  None = on where the CPU
+    products lose precision as with TF32 on GPUs (relative error ~3e-3).  None (`auto`) = on where the CPU
     has AMX and every hidden layer is >= 128 wide (about 1.6x more updates/s at 256 wide, same
     Pendulum returns; slower on narrow layers), else off."""
-    torch_threads: int = 0
-    """If > 0, `torch.set_num_threads(torch_threads)` when the agent is built (process-wide)."""
-    device: str = "cpu"
-    """Torch device of the networks."""
 
     def validate(self) -> "SACConfig":
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
@@ -115,12 +106,8 @@ class SACConfig:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
-        if self.batch_size < 1 or self.policy_delay < 1 or self.n_critics < 1:
-            raise ValueError("batch_size, policy_delay and n_critics must be >= 1")
-        if not 0 <= self.critic_dropout < 1:
-            raise ValueError(f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
-        if self.grad_clip is not None and not self.grad_clip > 0:
-            raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
+        if self.batch_size < 1 or self.n_critics < 1 or self.learning_starts < 0:
+            raise ValueError("batch_size and n_critics must be >= 1, learning_starts >= 0")
         self.hidden = tuple(int(h) for h in self.hidden)
         return self
 
@@ -204,11 +191,6 @@ class ReplayBuffer:
             getattr(self, name)[:n] = sd[name].numpy()
         self.rng.bit_generator.state = json.loads(sd["rng"])
 
-    @classmethod
-    def from_state_dict(cls, sd: dict) -> "ReplayBuffer":
-        buf = cls(sd["obs_dim"], sd["act_dim"], sd["capacity"])
-        buf.load_state_dict(sd)
-        return buf
 
 
 # ----------------------------------------------------------------------------------------------
@@ -261,22 +243,13 @@ class QEnsemble(nn.Module):
         self.biases = nn.ParameterList(_uniform_(nn.Parameter(torch.empty(n, 1, o)), i) for i, o in zip(sizes[:-1], sizes[1:]))
         self.out_w = _uniform_(nn.Parameter(torch.empty(n, 1, sizes[-1])), sizes[-1])  # output layer, one row per head
         self.out_b = _uniform_(nn.Parameter(torch.empty(n, 1)), sizes[-1])
-        if cfg.critic_layernorm:  # per-head affine LayerNorm
-            self.ln_w = nn.ParameterList(nn.Parameter(torch.ones(n, 1, o)) for o in cfg.hidden)
-            self.ln_b = nn.ParameterList(nn.Parameter(torch.zeros(n, 1, o)) for o in cfg.hidden)
-        self.n, self.layernorm, self.dropout = n, cfg.critic_layernorm, cfg.critic_dropout
+        self.n = n
 
-    def forward(self, obs: torch.Tensor, act: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         x = torch.cat([obs, act], dim=-1)
         h = x.expand(self.n, *x.shape)  # (n, B, in): every head sees the same input, no copy
-        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, w)
-            if self.dropout > 0:  # dropout with our own generator, so training is reproducible
-                keep = torch.empty_like(h).bernoulli_(1.0 - self.dropout, generator=gen)
-                h = h * keep / (1.0 - self.dropout)
-            if self.layernorm:
-                h = F.layer_norm(h, h.shape[-1:]) * self.ln_w[k] + self.ln_b[k]
-            h = F.relu(h, inplace=True)  # in place: the op before does not need its output
+        for w, b in zip(self.weights, self.biases):
+            h = F.relu(torch.baddbmm(b, h, w), inplace=True)  # in place: the op before does not need its output
         return torch.linalg.vecdot(h, self.out_w) + self.out_b  # a 1-wide layer: cheaper than a matmul
 
 
@@ -358,19 +331,16 @@ class SAC:
         self.cfg = cfg = dataclasses.replace(cfg or SACConfig()).validate()
         if obs_dim < 1 or act_dim < 1:
             raise ValueError("obs_dim and act_dim must be >= 1")
-        if cfg.torch_threads > 0:
-            torch.set_num_threads(cfg.torch_threads)
         self.obs_dim, self.act_dim, self.seed = int(obs_dim), int(act_dim), int(seed)
-        self.device = torch.device(cfg.device)
+        self.device = torch.device("cpu")
         auto = _has_amx() and min(cfg.hidden) >= 128  # below that width the conversions cost more
         self.bf16_matmul = auto if cfg.bf16_matmul is None else bool(cfg.bf16_matmul)
-        self.bf16_matmul &= self.device.type == "cpu"
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
             torch.manual_seed(seed)
             self.actor = Actor(obs_dim, act_dim, cfg).to(self.device)
             self.critic = QEnsemble(obs_dim, act_dim, cfg).to(self.device)
             self.critic_target = QEnsemble(obs_dim, act_dim, cfg).to(self.device)
-        self.gen = torch.Generator(self.device).manual_seed(seed)  # all sampling noise and dropout
+        self.gen = torch.Generator(self.device).manual_seed(seed)  # all sampling noise
         self.np_rng = np.random.default_rng(seed)  # for random_action()
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
@@ -429,7 +399,7 @@ class SAC:
         return {k: float(v) for k, v in info.items()}
 
     def gradient_step(self, batch) -> dict:
-        """One critic step (+ actor and alpha step every `policy_delay`) + Polyak update, on
+        """One critic step, one actor and alpha step, and the Polyak update, on
         batch = (obs, act, rew, next_obs, terminal) numpy arrays.  Returns 0-d tensors.
 
         By default the losses are summed and take one backward pass and one Adam step, so the
@@ -443,38 +413,35 @@ class SAC:
         # Critic: y = r + gamma (1 - terminal) (min_i Q'_i(s', a') - alpha log pi(a'|s')),  a' ~ pi(.|s')
         with torch.no_grad():
             next_act, next_logp = self.actor.sample(next_obs, self.gen)
-            q_next = self.critic_target(next_obs, next_act, self.gen).amin(0) - alpha * next_logp
+            q_next = self.critic_target(next_obs, next_act).amin(0) - alpha * next_logp
             y = rew + cfg.gamma * (1.0 - term) * q_next
-        q = self.critic(obs, act, self.gen)  # (n_critics, B)
+        q = self.critic(obs, act)  # (n_critics, B)
         loss = critic_loss = F.mse_loss(q, y.expand_as(q)) * q.shape[0]  # sum over heads of each head's MSE
         self.n_updates += 1
         info = {"critic_loss": critic_loss.detach(), "q": q.detach().mean()}
         if cfg.sequential_update:
-            self._backward_step(critic_loss, actor_step=False)
+            self._backward_step(critic_loss)
             loss = None
 
         # Actor: minimise E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s).  The critic runs with
         # its weights frozen, so this loss reaches the actor through a and trains no critic weight.
-        actor_step = self.n_updates % cfg.policy_delay == 0
-        if actor_step:
-            new_act, logp = self.actor.sample(obs, self.gen)
-            for p in self._critic_params:
-                p.requires_grad_(False)
-            q_pi = self.critic(obs, new_act, self.gen).amin(0)
-            for p in self._critic_params:
-                p.requires_grad_(True)
-            actor_loss = (alpha * logp - q_pi).mean()
-            loss = actor_loss if loss is None else loss + actor_loss
-            entropy = -logp.detach().mean()
-            info["actor_loss"], info["entropy"] = actor_loss.detach(), entropy
-            # Alpha: minimise -log(alpha) (log pi + target_entropy), so alpha falls while the entropy
-            # is above its target and rises while below.  The loss is linear in log(alpha): its
-            # gradient is written out, no backward pass.
-            if cfg.autotune:
-                self.log_alpha.grad = entropy - self.target_entropy
-        if loss is not None:
-            self._backward_step(loss, actor_step)
-        self.n_actor_updates += actor_step
+        new_act, logp = self.actor.sample(obs, self.gen)
+        for p in self._critic_params:
+            p.requires_grad_(False)
+        q_pi = self.critic(obs, new_act).amin(0)
+        for p in self._critic_params:
+            p.requires_grad_(True)
+        actor_loss = (alpha * logp - q_pi).mean()
+        loss = actor_loss if loss is None else loss + actor_loss
+        entropy = -logp.detach().mean()
+        info["actor_loss"], info["entropy"] = actor_loss.detach(), entropy
+        # Alpha: minimise -log(alpha) (log pi + target_entropy), so alpha falls while the entropy
+        # is above its target and rises while below.  The loss is linear in log(alpha): its
+        # gradient is written out, no backward pass.
+        if cfg.autotune:
+            self.log_alpha.grad = entropy - self.target_entropy
+        self._backward_step(loss)
+        self.n_actor_updates += 1
 
         # Targets: Polyak averaging, target <- target + tau (online - target), one fused op
         with torch.no_grad():
@@ -482,13 +449,9 @@ class SAC:
         info["alpha"] = alpha
         return info
 
-    def _backward_step(self, loss: torch.Tensor, actor_step: bool) -> None:
-        """Back-propagate, clip, and step every group that has gradients (critics; actor, alpha)."""
+    def _backward_step(self, loss: torch.Tensor) -> None:
+        """Back-propagate and step every group that has gradients (critics; actor, alpha)."""
         loss.backward()
-        if self.cfg.grad_clip:
-            nn.utils.clip_grad_norm_(self._critic_params, self.cfg.grad_clip)
-            if actor_step:
-                nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
         self.opt.step()
 
     # -- checkpoints ----------------------------------------------------------------------------
@@ -524,38 +487,43 @@ class SAC:
         self.gen.set_state(sd["torch_rng"])
         self.np_rng.bit_generator.state = json.loads(sd["np_rng"])
 
-    def save(self, path: str | os.PathLike, buffer: ReplayBuffer | None = None) -> None:
-        """Write the full training state (and the buffer, if given) atomically."""
-        sd = self.state_dict()
-        if buffer is not None:
-            sd["buffer"] = buffer.state_dict()
-        _save_atomic(sd, path)
-
-    def save_policy(self, path: str | os.PathLike) -> None:
-        """Write the actor alone (about a tenth of `save`), atomically.  `SAC.load` reads it back as
+    def policy_state_dict(self) -> dict:
+        """The actor alone (about a tenth of `state_dict`): what ships.  `SAC.load` reads it back as
         an agent that can `act` but not `update` (its critics are untrained)."""
-        _save_atomic({"format": POLICY_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
-                      "config": dataclasses.asdict(self.cfg), "actor": self.actor.state_dict()}, path)
+        return {"format": POLICY_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
+                "config": dataclasses.asdict(self.cfg), "actor": self.actor.state_dict()}
 
     @classmethod
-    def load(cls, path: str | os.PathLike, with_buffer: bool = False):
-        """Rebuild an agent from `save()` or `save_policy()` (leaving the process's torch threads
-        alone).  Returns the agent, or (agent, buffer or None) when `with_buffer`.  A corrupt or
-        foreign file raises ValueError."""
+    def load(cls, path: str | os.PathLike):
+        """Rebuild an agent from a saved `state_dict()` or `policy_state_dict()` (leaving the
+        process's torch threads alone).  A corrupt or foreign file raises ValueError."""
         sd = load_checkpoint(path)
         try:
-            cfg = SACConfig(**{**sd["config"], "torch_threads": 0})
-            agent = cls(sd["obs_dim"], sd["act_dim"], cfg, seed=sd["seed"])
+            agent = cls(sd["obs_dim"], sd["act_dim"], config_from_dict(sd["config"]), seed=sd["seed"])
             if sd["format"] == POLICY_FORMAT:
                 agent.actor.load_state_dict(sd["actor"])
                 agent.policy_only = True
             else:
                 agent.load_state_dict(sd)
-            buffer = ReplayBuffer.from_state_dict(sd["buffer"]) if with_buffer and "buffer" in sd else None
         except (KeyError, TypeError, RuntimeError, ValueError, IndexError) as e:
             msg = " ".join(str(e).split())[:300]  # one line
             raise ValueError(f"{os.fspath(path)}: damaged {sd.get('format')} file ({type(e).__name__}: {msg})") from None
-        return (agent, buffer) if with_buffer else agent
+        return agent
+
+
+# Options that earlier files recorded and this file no longer has, with the value it still
+# reproduces (torch_threads only set the process's threads: any value is dropped).
+_RETIRED = {"policy_delay": 1, "critic_layernorm": False, "critic_dropout": 0.0, "grad_clip": None, "device": "cpu"}
+
+
+def config_from_dict(d: dict) -> SACConfig:
+    """The SACConfig a checkpoint recorded (ValueError for an option this file cannot reproduce)."""
+    d = dict(d)
+    d.pop("torch_threads", None)
+    for k, v in _RETIRED.items():
+        if k in d and d.pop(k) != v:
+            raise ValueError(f"it was trained with {k}, which this version of sac.py no longer has")
+    return SACConfig(**{**d, "hidden": tuple(d["hidden"])}).validate()
 
 
 def _opt_from_v1(sd: dict) -> dict:
@@ -568,22 +536,6 @@ def _opt_from_v1(sd: dict) -> dict:
         for name, key in (("exp_avg", "exp_avg"), ("exp_avg_sq", "exp_avg_sq"), ("steps", "step")):
             out[name].append([torch.as_tensor(st[i][key], dtype=torch.float32) if i in st else None for i in ids])
     return out
-
-
-def _save_atomic(sd: dict, path: str | os.PathLike) -> None:
-    """torch.save to a temporary file in the same folder, fsync, rename: never a half-written file."""
-    path = os.fspath(path)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".sac-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(sd, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:

@@ -1,8 +1,9 @@
 """Topology of an open rope: P-data, the planar diagram, Reidemeister-type moves, the
-high-level graph, symmetries and knot types.  Imports nothing of ours and needs no MuJoCo.
+high-level graph and symmetries.  Imports nothing of ours and needs no MuJoCo (knot types and
+the named targets are in knots.py, pictures in pictures.py).
 
-Conventions (DESIGN §4)
------------------------
+Conventions
+-----------
 * The rope is an oriented arc from the link-0 end (the *head*) to the link-20 end (the *tail*).
 * A diagram with n crossings has 2n *passages*, numbered 1..2n along the rope.  Segment k
   (0-based, k = 0..2n) runs from passage k to passage k+1; segment 0 starts at the head and
@@ -25,10 +26,7 @@ the diagram on the sphere, so equality and hash are by P-data.
 """
 from __future__ import annotations
 
-import hashlib
-import os
 import re
-import tempfile
 from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
@@ -57,9 +55,8 @@ EPS_HEIGHT = 1e-9
 __all__ = [
     "PData", "parse_pdata", "pdata_from_points", "crossings_from_points", "passage_params",
     "mirror", "reverse", "flip", "Diagram", "R1", "R2", "Cross", "Move", "successors",
-    "apply_move", "build_graph", "KnotType", "knot_type", "jones", "named_targets",
-    "resolve_target", "draw_pdata", "draw_points", "EPS_PERTURB", "EPS_HEIGHT",
-    "segment_spans", "move_segments", "graph_counts", "TARGET_NAMES", "UNKNOT", "moves_between",
+    "apply_move", "build_graph", "clear_graph_cache", "EPS_PERTURB", "EPS_HEIGHT",
+    "segment_spans", "move_segments", "graph_counts", "UNKNOT", "moves_between",
     "mirror_move", "reverse_move", "flip_move",
 ]
 
@@ -94,14 +91,6 @@ class PData:
         """``1U4-_2U5+`` form (empty for the unknot)."""
         return "_".join(f"{i}{'O' if o else 'U'}{j}{'+' if s > 0 else '-'}"
                         for i, (o, j, s) in enumerate(self.passages, 1))
-
-    def crossings(self) -> list[tuple[int, int, int]]:
-        """``(over passage, under passage, sign)`` per crossing, by first passage."""
-        out = []
-        for i, (o, j, s) in enumerate(self.passages, 1):
-            if i < j:
-                out.append((i, j, s) if o else (j, i, s))
-        return out
 
 
 UNKNOT = PData(())
@@ -273,10 +262,6 @@ class Diagram:
     @property
     def ends_share_face(self) -> bool:
         return self.head_face == self.tail_face
-
-    def segment_faces(self, k: int) -> tuple[int, int]:
-        """(left face, right face) of segment k."""
-        return self.face_of[2 * k], self.face_of[2 * k + 1]
 
 
 # --------------------------------------------------------------------------------------------
@@ -450,7 +435,7 @@ def passage_params(points) -> np.ndarray:
 #   pushes a finger along any chord of any face, i.e. between any two half-edges of a face
 #   (ends anywhere; including the two sides of one segment, a bight swept around a free end).
 #   Same 8,541 states to 4 crossings, 28,108 edges (+2,400: +1,024 from Cross on either side,
-#   exactly the 48 + 976 end-crossings the reference notes find missing at n = 2 and 3, and
+#   exactly the 48 + 976 end-crossings the reference move set misses at n = 2 and 3, and
 #   +1,376 from R2 in any face); distinct children per state at
 #   n = 0/1/2/3: 12/52/97.3/141.6 (reference 8/36/63.4/85.3).
 # Every R2 result is checked to hold a bigon face, every result to be planar.
@@ -706,535 +691,14 @@ def build_graph(max_crossings: int = 4, complete: bool = True):
     return G
 
 
+def clear_graph_cache() -> None:
+    """Forget the graphs ``build_graph`` memoised (for benchmarks that time a fresh build)."""
+    _GRAPHS.clear()
+
+
 def graph_counts(G) -> dict[int, int]:
     """Number of states per crossing count."""
     out: dict[int, int] = {}
     for p in G.nodes:
         out[p.n] = out.get(p.n, 0) + 1
     return dict(sorted(out.items()))
-
-
-# --------------------------------------------------------------------------------------------
-# Knot type: Jones polynomial of the closure, from the Kauffman bracket
-# --------------------------------------------------------------------------------------------
-#: Closed diagrams with more crossings than this (after removing kinks) are not evaluated.
-MAX_BRACKET_CROSSINGS = 16
-
-#: Jones polynomials of the knots we name ({t exponent: coefficient} as sorted tuples).  The
-#: right-handed trefoil (positive crossings) has V = t + t^3 - t^4; for the other chiral knots
-#: "right" is the mirror image whose polynomial has positive exponents, like that trefoil.
-#: 0_1, 3_1, 4_1, 5_1 and the connected sums are checked in ``tests/test_topology.py`` against
-#: diagrams of those knots; 5_2 is the Knot Atlas polynomial.
-_JONES_NAMES = {
-    ((0, 1),): ("0_1", None),
-    ((1, 1), (3, 1), (4, -1)): ("3_1", "right"),
-    ((-4, -1), (-3, 1), (-1, 1)): ("3_1", "left"),
-    ((-2, 1), (-1, -1), (0, 1), (1, -1), (2, 1)): ("4_1", None),
-    ((2, 1), (4, 1), (5, -1), (6, 1), (7, -1)): ("5_1", "right"),
-    ((-7, -1), (-6, 1), (-5, -1), (-4, 1), (-2, 1)): ("5_1", "left"),
-    ((1, 1), (2, -1), (3, 2), (4, -1), (5, 1), (6, -1)): ("5_2", "right"),
-    ((-6, -1), (-5, 1), (-4, -1), (-3, 2), (-2, -1), (-1, 1)): ("5_2", "left"),
-    ((2, 1), (4, 2), (5, -2), (6, 1), (7, -2), (8, 1)): ("3_1#3_1", "right"),    # granny
-    ((-8, 1), (-7, -2), (-6, 1), (-5, -2), (-4, 2), (-2, 1)): ("3_1#3_1", "left"),
-    ((-3, -1), (-2, 1), (-1, -1), (0, 3), (1, -1), (2, 1), (3, -1)): ("3_1#3_1*", None),  # square
-}
-
-
-@dataclass(frozen=True)
-class KnotType:
-    """Knot type of a state's closure.  ``name``: '0_1', '3_1', '4_1', a Jones polynomial
-    string for other knots, 'unknown' (too many crossings), or 'A|B' (the over and under
-    closures) when ``ambiguous``.  ``chirality``: 'left'/'right' for chiral named knots."""
-    name: str
-    chirality: str | None
-    ambiguous: bool
-    jones: str
-    closures: tuple = ()
-
-    def to_dict(self) -> dict:
-        return {"knot": self.name, "chirality": self.chirality, "ambiguous": self.ambiguous,
-                "jones": self.jones}
-
-
-def _poly_mul(a: dict, b: dict) -> dict:
-    out: dict = {}
-    for ea, ca in a.items():
-        for eb, cb in b.items():
-            out[ea + eb] = out.get(ea + eb, 0) + ca * cb
-    return {e: c for e, c in out.items() if c}
-
-
-def _poly_str(poly: dict, var: str = "t") -> str:
-    if not poly:
-        return "0"
-    terms = []
-    for e in sorted(poly):
-        c = poly[e]
-        mon = "" if e == 0 else (var if e == 1 else f"{var}^{e}")
-        if mon:
-            coef = "" if abs(c) == 1 else str(abs(c))
-        else:
-            coef = str(abs(c))
-        terms.append(("-" if c < 0 else "+") + coef + mon)
-    s = "".join(terms)
-    return s[1:] if s[0] == "+" else s
-
-
-def _reduce_kinks(items: list) -> list:
-    """Remove crossings whose two passages are cyclically adjacent (R1 kinks) of a closed curve."""
-    items = list(items)
-    changed = True
-    while changed and items:
-        changed = False
-        m = len(items)
-        for i in range(m):
-            j = (i + 1) % m
-            if items[i][0] == items[j][0]:
-                if j == 0:
-                    items = items[1:i]
-                else:
-                    items = items[:i] + items[j + 1:]
-                changed = True
-                break
-    return items
-
-
-def _bracket_jones(items: list) -> dict | None:
-    """Jones polynomial {t exponent: coefficient} of a closed single-component diagram given
-    as cyclic items (label, over, sign); None if it has too many crossings."""
-    items = _reduce_kinks(items)
-    M = len(items)
-    if M == 0:
-        return {0: 1}
-    N = M // 2
-    if N > MAX_BRACKET_CROSSINGS:
-        return None
-    pos: dict = {}
-    for i, (lab, o, s) in enumerate(items):
-        pos.setdefault(lab, []).append(i)
-    pA = np.empty(2 * M, dtype=np.int64)
-    pB = np.empty(2 * M, dtype=np.int64)
-    cr_of = np.empty(2 * M, dtype=np.int64)
-    w = 0
-    for c, (lab, (i, j)) in enumerate(pos.items()):
-        o, u = (i, j) if items[i][1] else (j, i)
-        s = items[i][2]
-        w += s
-        oi = 2 * ((o - 1) % M) + 1
-        oo = 2 * o
-        ui = 2 * ((u - 1) % M) + 1
-        uo = 2 * u
-        if s > 0:
-            a_pairs, b_pairs = ((uo, oi), (ui, oo)), ((uo, oo), (ui, oi))
-        else:
-            a_pairs, b_pairs = ((uo, oo), (ui, oi)), ((uo, oi), (ui, oo))
-        for (x, y) in a_pairs:
-            pA[x], pA[y] = y, x
-        for (x, y) in b_pairs:
-            pB[x], pB[y] = y, x
-        for e in (oi, oo, ui, uo):
-            cr_of[e] = c
-    S = 1 << N
-    bits = ((np.arange(S)[:, None] >> np.arange(N)[None, :]) & 1).astype(bool)
-    f = np.where(bits[:, cr_of], pA[None, :], pB[None, :]) ^ 1
-    ar = np.arange(2 * M)
-    lab = np.broadcast_to(ar, f.shape).copy()
-    for _ in range(int(np.ceil(np.log2(2 * M))) + 1):
-        lab = np.minimum(lab, np.take_along_axis(lab, f, 1))
-        f = np.take_along_axis(f, f, 1)
-    loops = (lab == ar).sum(1) // 2
-    nA = bits.sum(1)
-    key = nA * (N + 2) + loops
-    uk, cnt = np.unique(key, return_counts=True)
-    d = {2: -1, -2: -1}
-    dpow = [{0: 1}]
-    bracket: dict = {}
-    for k, c in zip(uk.tolist(), cnt.tolist()):
-        a, lp = divmod(k, N + 2)
-        while len(dpow) < lp:
-            dpow.append(_poly_mul(dpow[-1], d))
-        term = _poly_mul({2 * a - N: c}, dpow[lp - 1])
-        for e, v in term.items():
-            bracket[e] = bracket.get(e, 0) + v
-    norm = {-3 * w: (-1) ** (w % 2)}          # (-A^3)^(-w)
-    vA = _poly_mul(norm, {e: v for e, v in bracket.items() if v})
-    if any(e % 4 for e in vA):
-        raise AssertionError("Jones polynomial of a knot with non-integral t exponents")
-    return {-e // 4: v for e, v in vA.items()}
-
-
-def _closure_items(p: PData, d: Diagram, over: bool) -> list:
-    """Cyclic items of the closed curve: the ends joined inside their face if they share one,
-    else by an arc from the tail to the head along a shortest path of faces that passes over
-    (``over=True``) or under every strand it meets."""
-    items = _items(p)
-    if d.head_face == d.tail_face:
-        return items
-    # BFS over faces from the tail's face to the head's
-    prev = {d.tail_face: None}
-    q = deque([d.tail_face])
-    while q:
-        f = q.popleft()
-        if f == d.head_face:
-            break
-        for h in d.faces[f]:
-            g = d.face_of[h ^ 1]
-            if g not in prev:
-                prev[g] = (f, h)
-                q.append(g)
-    path = []
-    f = d.head_face
-    while prev[f] is not None:
-        f, h = prev[f]
-        path.append(h)
-    path.reverse()
-    m = len(items)
-    seg_new: dict = {}
-    tail_new = []
-    for j, h in enumerate(path):
-        s = h >> 1
-        eps = -1 if not (h & 1) else 1           # crossing s from its left face: eps = -1
-        sign = -eps if over else eps             # the segment's passage comes first
-        lab = ("c", j)
-        seg_new.setdefault(s, []).append((lab, not over, sign))
-        tail_new.append((lab, over, sign))
-    out = []
-    for k in range(m + 1):
-        if k > 0:
-            out.append(items[k - 1])
-        out.extend(seg_new.get(k, ()))
-    return out + tail_new
-
-
-def jones(p: PData, over: bool = True) -> dict | None:
-    """Jones polynomial {t exponent: coefficient} of the closure of ``p`` (over or under arc)."""
-    p = parse_pdata(p)
-    return _bracket_jones(_closure_items(p, Diagram(p), over))
-
-
-def _name_of(poly: dict | None) -> tuple[str, str | None]:
-    if poly is None:
-        return "unknown", None
-    key = tuple(sorted(poly.items()))
-    if key in _JONES_NAMES:
-        return _JONES_NAMES[key]
-    return "V=" + _poly_str(poly), None
-
-
-def knot_type(p) -> KnotType:
-    """Knot type of the closure of a state (P-data, its text, or an (N+1, 3) point array).
-    With the ends in different faces both closures are computed (an arc over everything and
-    one under everything); the state is ``ambiguous`` when they differ."""
-    if isinstance(p, np.ndarray):
-        p = pdata_from_points(p)
-    p = parse_pdata(p)
-    d = Diagram(p)
-    jo = _bracket_jones(_closure_items(p, d, True))
-    if d.head_face == d.tail_face:
-        ju = jo
-    else:
-        ju = _bracket_jones(_closure_items(p, d, False))
-    no, co = _name_of(jo)
-    if jo == ju:
-        return KnotType(no, co, False, _poly_str(jo) if jo is not None else "?",
-                        (f"{no}({co})" if co else no,))
-    nu, cu = _name_of(ju)
-    js = f"{_poly_str(jo) if jo is not None else '?'} | {_poly_str(ju) if ju is not None else '?'}"
-    lo = f"{no}({co})" if co else no
-    lu = f"{nu}({cu})" if cu else nu
-    return KnotType(f"{lo}|{lu}", None, True, js, (lo, lu))
-
-
-# --------------------------------------------------------------------------------------------
-# Named targets
-# --------------------------------------------------------------------------------------------
-TARGET_NAMES = ("unknot", "overhand", "overhand-left", "overhand-right", "figure8")
-_TARGETS: dict | None = None
-
-
-def _cache_dir() -> str:
-    return os.environ.get("KNOT_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "knot"))
-
-
-def _source_hash() -> str:
-    with open(__file__, "rb") as fh:
-        return hashlib.sha1(fh.read()).hexdigest()[:12]
-
-
-def _compute_targets() -> dict[str, list[PData]]:
-    G = build_graph(4)
-    over: dict[str, list] = {"overhand-left": [], "overhand-right": []}
-    fig8 = []
-    for p in G.nodes:
-        if p.n not in (3, 4):
-            continue
-        k = knot_type(p)
-        if k.ambiguous:
-            continue
-        if p.n == 3 and k.name == "3_1":
-            over[f"overhand-{k.chirality}"].append(p)
-        elif p.n == 4 and k.name == "4_1":
-            fig8.append(p)
-    out = {"unknot": [UNKNOT],
-           "overhand": sorted(over["overhand-left"] + over["overhand-right"], key=str),
-           "overhand-left": sorted(over["overhand-left"], key=str),
-           "overhand-right": sorted(over["overhand-right"], key=str),
-           "figure8": sorted(fig8, key=str)}
-    return out
-
-
-def named_targets(use_cache: bool = True) -> dict[str, list[PData]]:
-    """The named targets, computed from the knot types of the graph's diagrams:
-    ``overhand`` = the 3-crossing diagrams whose closures are all trefoils (``overhand-left``/
-    ``-right`` by chirality), ``figure8`` = the 4-crossing diagrams whose closures are all 4_1,
-    and ``unknot``.  About 4 s to compute; cached in memory and on disk (``$KNOT_CACHE`` or
-    ~/.cache/knot, keyed by a hash of this file, written atomically).  A missing or unreadable
-    cache is recomputed."""
-    global _TARGETS
-    if _TARGETS is not None and use_cache:
-        return {k: list(v) for k, v in _TARGETS.items()}
-    path = os.path.join(_cache_dir(), f"targets-{_source_hash()}.json")
-    res = None
-    if use_cache and os.path.exists(path):
-        try:
-            import json
-            with open(path) as fh:
-                raw = json.load(fh)
-            res = {k: [parse_pdata(s) for s in raw[k]] for k in TARGET_NAMES}
-        except Exception:
-            res = None
-    if res is None:
-        res = _compute_targets()
-        if use_cache:
-            try:
-                import json
-                os.makedirs(os.path.dirname(path), exist_ok=True)
-                fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp")
-                with os.fdopen(fd, "w") as fh:
-                    json.dump({k: [str(p) for p in v] for k, v in res.items()}, fh)
-                os.replace(tmp, path)
-            except OSError:
-                pass
-    _TARGETS = res
-    return {k: list(v) for k, v in res.items()}
-
-
-def resolve_target(name_or_pdata) -> list[PData]:
-    """A target name (see TARGET_NAMES) or a P-data string -> the list of goal diagrams."""
-    if isinstance(name_or_pdata, PData):
-        return [name_or_pdata]
-    t = str(name_or_pdata).strip()
-    key = t.lower().replace("_", "-")
-    aliases = {"figure-eight": "figure8", "figure-8": "figure8", "4-1": "figure8",
-               "trefoil": "overhand", "3-1": "overhand", "0-1": "unknot"}
-    key = aliases.get(key, key)
-    if key in TARGET_NAMES:
-        return named_targets()[key]
-    try:
-        return [parse_pdata(t)]
-    except ValueError as e:
-        raise ValueError(f"unknown target {t!r}: use one of {', '.join(TARGET_NAMES)} "
-                         f"or a P-data string ({e})") from None
-
-
-# --------------------------------------------------------------------------------------------
-# Drawing (matplotlib, Agg)
-# --------------------------------------------------------------------------------------------
-def _schematic_layout(p: PData):
-    """A planar straight-line layout of the diagram of ``p``, from its rotation system (every
-    segment subdivided twice, networkx's Chrobak-Payne embedding).  Returns the rope as a
-    polyline (K, 2) from head to tail and, per passage, its vertex index on that polyline."""
-    import networkx as nx
-
-    m = len(p.passages)
-    E = nx.PlanarEmbedding()
-
-    def nb(h):                       # the neighbour an outgoing half-edge leads to
-        k = h >> 1
-        return ("s", k, 0) if not (h & 1) else ("s", k, 1)
-
-    def vert(i):                     # passage i (1-based) -> its crossing vertex
-        o, j, s = p.passages[i - 1]
-        return ("c", min(i, j))
-
-    def start(k):
-        return ("head",) if k == 0 else vert(k)
-
-    def end(k):
-        return ("tail",) if k == m else vert(k + 1)
-
-    rings: dict = {}
-    for i in range(1, m + 1):
-        o, q, s = p.passages[i - 1]
-        if q < i:
-            continue
-        eps = s if o else -s
-        ring = (2 * i, 2 * q, 2 * i - 1, 2 * q - 1) if eps > 0 else (2 * i, 2 * q - 1, 2 * i - 1, 2 * q)
-        rings[("c", i)] = [nb(h) for h in ring]
-    rings[("head",)] = [("s", 0, 0)]
-    rings[("tail",)] = [("s", m, 1)]
-    for k in range(m + 1):
-        a, b = ("s", k, 0), ("s", k, 1)
-        rings[a] = [start(k), b]
-        rings[b] = [a, end(k)]
-    for v, ring in rings.items():
-        E.add_half_edge(v, ring[0])
-        for w_prev, w in zip(ring, ring[1:]):
-            E.add_half_edge(v, w, cw=w_prev)
-    E.check_structure()
-    pos = _relax(nx.combinatorial_embedding_to_pos(E), list(E.to_undirected().edges))
-    poly = [pos[("head",)]]
-    vidx = []
-    for k in range(m + 1):
-        poly.append(pos[("s", k, 0)])
-        poly.append(pos[("s", k, 1)])
-        if k < m:
-            vidx.append(len(poly))
-            poly.append(pos[vert(k + 1)])
-    poly.append(pos[("tail",)])
-    return np.asarray(poly, dtype=float), np.asarray(vidx, dtype=float)
-
-
-def _segments_cross(a, b, c, d) -> np.ndarray:
-    """Proper intersection of segments a-b (arrays (K, 2)) with c-d (arrays (K, 2))."""
-    def orient(p, q, r):
-        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
-    o1, o2 = orient(a, b, c), orient(a, b, d)
-    o3, o4 = orient(c, d, a), orient(c, d, b)
-    return (o1 * o2 < 0) & (o3 * o4 < 0)
-
-
-def _relax(pos: dict, edges: list, iters: int = 150, seed: int = 0) -> dict:
-    """Tidy a planar straight-line drawing by a spring-electrical layout whose steps are
-    rejected whenever they would make two edges cross, so the embedding is kept."""
-    nodes = list(pos)
-    idx = {v: i for i, v in enumerate(nodes)}
-    X = np.array([pos[v] for v in nodes], dtype=float)
-    X -= X.mean(0)
-    X /= (np.abs(X).max() or 1.0)
-    E = np.array([(idx[a], idx[b]) for a, b in edges], dtype=int)
-    V = len(nodes)
-    inc = [np.nonzero((E[:, 0] == v) | (E[:, 1] == v))[0] for v in range(V)]
-    k = 1.6 / np.sqrt(V)
-    temp = 0.08
-    for it in range(iters):
-        for v in range(V):
-            dvec = X[v] - X
-            dist = np.maximum(np.linalg.norm(dvec, axis=1), 1e-3)
-            force = ((k * k / dist ** 2)[:, None] * dvec).sum(0)
-            for e in inc[v]:
-                w = E[e, 1] if E[e, 0] == v else E[e, 0]
-                dv = X[w] - X[v]
-                force += np.linalg.norm(dv) * dv / k
-            fn = np.linalg.norm(force)
-            if fn < 1e-12:
-                continue
-            new = X[v] + force / fn * min(fn, temp)
-            # edges at v (moved) against every edge not sharing an endpoint with them
-            ok = True
-            for e in inc[v]:
-                w = E[e, 1] if E[e, 0] == v else E[e, 0]
-                others = np.nonzero((E[:, 0] != v) & (E[:, 1] != v) & (E[:, 0] != w) & (E[:, 1] != w))[0]
-                if others.size and _segments_cross(np.broadcast_to(new, (others.size, 2)),
-                                                   np.broadcast_to(X[w], (others.size, 2)),
-                                                   X[E[others, 0]], X[E[others, 1]]).any():
-                    ok = False
-                    break
-            if ok:
-                X[v] = new
-        temp *= 0.97
-    return {v: X[i] for i, v in enumerate(nodes)}
-
-
-def _interp(poly: np.ndarray, u: float) -> np.ndarray:
-    i = int(min(max(np.floor(u), 0), len(poly) - 2))
-    t = u - i
-    return poly[i] * (1 - t) + poly[i + 1] * t
-
-
-def _draw(poly, par, p: PData, title: str, out: str, subtitle: str = "") -> str:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import patheffects
-
-    poly = np.asarray(poly, float)[:, :2]
-    span = float(np.ptp(poly, axis=0).max()) or 1.0
-    lw = 7.0
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
-    ax.plot(poly[:, 0], poly[:, 1], "-", color="#8a5a2b", lw=lw, solid_capstyle="round", zorder=1)
-    seglen = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seglen)])
-    r = 0.06 * span
-    labels = {}
-    k = 0
-    for i, (o, j, s) in enumerate(p.passages, 1):
-        if i < j:
-            k += 1
-            labels[i] = labels[j] = k
-    for i, (o, j, s) in enumerate(p.passages, 1):
-        if not o:
-            continue
-        u = float(par[i - 1])
-        iu = int(min(max(np.floor(u), 0), len(poly) - 2))
-        a = cum[iu] + (u - iu) * seglen[iu]
-        ss = np.linspace(max(a - r, 0), min(a + r, cum[-1]), 25)
-        us = np.interp(ss, cum, np.arange(len(cum)))
-        piece = np.array([_interp(poly, x) for x in us])
-        ax.plot(piece[:, 0], piece[:, 1], "-", color="#c98a4b", lw=lw, zorder=3,
-                solid_capstyle="butt",
-                path_effects=[patheffects.Stroke(linewidth=lw + 6, foreground="white"),
-                              patheffects.Normal()])
-        c = _interp(poly, u)
-        ax.annotate(f"{labels[i]}{'+' if s > 0 else '-'}", c, xytext=(9, 9),
-                    textcoords="offset points", fontsize=10, color="#1f3b73", zorder=5,
-                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="#1f3b73", lw=0.6))
-    ax.plot(*poly[0], "o", color="#2a9d8f", ms=10, zorder=4)
-    ax.plot(*poly[-1], "s", color="#e76f51", ms=10, zorder=4)
-    ax.annotate("head (link 0)", poly[0], xytext=(-10, -16), textcoords="offset points",
-                fontsize=8, color="#2a9d8f")
-    ax.annotate("tail", poly[-1], xytext=(-10, -16), textcoords="offset points", fontsize=8,
-                color="#e76f51")
-    ax.set_aspect("equal")
-    ax.margins(0.12)
-    ax.set_title(title, fontsize=11)
-    if subtitle:
-        ax.text(0.5, -0.06, subtitle, transform=ax.transAxes, ha="center", va="top", fontsize=8)
-    ax.set_xticks([])
-    ax.set_yticks([])
-    fig.tight_layout()
-    d = os.path.dirname(os.path.abspath(out))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    os.replace(tmp, out)
-    return out
-
-
-def _title(p: PData) -> str:
-    k = knot_type(p)
-    kn = k.name + (f" ({k.chirality})" if k.chirality else "") + (" ambiguous" if k.ambiguous else "")
-    return f"{p.n} crossings, closure {kn}"
-
-
-def draw_points(points, out: str, title: str | None = None) -> str:
-    """Top view of a rope (N+1, 3) as PNG: the rope from its head (circle) to its tail
-    (square), the over strand drawn on top at each crossing, crossings numbered by their first
-    passage along the rope, with their sign.  Written atomically; returns ``out``."""
-    P = np.asarray(points, dtype=float)
-    p, par = crossings_from_points(P)
-    return _draw(P[:, :2], par, p, title or _title(p), out,
-                 "top view of the rope points; " + (p.compact() or "no crossings"))
-
-
-def draw_pdata(p, out: str, title: str | None = None) -> str:
-    """A schematic PNG of a diagram given only its P-data: a planar straight-line layout of its
-    rotation system (not the rope's geometry), the over strand on top at each crossing,
-    crossings numbered as in ``draw_points``.  Returns ``out``."""
-    p = parse_pdata(p)
-    poly, vidx = _schematic_layout(p)
-    return _draw(poly, vidx, p, title or _title(p), out,
-                 "schematic layout from the P-data (not the rope geometry); "
-                 + (p.compact() or "no crossings"))

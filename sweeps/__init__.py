@@ -1,4 +1,4 @@
-"""Sweeps on Ray Tune (DESIGN §8) and the rope worker pool on a Ray cluster.
+"""Sweeps on Ray Tune and the rope worker pool on a Ray cluster.
 
 - `sweeps.runner`: the YAML schema (`load_sweep`), the grid expansion and the Ray Tune runner
   (`run_sweep`), used by `knot sweep FILE.yaml`.

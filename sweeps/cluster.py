@@ -29,7 +29,7 @@ import numpy as np
 
 # Set before `import ray`: no usage stats, the legacy Tune reporter (so verbose=0 is silent),
 # trials keep the driver's cwd, and no TensorBoard logger (which would import torch into the
-# driver). See shared/reference/ray_tune_and_sac.md §1.
+# driver).
 QUIET_ENV = {
     "RAY_USAGE_STATS_ENABLED": "0",
     "RAY_AIR_NEW_OUTPUT": "0",
@@ -39,7 +39,8 @@ QUIET_ENV = {
 
 # What a cluster needs of the package: the flat modules (pyproject's py-modules), the sweeps
 # package, and the data files that planner.py / evaluate.py find beside them.
-CODE_MODULES = ("knot", "rope_sim", "topology", "sac", "skills", "planner", "evaluate")
+CODE_MODULES = ("knot", "util", "rope_sim", "topology", "knots", "sac", "mdp", "rope_env", "skills", "train", "inverse",
+                "planner", "evaluate", "pictures", "bench")
 CODE_DATA = ("testsets.json", "policies")
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -240,9 +241,8 @@ class RayPool:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc) -> None:  # exceptions propagate
         self.close()
-        return False
 
 
 def make_pool(workers: int | None = None, address: str | None = None, cfg=None):

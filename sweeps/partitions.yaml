@@ -6,26 +6,26 @@
 # Run it with:   knot sweep sweeps/partitions.yaml
 #
 # Schema (sweeps/runner.py has the full list):
-#   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
+#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names);
 #              each one value or a non-empty list; trials = their cartesian product
 #   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
-#              other skills.TrainConfig field except M and the rewards (those are grid axes)
-#   sac:       overrides of skills.default_sac_config() (fields of sac.SACConfig)
+#              other train.TrainConfig field except the grid's
+#   sac:       overrides of sac.SACConfig's defaults (its field names)
 #   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
 name: partitions
-description: partitions G, A, C, AC x 5 seeds at the same training budget (DESIGN §5, the paper's Table I question)
+description: partitions G, A, C, AC x 5 seeds at the same training budget (the paper's Table I question)
 grid:
   partition: [G, A, C, AC]
   seed: [0, 1, 2, 3, 4]
-  goal_reward: 1.0
-  stay_reward: 0.0
-  other_reward: -1.0
-  max_curves: 7
+  reward_goal: 1.0
+  reward_stay: 0.0
+  reward_other: -1.0
+  M: 7
 train:
   levels: [0]
-  steps: 2000           # real curves per level: ~100 s at ~20 curves/s (1 core, SAC 2x256, UTD 1)
+  steps: 2000           # real curves per level: ~100 s at ~20 curves/s (1 core, SAC 2x256, UTD 2)
   max_time: 110s        # cap per level on a busy machine (the trial then has fewer steps: see the table)
   eval_every: 1000      # training's own skill evaluation: at mid-level and at the end
   eval_episodes: 32

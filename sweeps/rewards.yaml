@@ -4,11 +4,11 @@
 # (at most about 70 minutes on this 2-core machine). Run it with:   knot sweep sweeps/rewards.yaml
 #
 # Schema (sweeps/runner.py has the full list):
-#   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
+#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names);
 #              each one value or a non-empty list; trials = their cartesian product
 #   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
-#              other skills.TrainConfig field except M and the rewards (those are grid axes)
-#   sac:       overrides of skills.default_sac_config() (fields of sac.SACConfig)
+#              other train.TrainConfig field except the grid's
+#   sac:       overrides of sac.SACConfig's defaults (its field names)
 #   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
@@ -17,10 +17,10 @@ description: other-change penalty x no-change penalty, partition C, 2 seeds
 grid:
   partition: C
   seed: [0, 1]
-  goal_reward: 1.0
-  other_reward: [-1.0, -0.1, 0.0]
-  stay_reward: [0.0, -0.05]
-  max_curves: 7
+  reward_goal: 1.0
+  reward_other: [-1.0, -0.1, 0.0]
+  reward_stay: [0.0, -0.05]
+  M: 7
 train:
   levels: [0, 1]
   steps: 3500

@@ -1,4 +1,4 @@
-"""Sweeps: a YAML grid of `knot train` + `knot eval` trials, run on Ray Tune (DESIGN §8).
+"""Sweeps: a YAML grid of `knot train` + `knot eval` trials, run on Ray Tune.
 
     knot sweep sweeps/partitions.yaml [--address ADDR] [--out DIR] [--json]
 
@@ -10,18 +10,19 @@ grid is a one-line error naming the key, e.g. `grid.seed: empty list`):
     grid:                       # required: the axes; the trials are their cartesian product.
       partition: [G, A, C, AC]  #   each axis is one value or a non-empty list of values
       seed: [0, 1, 2, 3, 4]     #   training seed (int >= 0)
-      goal_reward: 1.0          #   reward for reaching the move's target (float)
-      stay_reward: [0.0, -0.05] #   reward for a curve that leaves the topology unchanged (float)
-      other_reward: -1.0        #   reward for any other topology change (float)
-      max_curves: 7             #   M, curves per episode at most (int >= 1)
+      reward_goal: 1.0          #   reward for reaching the move's target (float)
+      reward_stay: [0.0, -0.05] #   reward for a curve that leaves the topology unchanged (float)
+      reward_other: -1.0        #   reward for any other topology change (float)
+      M: 7                      #   curves per episode at most (int >= 1)
+                                #   (the last four are train.TrainConfig fields, under their names)
     train:                      # required: fixed settings of every trial's `knot train`
       steps: 4000               #   real curves per level (int >= 1), or one per level as a list
       levels: [0, 1]            #   curriculum levels trained in order (default [0])
       workers: 1                #   simulator processes inside the trial (default: resources.cpu)
       max_time: 20m             #   optional wall-time cap per level (90s, 10m, 1h)
-      n_envs: 8                 #   ... and any other field of skills.TrainConfig (her, random_steps,
-                                #   eval_every, eval_episodes, ...) except M and the rewards
-    sac:                        # optional: overrides of skills.default_sac_config()
+      n_envs: 8                 #   ... and any other field of train.TrainConfig (her, random_steps,
+                                #   eval_every, eval_episodes, ...) except the grid's
+    sac:                        # optional: overrides of sac.SACConfig's defaults
       hidden: [256, 256]        #   (any field of sac.SACConfig)
     eval:                       # optional: the `knot eval` run after training (omit: train only)
       set: 3-easy               #   a set of evaluate.set_names()
@@ -48,7 +49,7 @@ makes new trials instead of reusing stale ones.
 
 Resume: rerunning the same sweep skips every trial whose result.json exists (it is reported from
 disk), and reruns the others; a trial interrupted in training continues from its last checkpoint
-(`skills.train(resume=True)`), and its evaluation skips the runs already recorded.
+(`train.train(resume=True)`), and its evaluation skips the runs already recorded.
 
 Failures: a trial that raises is recorded in error.json and reported in the table with its error;
 the other trials go on. Failed trials are run again on the next invocation.
@@ -80,6 +81,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import util
+
 # ---------------------------------------------------------------------------------------------
 # schema
 # ---------------------------------------------------------------------------------------------
@@ -89,21 +92,20 @@ TOP_KEYS = ("name", "description", "grid", "train", "sac", "eval", "resources")
 GRID_AXES = {
     "partition": str,
     "seed": int,
-    "goal_reward": float,
-    "stay_reward": float,
-    "other_reward": float,
-    "max_curves": int,
+    "reward_goal": float,
+    "reward_stay": float,
+    "reward_other": float,
+    "M": int,
 }
-# the grid axes that are skills.TrainConfig fields (partition and seed are skills.train arguments)
-AXIS_TO_TRAIN_FIELD = {"goal_reward": "reward_goal", "stay_reward": "reward_stay", "other_reward": "reward_other",
-                       "max_curves": "M"}
+# the grid axes that are train.TrainConfig fields, under the same names (partition and seed are
+# train.train arguments)
+GRID_TRAIN_FIELDS = ("reward_goal", "reward_stay", "reward_other", "M")
 # the axes' column headers in the rich table, and their tags in trial keys (C_s0_o-0.1_...)
-AXIS_HEADER = {"partition": "part", "seed": "seed", "goal_reward": "goal", "stay_reward": "stay",
-               "other_reward": "other", "max_curves": "M"}
-AXIS_TAG = {"partition": "", "seed": "s", "goal_reward": "g", "stay_reward": "st", "other_reward": "o",
-            "max_curves": "m"}
+AXIS_HEADER = {"partition": "part", "seed": "seed", "reward_goal": "goal", "reward_stay": "stay",
+               "reward_other": "other", "M": "M"}
+AXIS_TAG = {"partition": "", "seed": "s", "reward_goal": "g", "reward_stay": "st", "reward_other": "o", "M": "m"}
 TRAIN_OWN_KEYS = ("steps", "levels", "workers", "max_time")
-# skills.TrainConfig fields that must be >= 1 (0 would hang or divide by zero); the others >= 0
+# train.TrainConfig fields that must be >= 1 (0 would hang or divide by zero); the others >= 0
 TRAIN_AT_LEAST_ONE = ("n_envs", "eval_episodes", "archive_cap", "buffer_capacity", "checkpoint_every", "rolling")
 EVAL_KEYS = ("set", "seeds", "cap", "goals", "executor", "workers")
 EVAL_EXECUTORS = ("skills", "random")
@@ -238,11 +240,9 @@ def _duration(key: str, value) -> float:
     if isinstance(value, (int, float)):
         seconds = float(value)
     elif isinstance(value, str):
-        from knot import parse_duration  # the CLI's one duration format
-
         try:
-            seconds = parse_duration(value)
-        except Exception:
+            seconds = util.parse_duration(value)
+        except util.BadInput:
             raise SweepError(f"{key}: bad duration {value!r} (use e.g. 90s, 10m or 1h)") from None
     else:
         raise SweepError(f"{key}: expected a duration such as 90s, 10m or 1h, got {_type_name(value)}")
@@ -252,7 +252,7 @@ def _duration(key: str, value) -> float:
 
 
 def _check_grid(raw) -> dict:
-    import skills
+    import mdp
 
     grid = _mapping("grid", raw)
     if not grid:
@@ -266,8 +266,8 @@ def _check_grid(raw) -> dict:
         if axis not in grid:
             continue
         values = _list_or_scalar(f"grid.{axis}", grid[axis])
-        lo = {"seed": 0, "max_curves": 1}.get(axis)
-        choices = skills.PARTITIONS if axis == "partition" else None
+        lo = {"seed": 0, "M": 1}.get(axis)
+        choices = mdp.PARTITIONS if axis == "partition" else None
         values = [_check(f"grid.{axis}[{i}]", v, kind, lo=lo, choices=choices) for i, v in enumerate(values)]
         if len(set(values)) != len(values):
             raise SweepError(f"grid.{axis}: repeated values {values}")
@@ -276,16 +276,15 @@ def _check_grid(raw) -> dict:
 
 
 def _check_train(raw, cpu) -> dict:
-    import skills
+    import train as train_mod
 
     train = _mapping("train", raw)
-    hints = typing.get_type_hints(skills.TrainConfig)
-    fields = [f.name for f in dataclasses.fields(skills.TrainConfig)]
-    from_grid = {v: k for k, v in AXIS_TO_TRAIN_FIELD.items()}
-    allowed = list(TRAIN_OWN_KEYS) + [f for f in fields if f not in from_grid]
+    hints = typing.get_type_hints(train_mod.TrainConfig)
+    fields = [f.name for f in dataclasses.fields(train_mod.TrainConfig)]
+    allowed = list(TRAIN_OWN_KEYS) + [f for f in fields if f not in GRID_TRAIN_FIELDS]
     for k in train:
-        if k in from_grid:
-            raise SweepError(f"train.{k}: set it as grid.{from_grid[k]} (one value or a list)")
+        if k in GRID_TRAIN_FIELDS:
+            raise SweepError(f"train.{k}: set it as grid.{k} (one value or a list)")
     _unknown("train", train, allowed)
     if "steps" not in train:
         raise SweepError("train.steps: missing (real curves per level)")
@@ -319,7 +318,7 @@ def _check_train(raw, cpu) -> dict:
             raise SweepError(f"train.{k}: {v!r} must be >= {lo}")
         config[k] = v
     try:
-        skills.TrainConfig(**config)
+        train_mod.TrainConfig(**config)
     except (TypeError, ValueError) as e:
         raise SweepError(f"train: {e}") from None
     out["config"] = config
@@ -331,13 +330,12 @@ def _check_sac(raw) -> dict:
     if not sac_over:
         return {}
     import sac as sac_mod
-    import skills
 
     hints = typing.get_type_hints(sac_mod.SACConfig)
     _unknown("sac", sac_over, [f.name for f in dataclasses.fields(sac_mod.SACConfig)])
     out = {k: _check_hint(f"sac.{k}", v, hints[k]) for k, v in sac_over.items()}
     try:
-        skills.default_sac_config(**_sac_kwargs(out))
+        sac_mod.SACConfig(**_sac_kwargs(out)).validate()
     except (TypeError, ValueError) as e:
         raise SweepError(f"sac: {e}") from None
     return out
@@ -427,22 +425,19 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
 
     `report(metrics)` is called after each level, after each evaluation run and at the end (Tune's
     progress; `phase` says which)."""
-    import skills
+    import sac
+    import train
 
     trial_dir = Path(trial_dir)
     params, tr = config["params"], config["train"]
-    cfg_kwargs = dict(tr["config"])
-    for axis, field in AXIS_TO_TRAIN_FIELD.items():
-        if axis in params:
-            cfg_kwargs[field] = params[axis]
-    cfg = skills.TrainConfig(**cfg_kwargs)
-    sac_cfg = skills.default_sac_config(**_sac_kwargs(config["sac"]))
+    cfg = train.TrainConfig(**tr["config"], **{k: params[k] for k in GRID_TRAIN_FIELDS if k in params})
+    sac_cfg = sac.SACConfig(**_sac_kwargs(config["sac"])).validate()
     train_dir = trial_dir / "train"
     metrics: dict = {"train_steps": 0, "train_seconds": 0.0}
     t0 = time.time()
     for level, steps in zip(tr["levels"], tr["steps"]):
-        resume = (skills.level_dir(train_dir, level) / "checkpoint.pt").exists()
-        r = skills.train(params["partition"], level, steps, tr["workers"], params["seed"], out=train_dir,
+        resume = (train.level_dir(train_dir, level) / "checkpoint.pt").exists()
+        r = train.train(params["partition"], level, steps, tr["workers"], params["seed"], out=train_dir,
                          resume=resume, cfg=cfg, sac_cfg=sac_cfg, progress=False,
                          max_seconds=tr.get("max_seconds"))
         if r.get("interrupted"):
@@ -479,14 +474,8 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
     return metrics
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    from planner import write_text_atomic  # the project's one atomic writer (tmp + os.replace)
-
-    write_text_atomic(path, text)
-
-
 def _write_json(path: Path, obj) -> None:
-    _write_atomic(path, json.dumps(obj, indent=1, default=float))
+    util.write_json(path, obj)
 
 
 def _error_line(e: BaseException) -> str:
@@ -680,7 +669,7 @@ def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
     w = csv.DictWriter(buf, fieldnames=columns)
     w.writeheader()
     w.writerows(rows)
-    _write_atomic(root / "results.csv", buf.getvalue())
+    util.write_text(root / "results.csv", buf.getvalue())
     _write_json(root / "results.json", rows)
     return {"out": str(root), "csv": str(root / "results.csv"), "trials": rows, "ran": len(todo),
             "resumed": len(done), "failed": sum(r["status"] == "error" for r in rows),

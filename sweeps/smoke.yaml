@@ -3,11 +3,11 @@
 # Used by tests/test_sweeps.py; the numbers it produces mean nothing.
 #
 # Schema (sweeps/runner.py has the full list):
-#   grid:      axes partition, seed, goal_reward, stay_reward, other_reward, max_curves;
+#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names);
 #              each one value or a non-empty list; trials = their cartesian product
 #   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
-#              other skills.TrainConfig field except M and the rewards (those are grid axes)
-#   sac:       overrides of skills.default_sac_config() (fields of sac.SACConfig)
+#              other train.TrainConfig field except the grid's
+#   sac:       overrides of sac.SACConfig's defaults (its field names)
 #   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.

@@ -1,8 +1,7 @@
 """The planner: plans as a DAG, replanning from intermediate states, the hard budget, the random
 executor tying real goals on the real simulator, replay, the eval protocol (crashes, resume), the
-inverse-model baseline and the CLI."""
+inverse-model baseline (inverse.py) and the CLI."""
 import json
-import os
 
 import networkx as nx
 import numpy as np
@@ -10,6 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 import evaluate
+import inverse
+import knots
 import planner
 import topology
 from rope_sim import Curve, Pool
@@ -106,7 +107,7 @@ def test_search_replans_from_intermediate_states(pool):
 
 
 def test_budget_is_a_hard_limit(pool):
-    figure8 = topology.named_targets()["figure8"]
+    figure8 = knots.named_targets()["figure8"]
     res = planner.tie(figure8, "random", budget_s=3.0, seed=0, pool=pool)
     assert not res.success
     assert res.stats["total_seconds"] < 3.0 + 3.0
@@ -178,31 +179,32 @@ def test_sets_load_from_the_repo_copy():
 
 # ---- inverse model ----
 def test_encode_pdata_is_injective_and_uncapped_at_3():
-    g = planner.high_level_graph(3)
-    encs = {planner.encode_pdata(p).tobytes() for p in g}
+    g = topology.build_graph(3)
+    encs = {inverse.encode_pdata(p).tobytes() for p in g}
     assert len(encs) == g.number_of_nodes()
-    f8 = topology.named_targets()["figure8"][0]
-    assert planner.encode_pdata(f8).shape == (planner.ENC_DIM,)
+    f8 = knots.named_targets()["figure8"][0]
+    assert inverse.encode_pdata(f8).shape == (inverse.ENC_DIM,)
 
 
 def test_inverse_model_collects_trains_saves_and_proposes(tmp_path, pool):
-    data = planner.collect_inverse_data(10, pool, seed=0)
+    data = inverse.collect_inverse_data(10, pool, seed=0)
     assert len(data["curves"]) == 10
     for s, d in zip(data["src"], data["dst"]):
         assert topology.parse_pdata(str(d)).n == topology.parse_pdata(str(s)).n + 1
-    ckpt, info = planner.train_inverse(data, epochs=3)
+    ckpt, info = inverse.train_inverse(data, epochs=3)
     assert np.isfinite(info["val_loss"])
-    planner.save_inverse(ckpt, tmp_path / "inverse.pt")
+    inverse.save_inverse(ckpt, tmp_path / "inverse.pt")
+    assert [f.name for f in tmp_path.iterdir()] == ["inverse.pt"]  # written atomically, no temporary left
     ex = planner.make_executor("inverse", tmp_path)
     assert ex.edge_ok(UNKNOT, ONE) and not ex.edge_ok(UNKNOT, topology.parse_pdata(EASY[0]))
-    curves = ex.sample_curves(np.asarray(data["points"][0]), UNKNOT, ONE, 5, np.random.default_rng(0))
+    curves = inverse.sample_curves(ex.net, np.asarray(data["points"][0]), UNKNOT, ONE, 5, np.random.default_rng(0))
     assert len(curves) == 5 and all(isinstance(c, Curve) for c in curves)
     c = Curve(3, 0.25, -0.1, 0.05)
-    back = planner._target_to_curve(*planner._curve_to_target(c))
+    back = inverse._target_to_curve(*inverse._curve_to_target(c))
     assert back.link == 3 and np.allclose(back.to_list(), c.to_list(), atol=1e-6)
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError):
-        planner.load_inverse(tmp_path / "bad.pt")
+        inverse.load_inverse(tmp_path / "bad.pt")
     with pytest.raises(ValueError):
         planner.make_executor("inverse", tmp_path / "missing")
 
@@ -237,11 +239,12 @@ def test_cli_tie_replay_and_errors(tmp_path):
 def test_skills_executor_runs_agent_episodes_in_the_planner(pool):
     """The skills executor with a real (freshly initialised, untrained) SAC agent for partition C:
     episodes of up to M curves for the planned move join T, and a solution replays."""
+    import mdp
     import sac
     import skills
 
-    agent = sac.SAC(skills.OBS_DIM, skills.ACT_DIM, sac.SACConfig(hidden=(32, 32)), seed=0)
-    ex = planner.SkillsExecutor(skills.Skills({"G0": agent}, "C", M=3), batch=4)
+    agent = sac.SAC(mdp.OBS_DIM, mdp.ACT_DIM, sac.SACConfig(hidden=(32, 32)), seed=0)
+    ex = planner.SkillsExecutor(skills.Skills({"G0": agent}, "C", M=3, rewards=mdp.Rewards(goal=1.0, stay=0.0, other=-1.0)), batch=4)
     assert ex.describe() == "skills-C"
     res = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
     assert res.success, res.stats

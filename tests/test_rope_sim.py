@@ -1,5 +1,6 @@
 """Tests of the MuJoCo rope (rope_sim.py). Each one can fail: they check real simulations."""
-import math
+import ast
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -348,35 +349,6 @@ def test_pool_rejects_bad_input():
 
 
 # ---- reversal symmetry ----
-def _z_two_proportions(k1, n1, k2, n2):
-    p = (k1 + k2) / (n1 + n2)
-    if p in (0.0, 1.0):
-        return 0.0
-    return (k1 / n1 - k2 / n2) / math.sqrt(p * (1 - p) * (1 / n1 + 1 / n2))
-
-
-def _check_reversal(n_pairs, seed):
-    pytest.importorskip("topology")
-    with Pool(2) as pool:
-        rev = rs.reversal_pairs(n_pairs, seed, pool=pool)
-    assert rev["valid_pairs"] == n_pairs
-    assert rev["reversal_agreement"] >= 0.95, rev
-    z = _z_two_proportions(rev["crossings_low_half"], rev["curves_low_half"],
-                           rev["crossings_high_half"], rev["curves_high_half"])
-    assert abs(z) < 2.58, rev  # the end-rooted prototype (24 vs 7 of 474) gives z = 3.1
-    return rev
-
-
-def test_reversal_symmetry_fast():
-    _check_reversal(40, seed=10)
-
-
-@pytest.mark.slow
-def test_reversal_symmetry_200_pairs():
-    rev = _check_reversal(250, seed=11)
-    assert rev["crossings_low_half"] + rev["crossings_high_half"] > 0  # the test saw crossings at all
-
-
 def test_reversal_of_a_single_curve_is_exact_enough(sim):
     """One mirrored pair, point by point: the twin's points are the original's, reversed and rotated."""
     c = Curve(16, -0.2, 0.25, 0.05)
@@ -386,21 +358,20 @@ def test_reversal_of_a_single_curve_is_exact_enough(sim):
     assert np.abs(rot - a.points).max() < 0.01
 
 
-# ---- the bench command ----
-def test_bench_sim_cli_reports_every_figure():
-    import json
-
-    from click.testing import CliRunner
-
-    import knot
-
-    r = CliRunner().invoke(knot.cli, ["bench", "sim", "--curves", "10", "--json"])
-    assert r.exit_code == 0, r.output
-    fig = json.loads(r.output.strip().splitlines()[-1])
-    for key in ("ms_per_curve", "steps_per_curve", "overhead_ratio", "scaling_2_workers", "max_overlap_mm",
-                "reversal_agreement"):
-        assert isinstance(fig[key], float) and math.isfinite(fig[key]), key
-    assert fig["steps_per_curve"] > 50 and fig["overhead_ratio"] > 0.5
-    assert fig["pool_equals_serial"] and fig["monitor_same_physics"]
-    bad = CliRunner().invoke(knot.cli, ["bench", "sim", "--curves", "3"])
-    assert bad.exit_code == 2
+# ---- layering ----
+def test_rope_sim_imports_nothing_of_ours():
+    """rope_sim is the bottom layer: it imports only the standard library, numpy and mujoco."""
+    root = Path(rs.__file__).resolve().parent
+    ours = {p.stem for p in root.glob("*.py")} | {p.name for p in root.iterdir() if (p / "__init__.py").exists()}
+    tree = ast.parse((root / "rope_sim.py").read_text())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, "no relative imports"
+            imported.add(node.module.split(".")[0])
+    assert "topology" in ours and "util" in ours  # the check can fail
+    assert not imported & ours, imported & ours
+    assert imported <= {"__future__", "math", "os", "time", "dataclasses", "multiprocessing", "concurrent",
+                        "mujoco", "numpy"}, imported

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import util
 from sac import SAC, Adam, ReplayBuffer, SACConfig, load_checkpoint
 
 @pytest.fixture(autouse=True)
@@ -17,7 +18,9 @@ def one_thread():
     torch.set_num_threads(before)
 
 
-SMALL = SACConfig(hidden=(32, 32), batch_size=16, learning_starts=1)
+# the generic SAC settings these tests were written for (the defaults are the rope skills')
+SMALL = SACConfig(hidden=(32, 32), batch_size=16, learning_starts=1, utd=1.0, gamma=0.99, init_alpha=1.0,
+                  target_entropy=None)
 
 
 def filled_buffer(obs_dim=5, act_dim=2, n=200, seed=0) -> ReplayBuffer:
@@ -73,7 +76,7 @@ def test_act_shapes_range_and_determinism():
 
 
 @pytest.mark.parametrize("bad", [dict(hidden=()), dict(gamma=1.5), dict(tau=0), dict(actor_lr=-1),
-                                 dict(critic_dropout=1.0), dict(policy_delay=0), dict(grad_clip=0.0)])
+                                 dict(n_critics=0), dict(batch_size=0), dict(utd=0)])
 def test_config_rejects_bad_values(bad):
     with pytest.raises(ValueError):
         SAC(3, 1, SACConfig(**bad))
@@ -90,35 +93,36 @@ def test_same_seed_same_training_and_global_rng_untouched():
 
 
 # ---- the update -------------------------------------------------------------------------------
-def test_learning_starts_utd_and_policy_delay():
-    cfg = dataclasses.replace(SMALL, learning_starts=50, utd=0.5, policy_delay=2)
+def test_learning_starts_and_utd():
+    cfg = dataclasses.replace(SMALL, learning_starts=50, utd=0.5)
     agent, buf = SAC(5, 2, cfg), filled_buffer(n=40)
     assert agent.update(buf) == {} and agent.n_updates == 0  # 40 < learning_starts
     buf = filled_buffer(n=60)
     infos = [agent.update(buf) for _ in range(8)]
-    assert agent.n_updates == 4 and agent.n_actor_updates == 2
-    assert sum(bool(i) for i in infos) == 4 and sum("actor_loss" in i for i in infos) == 2
+    assert agent.n_updates == 4 and agent.n_actor_updates == 4
+    assert sum(bool(i) for i in infos) == 4 and sum("actor_loss" in i for i in infos) == 4
     agent.update(buf, env_steps=6)  # a batch of 6 env steps -> 3 more gradient steps
     assert agent.n_updates == 7
 
 
 def test_actor_loss_trains_no_critic_weight():
     """Actor and critic share one backward pass: the critic's gradients must be those of its own
-    loss alone, the same as on a critic-only step (policy_delay 2, first step)."""
+    loss alone, the same as in the sequential order, where the critic's loss is back-propagated alone."""
     grads = {}
-    for delay in (1, 2):
-        agent = SAC(5, 2, dataclasses.replace(SMALL, policy_delay=delay), seed=0)
+    for seq in (False, True):
+        agent = SAC(5, 2, dataclasses.replace(SMALL, sequential_update=seq), seed=0)
         step = agent.opt.step
 
-        def capture(agent=agent, step=step, delay=delay):
-            grads[delay] = [p.grad.clone() for p in agent.critic.parameters()]
-            grads[delay, "actor"] = [p.grad for p in agent.actor.parameters()]
+        def capture(agent=agent, step=step, seq=seq):
+            if seq not in grads:  # the first Adam step of the update
+                grads[seq] = [p.grad.clone() for p in agent.critic.parameters()]
+                grads[seq, "actor"] = [p.grad for p in agent.actor.parameters()]
             step()
 
         agent.opt.step = capture
-        assert "actor_loss" in agent.update(filled_buffer()) or delay == 2
-    assert all(torch.equal(x, y) for x, y in zip(grads[1], grads[2]))
-    assert all(g is not None for g in grads[1, "actor"]) and all(g is None for g in grads[2, "actor"])
+        assert "actor_loss" in agent.update(filled_buffer())
+    assert all(torch.equal(x, y) for x, y in zip(grads[False], grads[True]))
+    assert all(g is not None for g in grads[False, "actor"]) and all(g is None for g in grads[True, "actor"])
 
 
 def test_sequential_update_shows_the_actor_the_updated_critic():
@@ -163,7 +167,7 @@ def test_alpha_moves_toward_its_target(target, direction):
 def test_fixed_alpha_and_variants_run():
     buf = filled_buffer()
     for cfg in (dataclasses.replace(SMALL, autotune=False, init_alpha=0.2),
-                dataclasses.replace(SMALL, critic_layernorm=True, critic_dropout=0.1, grad_clip=1.0, n_critics=3),
+                dataclasses.replace(SMALL, n_critics=3),
                 dataclasses.replace(SMALL, bf16_matmul=True)):
         agent = SAC(5, 2, cfg)
         info = [agent.update(buf) for _ in range(3)][-1]
@@ -191,14 +195,16 @@ def test_critic_regresses_to_the_bellman_target(terminal, expected):
 # ---- checkpoints ------------------------------------------------------------------------------
 @pytest.mark.parametrize("sequential", [False, True])
 def test_save_load_continue_is_bit_identical(tmp_path, sequential):
-    cfg = dataclasses.replace(SMALL, critic_layernorm=True, critic_dropout=0.05, policy_delay=2, utd=1.5,
-                              grad_clip=5.0, sequential_update=sequential)
+    cfg = dataclasses.replace(SMALL, n_critics=3, utd=1.5, sequential_update=sequential)
     agent, buf = SAC(5, 2, cfg, seed=7), filled_buffer(seed=7)
     for _ in range(5):
         agent.update(buf)
     agent.act(np.zeros(5)), agent.random_action()
-    agent.save(tmp_path / "ck.pt", buffer=buf)
-    loaded, loaded_buf = SAC.load(tmp_path / "ck.pt", with_buffer=True)
+    util.save_torch(agent.state_dict(), tmp_path / "ck.pt")
+    util.save_torch(buf.state_dict(), tmp_path / "buf.pt")
+    loaded = SAC.load(tmp_path / "ck.pt")
+    loaded_buf = ReplayBuffer(5, 2, buf.capacity)
+    loaded_buf.load_state_dict(torch.load(tmp_path / "buf.pt", weights_only=True))
     assert loaded.cfg == agent.cfg and len(loaded_buf) == len(buf)
     for _ in range(3):  # includes a fractional-credit step and an actor step
         info_a, info_b = agent.update(buf), loaded.update(loaded_buf)
@@ -210,15 +216,15 @@ def test_save_load_continue_is_bit_identical(tmp_path, sequential):
     other = SAC(5, 2, dataclasses.replace(cfg, sequential_update=not sequential))
     other.load_state_dict(load_checkpoint(tmp_path / "ck.pt"))
     assert other.cfg.sequential_update == sequential  # the update order travels with the run
-    assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]  # no temporary left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["buf.pt", "ck.pt"]  # no temporary left behind
 
 
 def test_policy_only_file_acts_the_same_and_refuses_to_learn(tmp_path):
     agent, buf = SAC(5, 2, SMALL, seed=3), filled_buffer()
     for _ in range(5):
         agent.update(buf)
-    agent.save(tmp_path / "full.pt")
-    agent.save_policy(tmp_path / "policy.pt")
+    util.save_torch(agent.state_dict(), tmp_path / "full.pt")
+    util.save_torch(agent.policy_state_dict(), tmp_path / "policy.pt")
     pol = SAC.load(tmp_path / "policy.pt")
     obs = np.random.default_rng(0).normal(size=(4, 5))
     np.testing.assert_array_equal(agent.act(obs, deterministic=True), pol.act(obs, deterministic=True))
@@ -244,10 +250,12 @@ def test_v1_checkpoint_still_loads_and_resumes(tmp_path):
         for p, m, v, t in zip(agent.opt.groups[group][0], *(getattr(agent.opt, k)[group] for k in ("exp_avg", "exp_avg_sq", "steps"))):
             opt.state[p] = {"step": t.clone(), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
     del sd["opt"], sd["config"]["sequential_update"]  # v1 had neither
-    sd.update(format="knot-sac-v1", critic_opt=critic_opt.state_dict(), actor_opt=actor_opt.state_dict(),
-              buffer=buf.state_dict())
+    sd["config"].update(policy_delay=1, critic_layernorm=False, critic_dropout=0.0, grad_clip=None, torch_threads=0,
+                        device="cpu")  # v1 files carry options this version no longer has, at their defaults
+    sd.update(format="knot-sac-v1", critic_opt=critic_opt.state_dict(), actor_opt=actor_opt.state_dict())
     torch.save(sd, tmp_path / "v1.pt")
-    old, old_buf = SAC.load(tmp_path / "v1.pt", with_buffer=True)
+    old, old_buf = SAC.load(tmp_path / "v1.pt"), ReplayBuffer(5, 2, buf.capacity)
+    old_buf.load_state_dict(buf.state_dict())
     assert old.cfg.sequential_update  # v1 was trained that way: it resumes that way
     agent.cfg = dataclasses.replace(agent.cfg, sequential_update=True)
     for name in ("exp_avg", "exp_avg_sq", "steps"):
@@ -258,7 +266,7 @@ def test_v1_checkpoint_still_loads_and_resumes(tmp_path):
 def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
     agent = SAC(5, 2, SMALL)
     good = tmp_path / "good.pt"
-    agent.save(good)
+    util.save_torch(agent.state_dict(), good)
     (tmp_path / "truncated.pt").write_bytes(good.read_bytes()[:200])
     (tmp_path / "garbage.pt").write_bytes(b"\x00not a checkpoint" * 50)
     (tmp_path / "empty.pt").write_bytes(b"")
@@ -289,6 +297,11 @@ def test_corrupt_foreign_or_missing_checkpoint_gives_clear_error(tmp_path):
         SAC(6, 2, SMALL).load_state_dict(load_checkpoint(good))
     with pytest.raises(FileNotFoundError):
         SAC.load(tmp_path / "missing.pt")
+    sd = torch.load(good, weights_only=True)
+    sd["config"]["critic_layernorm"] = True  # an option this version no longer has, set
+    torch.save(sd, tmp_path / "retired.pt")
+    with pytest.raises(ValueError, match="critic_layernorm"):
+        SAC.load(tmp_path / "retired.pt")
 
 
 # ---- learning -----------------------------------------------------------------------------------
@@ -320,8 +333,11 @@ def train_pendulum(cfg: SACConfig, steps: int, seed: int) -> SAC:
     return agent
 
 
+PENDULUM = SACConfig(gamma=0.99, learning_starts=100, utd=1.0, init_alpha=1.0, target_entropy=None)
+
+
 def test_pendulum_learns_quickly():
-    cfg = SACConfig(hidden=(64, 64), torch_threads=1)
+    cfg = dataclasses.replace(PENDULUM, hidden=(64, 64))
     untrained = pendulum_return(SAC(3, 1, cfg, seed=0), seed=0, episodes=3)
     trained = pendulum_return(train_pendulum(cfg, 3000, seed=0), seed=0, episodes=3)
     assert untrained < -900 and trained > untrained + 500, (untrained, trained)
@@ -329,8 +345,8 @@ def test_pendulum_learns_quickly():
 
 @pytest.mark.slow
 def test_pendulum_full_budget_swings_up():
-    """The bar from reference/ray_tune_and_sac.md: >= -150 at 8000 steps (SB3 lr 1e-3: -110 on seed 0)."""
-    cfg = SACConfig(torch_threads=1)
+    """>= -150 at 8000 steps, the usual bar for a working SAC (SB3 lr 1e-3: -110 on seed 0)."""
+    cfg = PENDULUM
     assert pendulum_return(train_pendulum(cfg, 8000, seed=0), seed=0, episodes=10) > -150
 
 
@@ -341,7 +357,7 @@ def test_sac_imports_nothing_of_ours():
     tree = ast.parse((pathlib.Path(__file__).parents[1] / "sac.py").read_text())
     names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-    assert names <= {"__future__", "dataclasses", "json", "math", "os", "tempfile", "warnings", "contextlib",
+    assert names <= {"__future__", "dataclasses", "json", "math", "os", "warnings", "contextlib",
                      "numpy", "torch"}, names
 
 

@@ -9,6 +9,7 @@ from click.testing import CliRunner
 
 import planner
 import sac
+import mdp
 import skills
 import topology
 from knot import cli
@@ -25,7 +26,7 @@ def test_shipped_policies_are_small_actor_only_files_for_every_level():
         assert f.stat().st_size < 1_000_000
         assert sac.load_checkpoint(f)["format"] == sac.POLICY_FORMAT  # torch.load(weights_only=True)
     p3 = topology.parse_pdata("1: U 6 -\n2: U 5 +\n3: U 4 -\n4: O 3 -\n5: O 2 +\n6: O 1 -")
-    assert sk.key_for(p3, skills.moves_of(p3)[0]) == "G2"  # 3-crossing sources fall back to G2
+    assert sk.key_for(p3, mdp.moves_of(p3)[0]) == "G2"  # 3-crossing sources fall back to G2
     planner.InverseExecutor.load()  # the inverse baseline ships too
 
 

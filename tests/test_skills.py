@@ -1,4 +1,4 @@
-"""Tests of skills.py: the move encoding, the MDP rules, hindsight, partitions, the archive, and short
+"""Tests of mdp.py: the move encoding, the MDP rules, hindsight, partitions, the archive, and short
 real training / resume / evaluation runs on the real simulator."""
 from __future__ import annotations
 
@@ -14,12 +14,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import mdp
+import rope_env
 import rope_sim
+import sac
 import skills
 import torch
 import topology
-from skills import (ACT_DIM, OBS_DIM, RHO_DIM, Archive, Episode, Rewards, Start, action_to_curve, agent_key,
-                    curve_to_action, encode_move, episode_transitions, her_copies, observe, step_outcome)
+import train
+import util
+from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, Episode, Rewards, Start, action_to_curve, agent_key, curve_to_action,
+                 encode_move, episode_transitions, her_copies, observe, step_outcome)
+from train import Archive
+
+RW = Rewards(1.0, 0.0, -1.0)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,7 +46,7 @@ def _states_by_crossings(max_n=2):
             for _, d in topology.successors(p):
                 if d.n == len(levels):
                     nxt.setdefault(d, None)
-        levels.append(sorted(nxt, key=skills.pdata_key)[:6])
+        levels.append(sorted(nxt, key=topology.PData.compact)[:6])
     return levels
 
 
@@ -61,15 +69,15 @@ def test_rho_fixed_length_for_every_move_and_crossing_count():
     seen_types = set()
     for states in _states_by_crossings(2):
         for p in states:
-            moves = skills.moves_of(p)
+            moves = mdp.moves_of(p)
             assert moves, f"no moves from {p.compact()}"
             params = _params(p.n, rng)
             encs = [encode_move(m, params, p.n) for m in moves]
             for m, e in zip(moves, encs):
-                seen_types.add(skills.move_type(m))
+                seen_types.add(mdp.move_type(m))
                 assert e.shape == (RHO_DIM,) and e.dtype == np.float32
-                t = skills.move_type(m)
-                assert e[:3].tolist() == [float(t == x) for x in skills.MOVE_TYPES]
+                t = mdp.move_type(m)
+                assert e[:3].tolist() == [float(t == x) for x in mdp.MOVE_TYPES]
                 sign, left, obu, ul = e[-4:]
                 # absent parameters are 0, present ones +-1
                 assert (sign != 0) == (t in ("R1", "Cross")) and (left != 0) == (t in ("R1", "R2"))
@@ -78,24 +86,24 @@ def test_rho_fixed_length_for_every_move_and_crossing_count():
                 assert set(np.unique(e[-4:])) <= {-1.0, 0.0, 1.0}
             # different moves -> different encodings
             assert len({e.tobytes() for e in encs}) == len(moves), p.compact()
-            obs = skills.make_obs(np.zeros((22, 3)), moves[0], params)
+            obs = mdp.make_obs(np.zeros((22, 3)), moves[0], params)
             assert obs.shape == (OBS_DIM,)
-    assert seen_types == set(skills.MOVE_TYPES)
+    assert seen_types == set(mdp.MOVE_TYPES)
 
 
 def test_rho_masks_follow_the_current_passages():
     params = np.array([3.5, 10.25, 12.0, 17.75])  # 2 crossings -> 5 segments
-    masks = [skills.link_mask(*skills.segment_span(k, params)) for k in range(5)]
+    masks = [mdp.link_mask(*mdp.segment_span(k, params)) for k in range(5)]
     np.testing.assert_allclose(np.sum(masks, axis=0), np.ones(21), atol=1e-6)  # the segments tile the rope
     assert masks[0][:3].tolist() == [1, 1, 1] and masks[0][3] == 0.5 and masks[0][4:].sum() == 0
     assert masks[4][17] == 0.25 and masks[4][18:].tolist() == [1, 1, 1]
     with pytest.raises(ValueError):
-        skills.segment_span(5, params)
+        mdp.segment_span(5, params)
     with pytest.raises(ValueError):
-        encode_move(skills.moves_of(S0)[0], params, 0)  # 4 passages are not 0 crossings
+        encode_move(mdp.moves_of(S0)[0], params, 0)  # 4 passages are not 0 crossings
     # the same move on a rope whose passages moved gives a different encoding
     p1 = _states_by_crossings(1)[1][0]
-    m = skills.moves_of(p1)[0]
+    m = mdp.moves_of(p1)[0]
     assert not np.array_equal(encode_move(m, [5.0, 15.0]), encode_move(m, [8.0, 12.0]))
 
 
@@ -133,11 +141,11 @@ def test_observe_centres_the_middle_link(straight):
 def test_step_outcome_rules():
     l1 = _states_by_crossings(1)[1]
     tgt, other = l1[0], l1[1]
-    assert step_outcome(S0, tgt, tgt, 1, 7) == (1.0, True, False, "goal")
-    assert step_outcome(S0, tgt, S0, 1, 7) == (0.0, False, False, "stay")
-    assert step_outcome(S0, tgt, S0, 7, 7) == (0.0, False, True, "timeout")  # truncation, not terminal
-    assert step_outcome(S0, tgt, other, 3, 7) == (-1.0, True, False, "other")
-    assert step_outcome(S0, tgt, tgt, 7, 7) == (1.0, True, False, "goal")  # success on the last curve wins
+    assert step_outcome(S0, tgt, tgt, 1, 7, RW) == (1.0, True, False, "goal")
+    assert step_outcome(S0, tgt, S0, 1, 7, RW) == (0.0, False, False, "stay")
+    assert step_outcome(S0, tgt, S0, 7, 7, RW) == (0.0, False, True, "timeout")  # truncation, not terminal
+    assert step_outcome(S0, tgt, other, 3, 7, RW) == (-1.0, True, False, "other")
+    assert step_outcome(S0, tgt, tgt, 7, 7, RW) == (1.0, True, False, "goal")  # success on the last curve wins
     r = Rewards(goal=5.0, stay=-0.1, other=-2.0)
     assert step_outcome(S0, tgt, tgt, 1, 3, r)[0] == 5.0
     assert step_outcome(S0, tgt, S0, 1, 3, r)[0] == -0.1
@@ -148,10 +156,10 @@ def _fake_episode(straight, move, achieved_seq, outcome):
     """An episode from the straight rope whose steps end in the given P-data (points all straight)."""
     snap, pts = straight
     start = Start(snap, pts)
-    e = Episode(src=S0, move=move, target=skills.target_of(S0, move), start=start)
+    e = Episode(src=S0, move=move, target=mdp.target_of(S0, move), start=start)
     for j, p in enumerate(achieved_seq):
-        rew, term, trunc, out = step_outcome(S0, e.target, p, j + 1, 7)
-        e.obs.append(skills.make_obs(pts, move, start.params))
+        rew, term, trunc, out = step_outcome(S0, e.target, p, j + 1, 7, RW)
+        e.obs.append(mdp.make_obs(pts, move, start.params))
         e.actions.append(np.full(4, 0.1 * j, np.float32))
         e.curves.append(action_to_curve(e.actions[-1]))
         e.rewards.append(rew)
@@ -165,22 +173,22 @@ def _fake_episode(straight, move, achieved_seq, outcome):
 
 
 def test_her_relabels_to_every_move_that_yields_the_achieved_successor(straight):
-    by_dst = skills.successor_moves(S0)
-    moves = skills.moves_of(S0)
+    by_dst = mdp.successor_moves(S0)
+    moves = mdp.moves_of(S0)
     move = moves[0]
-    target = skills.target_of(S0, move)
+    target = mdp.target_of(S0, move)
     others = [d for d in by_dst if d != target]
     assert others, "S0 needs at least two successors"
     achieved = others[0]
     e = _fake_episode(straight, move, [S0, S0, achieved], "other")
-    tr = episode_transitions(e)
+    tr = episode_transitions(e, RW)
     obs, act, rew, nxt, term = tr
     assert rew.tolist() == [0.0, 0.0, -1.0] and term.tolist() == [0.0, 0.0, 1.0]
     np.testing.assert_array_equal(nxt[:-1], obs[1:])
-    copies = her_copies(e)
+    copies = her_copies(e, RW)
     assert sorted(map(repr, (m for m, _ in copies))) == sorted(map(repr, by_dst[achieved]))
     for m, (o, a, r, n2, t) in copies:
-        assert skills.target_of(S0, m) == achieved  # consistent with the achieved state
+        assert mdp.target_of(S0, m) == achieved  # consistent with the achieved state
         assert r.tolist() == [0.0, 0.0, 1.0] and t.tolist() == [0.0, 0.0, 1.0]
         np.testing.assert_array_equal(a, act)
         rho = encode_move(m, [])
@@ -189,15 +197,15 @@ def test_her_relabels_to_every_move_that_yields_the_achieved_successor(straight)
             np.testing.assert_array_equal(row[:-RHO_DIM], obs[0][:-RHO_DIM])
     # a success is also copied to the other moves with the same target, never to itself
     e2 = _fake_episode(straight, move, [target], "goal")
-    ms = [m for m, _ in her_copies(e2)]
-    assert move not in ms and all(skills.target_of(S0, m) == target for m in ms)
+    ms = [m for m, _ in her_copies(e2, RW)]
+    assert move not in ms and all(mdp.target_of(S0, m) == target for m in ms)
     assert len(ms) == len(by_dst[target]) - 1
     # time-outs, invalid episodes and illegal jumps are not relabelled
-    assert her_copies(_fake_episode(straight, move, [S0] * 7, "timeout")) == []
-    tr_to = episode_transitions(_fake_episode(straight, move, [S0] * 7, "timeout"))
+    assert her_copies(_fake_episode(straight, move, [S0] * 7, "timeout"), RW) == []
+    tr_to = episode_transitions(_fake_episode(straight, move, [S0] * 7, "timeout"), RW)
     assert tr_to[4].tolist() == [0.0] * 7  # the time-out bootstraps
     far = _states_by_crossings(3)[3][0]  # 3 crossings: no single move from S0 reaches it
-    assert her_copies(_fake_episode(straight, move, [far], "other")) == []
+    assert her_copies(_fake_episode(straight, move, [far], "other"), RW) == []
 
 
 def _loop_points():
@@ -211,30 +219,30 @@ def _loop_points():
 def test_symmetry_augmentation_is_consistent(straight):
     snap, straight_pts = straight
     loop = _loop_points()
-    pd, params = skills.crossings(loop)
+    pd, params = mdp.crossings(loop)
     assert pd.n == 1
-    move = next(m for m in skills.moves_of(S0) if skills.target_of(S0, m) == pd)
+    move = next(m for m in mdp.moves_of(S0) if mdp.target_of(S0, m) == pd)
     start = Start(snap, straight_pts)
     e = Episode(src=S0, move=move, target=pd, start=start)
-    e.obs = [skills.make_obs(straight_pts, move, start.params)]
+    e.obs = [mdp.make_obs(straight_pts, move, start.params)]
     e.actions = [np.array([0.3, -0.2, 0.5, 0.9], np.float32)]
     e.curves = [action_to_curve(e.actions[0])]
     e.rewards, e.pdatas, e.params, e.points = [1.0], [pd], [params], [loop]
     e.snapshots, e.ok, e.outcome = [snap], [True], "goal"
-    for sym in skills.SYMMETRIES:
-        f = skills.transform_episode(e, sym)
+    for sym in mdp.SYMMETRIES:
+        f = mdp.transform_episode(e, sym)
         assert f is not None and f.outcome == "goal" and f.rewards == [1.0]
         # the mapped states are what the P-data routine says of the mapped points
-        p2, par2 = skills.crossings(f.points[0])
-        assert p2 == f.pdatas[0] == f.target and skills.target_of(f.src, f.move) == f.target
+        p2, par2 = mdp.crossings(f.points[0])
+        assert p2 == f.pdatas[0] == f.target and mdp.target_of(f.src, f.move) == f.target
         np.testing.assert_allclose(par2, f.params[0], atol=1e-9)
-        assert skills.crossings(f.start.points)[0] == f.src == S0
+        assert mdp.crossings(f.start.points)[0] == f.src == S0
         c0, c1 = e.curves[0], f.curves[0]
         assert c1.link == (20 - c0.link if "reverse" in sym else c0.link)
         assert c1.dy == pytest.approx(-c0.dy if "mirror" in sym else c0.dy) and c1.dx == pytest.approx(c0.dx)
-        o, a, r, n2, t = episode_transitions(f)
+        o, a, r, n2, t = episode_transitions(f, RW)
         np.testing.assert_array_equal(o[0][-RHO_DIM:], encode_move(f.move, f.start.params))
-    mirrored = skills.transform_episode(e, "mirror")
+    mirrored = mdp.transform_episode(e, "mirror")
     assert mirrored.target == topology.mirror(pd) and mirrored.target != pd
 
 
@@ -246,8 +254,8 @@ def test_partition_mapping_for_every_variant():
     expect_types = {}
     for n, states in enumerate(levels):
         for p in states:
-            for m in skills.moves_of(p):
-                t = skills.move_type(m)
+            for m in mdp.moves_of(p):
+                t = mdp.move_type(m)
                 expect_types.setdefault(n, set()).add(t)
                 assert agent_key("G", p, m) == "G"
                 assert agent_key("A", p, m) == t
@@ -255,18 +263,18 @@ def test_partition_mapping_for_every_variant():
                 assert agent_key("AC", p, m) == f"G{n}_{t}"
     assert expect_types[1] == {"R1", "R2", "Cross"}
     with pytest.raises(ValueError):
-        agent_key("B", S0, skills.moves_of(S0)[0])
-    assert skills.level_sources("C", 2) == (2, 2) and skills.level_sources("AC", 1) == (1, 1)
-    assert skills.level_sources("G", 2) == (0, 2) and skills.level_sources("A", 0) == (0, 0)
+        agent_key("B", S0, mdp.moves_of(S0)[0])
+    assert train.level_sources("C", 2) == (2, 2) and train.level_sources("AC", 1) == (1, 1)
+    assert train.level_sources("G", 2) == (0, 2) and train.level_sources("A", 0) == (0, 0)
     # goal space for a level: only sources of the level's crossing number that have configurations
     arch = Archive(cap=3)
     for n, states in enumerate(levels):
         for p in states[:2]:
             arch.add(p, np.zeros(5), np.zeros((22, 3)))
-    space = skills.goal_space(arch, "C", 1)
+    space = train.goal_space(arch, "C", 1)
     assert space and all(src.n == 1 and src in arch for src, _ in space)
-    assert {src.n for src, _ in skills.goal_space(arch, "G", 2)} == {0, 1, 2}
-    assert len(skills.goal_space(arch, "AC", 1)) == sum(len(skills.moves_of(p)) for p in arch.states(1, 1))
+    assert {src.n for src, _ in train.goal_space(arch, "G", 2)} == {0, 1, 2}
+    assert len(train.goal_space(arch, "AC", 1)) == sum(len(mdp.moves_of(p)) for p in arch.states(1, 1))
 
 
 # ---- archive --------------------------------------------------------------------------------
@@ -306,14 +314,14 @@ def test_archive_round_trip_cap_and_summary(tmp_path):
 
 def test_run_episodes_on_the_real_simulator(straight):
     snap, pts = straight
-    moves = skills.moves_of(S0)[:3]
+    moves = mdp.moves_of(S0)[:3]
     with rope_sim.Pool(1) as pool:
-        eps = skills.run_episodes(pool, [Start(snap, pts)] * 3, moves, None, M=3, rng=np.random.default_rng(0))
+        eps = mdp.run_episodes(pool, [Start(snap, pts)] * 3, moves, mdp.random_policy([np.random.default_rng(0)] * 3), 3, rewards=RW)
     for e, m in zip(eps, moves):
         assert e.move == m and e.src == S0 and 1 <= len(e.actions) <= 3
         assert e.outcome in ("goal", "other", "timeout", "invalid")
         for j, p in enumerate(e.pdatas):
-            assert (e.rewards[j], p) == (step_outcome(S0, e.target, p, j + 1, 3)[0], p)
+            assert (e.rewards[j], p) == (step_outcome(S0, e.target, p, j + 1, 3, RW)[0], p)
             assert topology.pdata_from_points(e.points[j]) == p
         if e.outcome == "timeout":
             assert len(e.actions) == 3 and all(p == S0 for p in e.pdatas)
@@ -323,9 +331,9 @@ def test_run_episodes_on_the_real_simulator(straight):
 def test_gymnasium_env(straight):
     from gymnasium.utils.env_checker import check_env
 
-    env = skills.RopeEnv(M=2)
+    env = rope_env.RopeEnv(cfg=train.TrainConfig(M=2))
     check_env(env, skip_render_check=True)
-    obs, info = env.reset(seed=0, options={"start": Start(*straight), "move": skills.moves_of(S0)[0]})
+    obs, info = env.reset(seed=0, options={"start": Start(*straight), "move": mdp.moves_of(S0)[0]})
     assert obs.shape == (OBS_DIM,) and env.observation_space.contains(obs)
     done, t = False, 0
     while not done:
@@ -337,16 +345,16 @@ def test_gymnasium_env(straight):
 
 
 def _tiny(steps_eval=100):
-    cfg = skills.TrainConfig(n_envs=4, random_steps=40, eval_every=steps_eval, eval_episodes=6, checkpoint_every=60,
+    cfg = train.TrainConfig(n_envs=4, random_steps=40, eval_every=steps_eval, eval_episodes=6, checkpoint_every=60,
                              level0_variants=4, buffer_capacity=5000, log_seconds=0.0, M=4)
-    sac_cfg = skills.default_sac_config(hidden=(32, 32), learning_starts=32, batch_size=32)
+    sac_cfg = sac.SACConfig(hidden=(32, 32), learning_starts=32, batch_size=32)
     return cfg, sac_cfg
 
 
 def test_short_training_resume_eval_and_load(tmp_path):
     cfg, sac_cfg = _tiny()
     out = tmp_path / "run"
-    r1 = skills.train("C", 0, steps=120, workers=1, seed=0, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
+    r1 = train.train("C", 0, steps=120, workers=1, seed=0, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
     d = out / "level0"
     assert r1["steps"] >= 120 and not r1["interrupted"]
     for f in ("config.json", "archive_start.npz", "archive.npz", "checkpoint.pt", "metrics.jsonl",
@@ -354,8 +362,8 @@ def test_short_training_resume_eval_and_load(tmp_path):
         assert (d / f).exists(), f
     assert r1["updates"] > 0 and 0.0 <= r1["success_rate"] <= 1.0
     with pytest.raises(ValueError, match="resume"):
-        skills.train("C", 0, steps=200, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
-    r2 = skills.train("C", 0, steps=200, workers=1, seed=0, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg,
+        train.train("C", 0, steps=200, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
+    r2 = train.train("C", 0, steps=200, workers=1, seed=0, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg,
                       progress=False)
     assert r2["steps"] >= 200 and r2["episodes"] > r1["episodes"] and r2["updates"] > r1["updates"]
     lines = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
@@ -366,10 +374,10 @@ def test_short_training_resume_eval_and_load(tmp_path):
     # the loader and the evaluation
     sk = skills.Skills.load(out)
     assert sk.keys() == ["G0"] and sk.partition == "C"
-    m = skills.moves_of(S0)[0]
+    m = mdp.moves_of(S0)[0]
     assert sk.key_for(S0, m) == "G0"
     p2 = _states_by_crossings(2)[2][0]
-    assert sk.key_for(p2, skills.moves_of(p2)[0]) == "G0"  # falls back to fewer crossings
+    assert sk.key_for(p2, mdp.moves_of(p2)[0]) == "G0"  # falls back to fewer crossings
     a = sk.act(np.zeros((3, OBS_DIM), np.float32), [S0] * 3, [m] * 3, deterministic=True)
     assert a.shape == (3, ACT_DIM) and np.abs(a).max() <= 1
     sk.reseed(5)
@@ -384,17 +392,17 @@ def test_short_training_resume_eval_and_load(tmp_path):
     np.testing.assert_array_equal(shipped.act(o, [S0] * 3, [m] * 3, True), sk.act(o, [S0] * 3, [m] * 3, True))
     with pytest.raises(ValueError, match="no trained skills"):
         skills.export_policies(tmp_path / "ship" / "level0" / "best", tmp_path / "x")
-    ev = skills.skill_eval(out, 0, episodes=4, executor="both")
+    ev = train.skill_eval(out, 0, episodes=4, executor="both")
     assert ev["skills"]["episodes"] == ev["random"]["episodes"] == 4
-    ev2 = skills.skill_eval(out, 0, episodes=4, executor="random")
+    ev2 = train.skill_eval(out, 0, episodes=4, executor="random")
     assert ev2["success_rate"] == ev["random"]["success_rate"]  # same goals, same seeded curves
     with pytest.raises(ValueError):
-        skills.skill_eval(out, 3, episodes=4)
+        train.skill_eval(out, 3, episodes=4)
     # the next level starts from this level's archive (or says why it cannot)
     arch = Archive.load(d / "archive.npz")
     if not arch.states(1, 1):
         with pytest.raises(ValueError, match="no state"):
-            skills.train("C", 1, steps=10, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
+            train.train("C", 1, steps=10, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
 
 
 def test_cli_archive_and_errors(tmp_path):
@@ -417,10 +425,10 @@ def test_kill_and_resume_continues_the_step_counter(tmp_path):
     out = tmp_path / "run"
     code = (
         "import skills\n"
-        "cfg = skills.TrainConfig(n_envs=4, random_steps=40, eval_every=0, eval_episodes=4, checkpoint_every=40,"
+        "cfg = train.TrainConfig(n_envs=4, random_steps=40, eval_every=0, eval_episodes=4, checkpoint_every=40,"
         " level0_variants=4, buffer_capacity=5000, M=4)\n"
-        "sac_cfg = skills.default_sac_config(hidden=(32, 32), learning_starts=32, batch_size=32)\n"
-        f"skills.train('C', 0, steps=100000, out={str(out)!r}, cfg=cfg, sac_cfg=sac_cfg, progress=False)\n"
+        "sac_cfg = sac.SACConfig(hidden=(32, 32), learning_starts=32, batch_size=32)\n"
+        f"train.train('C', 0, steps=100000, out={str(out)!r}, cfg=cfg, sac_cfg=sac_cfg, progress=False)\n"
     )
     p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     ck = out / "level0" / "checkpoint.pt"
@@ -442,23 +450,23 @@ def test_kill_and_resume_continues_the_step_counter(tmp_path):
     step = torch.load(ck, weights_only=True)["step"]
     assert step >= 40
     cfg, sac_cfg = _tiny()
-    r = skills.train("C", 0, steps=step + 40, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg, progress=False)
+    r = train.train("C", 0, steps=step + 40, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg, progress=False)
     assert step + 40 <= r["steps"] < step + 40 + 4 * 4 + 1
     lines = [json.loads(x) for x in (out / "level0" / "metrics.jsonl").read_text().splitlines()]
     assert [x["steps"] for x in lines if x["kind"] == "end"] == [r["steps"]]
 
 
 def test_failure_kind_names_what_happened_instead():
-    succ = skills.successor_moves(S0)
-    r1 = next(m for d, ms in succ.items() for m in ms if skills.move_type(m) == "R1")
+    succ = mdp.successor_moves(S0)
+    r1 = next(m for d, ms in succ.items() for m in ms if mdp.move_type(m) == "R1")
     src = topology.apply_move(S0, r1)  # one crossing
-    moves = skills.successor_moves(src)
-    r1s = [(m, d) for d, ms in moves.items() for m in ms if skills.move_type(m) == "R1"]
+    moves = mdp.successor_moves(src)
+    r1s = [(m, d) for d, ms in moves.items() for m in ms if mdp.move_type(m) == "R1"]
     (goal, target), (_, other_r1) = r1s[0], next((m, d) for m, d in r1s if d != r1s[0][1])
-    r2 = next(d for d, ms in moves.items() if skills.move_type(ms[0]) == "R2" and d != target)
+    r2 = next(d for d, ms in moves.items() if mdp.move_type(ms[0]) == "R2" and d != target)
     far = next(d for _, d in topology.successors(r2) if d not in moves)  # two moves away
-    kind = lambda got, outcome="other": skills.failure_kind(  # noqa: E731
-        skills.Episode(src, goal, target, None, pdatas=[got], outcome=outcome))
+    kind = lambda got, outcome="other": train.failure_kind(  # noqa: E731
+        mdp.Episode(src, goal, target, None, pdatas=[got], outcome=outcome))
     assert kind(src, "timeout") == "no change"
     assert kind(S0) == "fewer crossings"
     assert kind(other_r1) == "same move type, other parameters"
@@ -475,9 +483,9 @@ def test_warm_start_copies_the_previous_levels_agent(tmp_path):
     g0 = sac.SAC(OBS_DIM, ACT_DIM, sac_cfg, seed=123)
     with torch.no_grad():
         g0.log_alpha.fill_(-5.0)  # a G0 whose alpha has collapsed
-    g0.save(tmp_path / "level0" / "best" / "G0.pt")
-    warm = skills._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True), sac_cfg, None, False)
-    cold = skills._Trainer("C", 1, tmp_path, 0, 1, cfg, sac_cfg, None, False)
+    util.save_torch(g0.state_dict(), tmp_path / "level0" / "best" / "G0.pt")
+    warm = train._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True), sac_cfg, None, False)
+    cold = train._Trainer("C", 1, tmp_path, 0, 1, cfg, sac_cfg, None, False)
     a, b = warm.agent("G1"), cold.agent("G1")
     for p, q in zip(a.actor.parameters(), g0.actor.parameters()):
         assert torch.equal(p, q)

@@ -63,17 +63,17 @@ REJECTIONS = [
     (_doc(grid={"partition": ["G"], "seed": [-1]}), "grid.seed[0]: -1 must be >= 0"),
     (_doc(grid={"partition": ["X"], "seed": [0]}), "grid.partition[0]: 'X' is not one of"),
     (_doc(grid={"partition": ["G", "G"], "seed": [0]}), "grid.partition: repeated"),
-    (_doc(grid={"partition": "G", "seed": 0, "other_reward": ["1e-1"]}), "grid.other_reward[0]: '1e-1' is a string"),
-    (_doc(grid={"partition": "G", "seed": 0, "stay_reward": ["low"]}), "grid.stay_reward[0]: expected float"),
-    (_doc(grid={"partition": "G", "seed": 0, "max_curves": [0]}), "grid.max_curves[0]: 0 must be >= 1"),
-    (_doc(grid={"partition": "G", "seed": 0, "goal_reward": {"a": 1}}), "grid.goal_reward: expected a value or a list"),
+    (_doc(grid={"partition": "G", "seed": 0, "reward_other": ["1e-1"]}), "grid.reward_other[0]: '1e-1' is a string"),
+    (_doc(grid={"partition": "G", "seed": 0, "reward_stay": ["low"]}), "grid.reward_stay[0]: expected float"),
+    (_doc(grid={"partition": "G", "seed": 0, "M": [0]}), "grid.M[0]: 0 must be >= 1"),
+    (_doc(grid={"partition": "G", "seed": 0, "reward_goal": {"a": 1}}), "grid.reward_goal: expected a value or a list"),
     (_doc(train=None), "train: missing"),
     (_doc(train={}), "train.steps: missing"),
     (_doc(train={"steps": 0}), "train.steps: 0 must be >= 1"),
     (_doc(train={"steps": 2.5}), "train.steps: expected int"),
     (_doc(train={"steps": 10, "stepz": 1}), "train.stepz: unknown key"),
-    (_doc(train={"steps": 10, "M": 5}), "train.M: set it as grid.max_curves"),
-    (_doc(train={"steps": 10, "reward_other": -0.5}), "train.reward_other: set it as grid.other_reward"),
+    (_doc(train={"steps": 10, "M": 5}), "train.M: set it as grid.M"),
+    (_doc(train={"steps": 10, "reward_other": -0.5}), "train.reward_other: set it as grid.reward_other"),
     (_doc(train={"steps": 10, "her": "yes"}), "train.her: expected bool"),
     (_doc(train={"steps": 10, "n_envs": 0}), "train.n_envs: 0 must be >= 1"),
     (_doc(train={"steps": 10, "levels": []}), "train.levels: empty list"),
@@ -113,14 +113,14 @@ def test_schema_rejections_name_the_key(doc, prefix):
 
 def test_schema_accepts_and_expands_the_grid():
     doc = {
-        "grid": {"partition": ["G", "A", "C"], "seed": [0, 1], "other_reward": [-1, -0.1], "max_curves": 5},
+        "grid": {"partition": ["G", "A", "C"], "seed": [0, 1], "reward_other": [-1, -0.1], "M": 5},
         "train": {"steps": [30, 40], "levels": [0, 1], "her": False, "max_time": "2m"},
         "sac": {"hidden": [64, 64], "actor_lr": 3.0e-4},
         "eval": {"set": "3-easy", "goals": 2, "cap": "90s", "seeds": 7},
     }
     sw = parse_sweep(doc, default_name="mine")
     assert sw.name == "mine"
-    assert sw.grid["other_reward"] == [-1.0, -0.1] and all(isinstance(v, float) for v in sw.grid["other_reward"])
+    assert sw.grid["reward_other"] == [-1.0, -0.1] and all(isinstance(v, float) for v in sw.grid["reward_other"])
     assert sw.train["steps"] == [30, 40] and sw.train["max_seconds"] == 120.0 and sw.train["config"] == {"her": False}
     assert sw.eval == {"set": "3-easy", "seeds": [7], "cap_s": 90.0, "goals": 2, "executor": "skills", "workers": 1}
     trials = sw.trials()
@@ -144,7 +144,7 @@ def test_shipped_sweep_files():
     assert sorted(parts.grid["partition"]) == ["A", "AC", "C", "G"] and len(parts.grid["seed"]) == 5
     assert len(parts.trials()) == 20
     rewards = load_sweep(ROOT / "sweeps" / "rewards.yaml")
-    assert set(rewards.grid["other_reward"]) == {-1.0, -0.1, 0.0} and set(rewards.grid["stay_reward"]) == {0.0, -0.05}
+    assert set(rewards.grid["reward_other"]) == {-1.0, -0.1, 0.0} and set(rewards.grid["reward_stay"]) == {0.0, -0.05}
     # every shipped file documents the schema in its header
     for name in ("smoke", "partitions", "rewards"):
         lines = (ROOT / "sweeps" / f"{name}.yaml").read_text().splitlines()
@@ -352,8 +352,8 @@ with make_pool(2, address=sys.argv[1]) as pool:
     again = pool.run(jobs[:3])
     empty = pool.run([])
     # the planner runs on it as on rope_sim.Pool (it uses run, cfg and workers)
-    import planner, topology
-    tie = planner.tie(topology.resolve_target("overhand"), "random", budget_s=3.0, seed=0, pool=pool)
+    import planner, knots
+    tie = planner.tie(knots.resolve_target("overhand"), "random", budget_s=3.0, seed=0, pool=pool)
 same = all(np.array_equal(a.snapshot, b.snapshot) and np.array_equal(a.points, b.points) and a.steps == b.steps
            and a.stable == b.stable and a.settled == b.settled for a, b in zip(got, serial))
 print(json.dumps({"n": len(got), "same": same, "again": all(np.array_equal(a.snapshot, b.snapshot)

@@ -1,13 +1,14 @@
-"""Tests of topology.py: P-data, diagram, moves, graph, knot types, named targets."""
+"""Tests of topology.py (P-data, diagram, moves, graph) and knots.py (knot types, named targets)."""
 import json
 import pathlib
 
 import numpy as np
 import pytest
 
+import knots as K
 import topology as T
 
-# the published test sets, shipped with the repository (a copy of ../shared/testsets.json)
+# the published test sets, shipped with the repository
 TESTSETS = json.loads((pathlib.Path(__file__).resolve().parents[1] / "testsets.json").read_text())
 TEST_STATES = [s for v in TESTSETS["sets"].values() for s in v]
 
@@ -198,7 +199,7 @@ _KT: dict = {}
 
 def kt(p):
     if p not in _KT:
-        _KT[p] = T.knot_type(p)
+        _KT[p] = K.knot_type(p)
     return _KT[p]
 
 
@@ -214,7 +215,7 @@ def graph():
 
 def test_reference_move_set_counts_exact(graph_ref):
     assert T.graph_counts(graph_ref) == REF_COUNTS
-    # the reference code's moves make 25,708 distinct edges (reference notes §2.2)
+    # the reference code's moves make 25,708 distinct edges
     assert graph_ref.number_of_edges() == 25708
 
 
@@ -227,7 +228,7 @@ def test_complete_move_set_counts(graph, graph_ref):
 
 
 def test_reference_successor_statistics(graph_ref):
-    # reference notes §2.1: successful tuples and distinct children (cross / R1 / R2)
+    # the reference code's mean successful move tuples and distinct children (all / Cross / R1 / R2)
     by = {n: [p for p in graph_ref if p.n == n] for n in range(4)}
     expect = {0: (8, 8, 0, 4, 4), 1: (40, 36, 8, 11, 18), 2: (68.4, 63.4, 13.6, 18.8, 31.5),
               3: (91.03, 85.27, 17.45, 26.48, 41.67)}
@@ -269,7 +270,7 @@ def test_successors_planar_and_r2_bigons(graph):
 
 
 def test_symmetry_classes(graph):
-    # reference notes §2.2: classes under reversal, + flip-over, + mirror
+    # the reference code's symmetry classes: under reversal, + flip-over, + mirror
     expect = {0: (1, 1, 1), 1: (2, 2, 1), 2: (24, 17, 10), 3: (264, 158, 79), 4: (4044, 2164, 1102)}
     for n, (r, rf, rfm) in expect.items():
         S = [p for p in graph if p.n == n]
@@ -349,10 +350,10 @@ def test_r1_r2_keep_knot_type_all(graph):
 def test_trefoil_chirality_convention():
     # the all-positive alternating ABCABC diagram closes to the right-handed trefoil
     p = T.parse_pdata("1: O 4 +\n2: U 5 +\n3: O 6 +\n4: U 1 +\n5: O 2 +\n6: U 3 +")
-    k = T.knot_type(p)
+    k = K.knot_type(p)
     assert (k.name, k.chirality, k.ambiguous) == ("3_1", "right", False)
     assert k.jones == "t+t^3-t^4"
-    assert T.knot_type(T.mirror(p)).chirality == "left"
+    assert K.knot_type(T.mirror(p)).chirality == "left"
 
 
 def test_mirror_flips_chirality(graph):
@@ -380,37 +381,37 @@ def test_parametric_curves():
     for pts, name in ((open_trefoil(), "3_1"), (open_figure8(), "4_1"), (loop_curve(), "0_1"),
                       (straight(), "0_1")):
         for q in (pts, pts[::-1], pts @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]]) + 3.0):
-            k = T.knot_type(T.pdata_from_points(q))
+            k = K.knot_type(T.pdata_from_points(q))
             assert k.name == name and not k.ambiguous
-    assert T.knot_type(open_trefoil()).chirality == "left"
-    assert T.knot_type(open_trefoil() * [1, -1, 1]).chirality == "right"
+    assert K.knot_type(open_trefoil()).chirality == "left"
+    assert K.knot_type(open_trefoil() * [1, -1, 1]).chirality == "right"
     # the curves' diagrams are named targets
-    t = T.named_targets()
+    t = K.named_targets()
     assert T.pdata_from_points(open_trefoil()) in t["overhand-left"]
     assert T.pdata_from_points(open_figure8()) in t["figure8"]
 
 
 def _closed(gauss):
-    """Closed Gauss code [(label, over, sign), ...] for T._bracket_jones."""
+    """Closed Gauss code [(label, over, sign), ...] for K._bracket_jones."""
     return [(abs(g), g > 0, s) for g, s in gauss]
 
 
 def test_named_jones_polynomials():
     # (2,5) torus knot, positive: 5_1 right
     g = [(1, 1), (-2, 1), (3, 1), (-4, 1), (5, 1), (-1, 1), (2, 1), (-3, 1), (4, 1), (-5, 1)]
-    assert T._name_of(T._bracket_jones(_closed(g))) == ("5_1", "right")
+    assert K._name_of(K._bracket_jones(_closed(g))) == ("5_1", "right")
     tref = [(1, 1), (-2, 1), (3, 1), (-1, 1), (2, 1), (-3, 1)]
     mir = [(10 + a if a > 0 else a - 10, -s) for a, s in tref]
-    assert T._name_of(T._bracket_jones(_closed(tref))) == ("3_1", "right")
-    assert T._name_of(T._bracket_jones(_closed(tref + [(10 + a if a > 0 else a - 10, s)
+    assert K._name_of(K._bracket_jones(_closed(tref))) == ("3_1", "right")
+    assert K._name_of(K._bracket_jones(_closed(tref + [(10 + a if a > 0 else a - 10, s)
                                                        for a, s in tref]))) == ("3_1#3_1", "right")
-    assert T._name_of(T._bracket_jones(_closed(tref + mir))) == ("3_1#3_1*", None)
+    assert K._name_of(K._bracket_jones(_closed(tref + mir))) == ("3_1#3_1*", None)
     fig8 = [(1, 1), (-2, 1), (3, -1), (-4, -1), (2, 1), (-1, 1), (4, -1), (-3, -1)]
-    assert T._name_of(T._bracket_jones(_closed(fig8))) == ("4_1", None)
+    assert K._name_of(K._bracket_jones(_closed(fig8))) == ("4_1", None)
 
 
-def test_test_set_closure_types_match_reference_notes():
-    # reference notes §5: closure types of the published sets (ends apart counted separately)
+def test_test_set_closure_types():
+    # closure types of the published sets (ends apart counted separately)
     expect = {"3-easy": {"0_1": 10}, "3-medium": {"0_1": 5, "apart": 5},
               "3-hard": {"0_1": 4, "3_1(left)": 1, "apart": 5}, "3-eval": {"0_1": 18, "apart": 12},
               "4-eval": {"0_1": 4, "3_1(right)": 1, "apart": 5}}
@@ -439,7 +440,7 @@ def test_ambiguous_closures():
 
 # ---------------------------------------------------------------- named targets
 def test_named_targets():
-    t = T.named_targets()
+    t = K.named_targets()
     assert {k: len(v) for k, v in t.items()} == {"unknot": 1, "overhand": 4, "overhand-left": 2,
                                                  "overhand-right": 2, "figure8": 8}
     assert t["unknot"] == [T.UNKNOT]
@@ -449,19 +450,39 @@ def test_named_targets():
         assert p.n == 3 and kt(p).name == "3_1" and not kt(p).ambiguous
     for p in t["figure8"]:
         assert p.n == 4 and kt(p).name == "4_1" and not kt(p).ambiguous
-    # the reference notes: 3-hard holds one left overhand
+    # 3-hard holds one left overhand
     hard = {T.parse_pdata(s) for s in TESTSETS["sets"]["3-hard"]}
     assert len(hard & set(t["overhand-left"])) == 1 and not hard & set(t["overhand-right"])
-    assert T.resolve_target("figure8") == t["figure8"]
-    assert T.resolve_target(TEST_STATES[0]) == [T.parse_pdata(TEST_STATES[0])]
+    assert K.resolve_target("figure8") == t["figure8"]
+    assert K.resolve_target(TEST_STATES[0]) == [T.parse_pdata(TEST_STATES[0])]
     with pytest.raises(ValueError, match="unknown target"):
-        T.resolve_target("granny")
+        K.resolve_target("granny")
 
 
 def test_named_targets_without_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("KNOT_CACHE", str(tmp_path / "c"))
-    a = T.named_targets(use_cache=False)
-    assert a == T.named_targets()
+    a = K.named_targets(use_cache=False)
+    assert a == K.named_targets()
+
+
+def test_named_targets_disk_cache(tmp_path, monkeypatch):
+    # written atomically under a key over topology.py and knots.py, then read back without computing
+    monkeypatch.setenv("KNOT_CACHE", str(tmp_path))
+    want = K.named_targets()
+    monkeypatch.setattr(K, "_TARGETS", None)
+    assert K.named_targets() == want
+    assert [f.name for f in tmp_path.iterdir()] == [f"targets-{K._source_hash()}.json"]
+    monkeypatch.setattr(K, "_TARGETS", None)
+    monkeypatch.setattr(K, "_compute_targets", lambda: pytest.fail("the cache was not read"))
+    assert K.named_targets() == want
+
+
+def test_clear_graph_cache():
+    g = T.build_graph(2)
+    assert T.build_graph(2) is g
+    T.clear_graph_cache()
+    g2 = T.build_graph(2)
+    assert g2 is not g and set(g2.edges) == set(g.edges)
 
 
 # ---------------------------------------------------------------- CLI
@@ -477,7 +498,7 @@ def test_cli_targets():
     assert res.exit_code == 0
     assert out["counts"] == {"unknot": 1, "overhand": 4, "overhand-left": 2, "overhand-right": 2,
                              "figure8": 8}
-    assert all(T.knot_type(s).name == "4_1" for s in out["figure8"])
+    assert all(K.knot_type(s).name == "4_1" for s in out["figure8"])
 
 
 def test_cli_show(tmp_path):

@@ -1,0 +1,853 @@
+"""Skill training: the config, the archive of reachable configurations, the curriculum, the
+trainer, and the evaluation of a level's skills on its fixed goal set.
+
+`train(partition, level, steps, ...)` writes OUT/level{K}/:
+  config.json          the run's settings (partition, level, seed, TrainConfig, SACConfig)
+  archive_start.npz    the archive the level started from (the fixed eval goals are drawn from it)
+  archive.npz          everything reached so far (the next level's start)
+  best/<agent>.pt      best agent by the fixed evaluation set; last/<agent>.pt the latest
+  checkpoint.pt        full training state for --resume (agents, optimisers, buffers, counters, rng)
+  metrics.jsonl        one JSON object per line: kind "train" (progress), "eval" or "end"
+
+The curriculum: level 0 starts from the straight rope and random-curve variants of it; level k
+starts from the archive level k-1 reached. Partitions C / AC train on sources with exactly k
+crossings at level k; G / A on 0..k.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import mdp
+import rope_sim
+import sac
+import topology
+import util
+from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, SYMMETRIES, Episode, Policy, Rewards, Start, agent_key, crossings,
+                 episode_transitions, her_copies, move_type, moves_of, partition_key, random_policy, run_episodes,
+                 successor_moves, transform_episode)
+from rope_sim import N_POINTS
+from skills import Skills, agent_seed, config_rewards, level_dirs, read_config
+
+
+# ---------------------------------------------------------------------------------------------
+# settings
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class TrainConfig:
+    """Settings of a skills training run (everything but SAC's own hyper-parameters)."""
+
+    M: int = 7
+    """Curves per episode at most."""
+    reward_goal: float = 1.0
+    """Reward for reaching the move's target state."""
+    reward_stay: float = 0.0
+    """Reward for a curve that leaves the topology unchanged."""
+    reward_other: float = -1.0
+    """Reward for any other topology change."""
+    n_envs: int = 8
+    """Episodes run in lockstep per round (the pool executes their curves in parallel)."""
+    her: bool = True
+    """Hindsight relabelling to every move that yields the achieved legal successor."""
+    augment: bool = True
+    """Also store every episode (and its hindsight copies) under the rope's mirror and reversal
+    symmetries (4x the data per curve)."""
+    random_steps: int = 1000
+    """Uniform random actions for the first this many real steps (curves) of a run."""
+    random_frac: float = 0.2
+    """After that, this share of the episodes still runs uniform random actions (exploration that
+    keeps feeding the buffer successes and hindsight copies; off-policy SAC learns from them)."""
+    buffer_capacity: int = 300_000
+    """Replay capacity per agent (transitions, hindsight copies included)."""
+    archive_cap: int = 200
+    """Configurations kept per state in the archive."""
+    archive_max_crossings: int = 6
+    """States with more crossings than this are not archived."""
+    level0_variants: int = 48
+    """Random curves from the straight rope whose results seed level 0's archive."""
+    eval_every: int = 2000
+    """Evaluate on the fixed goal set every this many steps (0: only at the end)."""
+    eval_episodes: int = 64
+    """Size of the fixed evaluation set used during training."""
+    checkpoint_every: int = 2000
+    """Write checkpoint.pt (and archive.npz, last/) every this many steps."""
+    checkpoint_seconds: float = 300.0
+    """... and at least this often in wall time."""
+    save_buffers: bool = True
+    """Put the replay buffers into checkpoint.pt (a resumed run then continues exactly)."""
+    log_seconds: float = 10.0
+    """A 'train' line in metrics.jsonl at most this often."""
+    rolling: int = 200
+    """Window (episodes) of the rolling success rate per agent."""
+    torch_threads: int = 1
+    """torch.set_num_threads for the learner (1 suits a shared 2-core box)."""
+    warm_start: bool = False
+    """C / AC, level k > 0: a new agent starts from the actor and critics (not alpha, which starts
+    at init_alpha; fresh optimisers) of the previous levels' best agent serving the fewest-crossings
+    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch. Measured no better
+    than from scratch for C level 1, with alpha copied (0/64 eval goals at 3k, 6k and 9k steps) and
+    with it restarted (0, 1 and 0 of 64; alpha fell to 0.008 by itself), against 1/64 and 3/64 at
+    3k and 6k from scratch (RESULTS.md §1). Not used for the shipped policies."""
+
+    @property
+    def rewards(self) -> Rewards:
+        return Rewards(self.reward_goal, self.reward_stay, self.reward_other)
+
+
+def level_sources(partition: str, level: int) -> tuple[int, int]:
+    """Crossing numbers of the source states a level trains on (inclusive range).
+    C / AC: exactly `level` (curriculum); G / A: 0..level (one run, sources appear as reached)."""
+    mdp.check_partition(partition)
+    if level < 0:
+        raise ValueError(f"level={level} must be >= 0")
+    return (level, level) if partition in ("C", "AC") else (0, level)
+
+
+# ---------------------------------------------------------------------------------------------
+# the archive of reachable configurations
+# ---------------------------------------------------------------------------------------------
+
+
+class Archive:
+    """Reachable configurations keyed by P-data, at most `cap` per state (reservoir sampling, so the
+    kept set stays a uniform sample of everything offered). Saved atomically as one .npz."""
+
+    def __init__(self, cap: int = 200, seed: int = 0):
+        if cap < 1:
+            raise ValueError(f"cap={cap} must be >= 1")
+        self.cap = int(cap)
+        self._rng = np.random.default_rng(seed)
+        self._snaps: dict = {}  # PData -> list of snapshots
+        self._points: dict = {}  # PData -> list of (22,3) points
+        self._seen: dict = {}  # PData -> number offered
+
+    def add(self, p, snapshot: np.ndarray, points: np.ndarray) -> bool:
+        """Offer a configuration of state p; returns True if it was stored."""
+        snaps = self._snaps.setdefault(p, [])
+        pts = self._points.setdefault(p, [])
+        seen = self._seen.get(p, 0) + 1
+        self._seen[p] = seen
+        s = np.asarray(snapshot, dtype=np.float64).copy()
+        q = np.asarray(points, dtype=np.float64).reshape(N_POINTS, 3).copy()
+        if len(snaps) < self.cap:
+            snaps.append(s)
+            pts.append(q)
+            return True
+        j = int(self._rng.integers(0, seen))
+        if j < self.cap:
+            snaps[j] = s
+            pts[j] = q
+            return True
+        return False
+
+    def states(self, lo: int = 0, hi: int | None = None) -> list:
+        """States with at least one configuration and lo <= crossings <= hi, in a stable order."""
+        out = [p for p, s in self._snaps.items() if s and p.n >= lo and (hi is None or p.n <= hi)]
+        return sorted(out, key=lambda p: (p.n, p.compact()))
+
+    def count(self, p) -> int:
+        return len(self._snaps.get(p, []))
+
+    def __len__(self) -> int:
+        return sum(len(v) for v in self._snaps.values())
+
+    def __contains__(self, p) -> bool:
+        return self.count(p) > 0
+
+    def get(self, p, i: int):
+        return self._snaps[p][i], self._points[p][i]
+
+    def sample(self, p, rng: np.random.Generator):
+        """(snapshot, points) uniformly among the stored configurations of p."""
+        n = self.count(p)
+        if n == 0:
+            raise KeyError(f"no configuration of state {p.compact()!r} in the archive")
+        return self.get(p, int(rng.integers(0, n)))
+
+    def summary(self) -> dict:
+        """{'configurations', 'states', 'by_crossings': {n: {'states', 'configurations'}},
+        'per_state': {compact pdata: configurations}}."""
+        by: dict = {}
+        per = {}
+        for p in self.states():
+            c = self.count(p)
+            d = by.setdefault(str(p.n), {"states": 0, "configurations": 0})
+            d["states"] += 1
+            d["configurations"] += c
+            per[p.compact() or "S0"] = c
+        return {"configurations": len(self), "states": len(per), "cap": self.cap, "by_crossings": by, "per_state": per}
+
+    def save(self, path) -> None:
+        """Atomic write (tmp + os.replace) of an .npz holding snapshots, points, state keys and counts."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        states = self.states()
+        keys = [p.compact() for p in states]
+        snaps, pts, idx = [], [], []
+        for k, p in enumerate(states):
+            snaps += self._snaps[p]
+            pts += self._points[p]
+            idx += [k] * len(self._snaps[p])
+        dim = len(snaps[0]) if snaps else 0
+        util.save_npz(
+                path,
+                snapshots=np.asarray(snaps, dtype=np.float64).reshape(-1, dim),
+                points=np.asarray(pts, dtype=np.float64).reshape(-1, N_POINTS, 3),
+                state_index=np.asarray(idx, dtype=np.int64),
+                states=np.asarray(keys, dtype=str),
+                seen=np.asarray([self._seen.get(p, 0) for p in states], dtype=np.int64),
+                cap=np.asarray(self.cap),
+            )
+
+    @classmethod
+    def load(cls, path, seed: int = 0) -> "Archive":
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"no archive at {path}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                a = cls(cap=int(z["cap"]), seed=seed)
+                keys = [str(k) for k in z["states"]]
+                states = [topology.parse_pdata(k) for k in keys]
+                snaps, pts, idx, seen = z["snapshots"], z["points"], z["state_index"], z["seen"]
+        except (OSError, KeyError, ValueError) as e:
+            raise ValueError(f"{path} is not a knot archive ({e})") from None
+        for p in states:
+            a._snaps[p] = []
+            a._points[p] = []
+        for s, q, k in zip(snaps, pts, idx):
+            p = states[int(k)]
+            a._snaps[p].append(np.array(s))
+            a._points[p].append(np.array(q))
+        for p, s in zip(states, seen):
+            a._seen[p] = int(s)
+        return a
+
+
+# ---------------------------------------------------------------------------------------------
+# batched episodes on the pool
+# ---------------------------------------------------------------------------------------------
+
+
+# ---------------------------------------------------------------------------------------------
+# the curriculum: goals, level starts, the fixed evaluation set
+# ---------------------------------------------------------------------------------------------
+
+
+def goal_space(archive: Archive, partition: str, level: int) -> list:
+    """[(src, move)]: the level's transitions whose source has stored configurations."""
+    lo, hi = level_sources(partition, level)
+    return [(p, m) for p in archive.states(lo, hi) for m in moves_of(p)]
+
+
+def sample_goals(archive: Archive, partition: str, level: int, n: int, rng: np.random.Generator):
+    """n (Start, move) pairs: goal uniform over goal_space, start uniform over the source's configs."""
+    space = goal_space(archive, partition, level)
+    if not space:
+        lo, hi = level_sources(partition, level)
+        raise ValueError(f"the archive has no state with {lo}..{hi} crossings to start level {level} from")
+    out = []
+    for _ in range(n):
+        src, m = space[int(rng.integers(0, len(space)))]
+        snap, pts = archive.sample(src, rng)
+        out.append((Start(snap, pts, src), m))
+    return out
+
+
+EVAL_SEED = 20240601
+
+
+def eval_goals(archive_start: Archive, partition: str, level: int, n: int):
+    """The fixed evaluation set of a level: n (Start, move) pairs drawn with a fixed seed from the
+    archive the level started with. Training's periodic evaluation and `skill_eval` share it."""
+    rng = np.random.default_rng([EVAL_SEED, level])
+    return sample_goals(archive_start, partition, level, n, rng)
+
+
+def level0_archive(pool, n_variants: int = 48, seed: int = 0, cap: int = 200) -> Archive:
+    """Level 0's start: the straight rope plus random-curve variants of it that stayed unknotted
+    (and every knotted result, for later levels)."""
+    sim = rope_sim.RopeSim()
+    snap = sim.reset()
+    pts = sim.points()
+    arch = Archive(cap=cap, seed=seed)
+    p0, _ = crossings(pts)
+    arch.add(p0, snap, pts)
+    rng = np.random.default_rng([seed, 7])
+    curves = [rope_sim.random_curve(rng) for _ in range(n_variants)]
+    for r in pool.run([(snap, c) for c in curves]):
+        if r.ok:
+            p, _ = crossings(r.points)
+            arch.add(p, r.snapshot, r.points)
+    return arch
+
+
+# ---------------------------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------------------------
+
+
+def level_dir(out, level: int) -> Path:
+    return Path(out) / f"level{int(level)}"
+
+
+class _Trainer:
+    """The training state of one (partition, level) run; `train()` drives it."""
+
+    def __init__(self, partition, level, out, seed, workers, cfg: TrainConfig, sac_cfg, archive_path, progress):
+        self.partition, self.level, self.seed, self.workers = partition, int(level), int(seed), int(workers)
+        self.cfg, self.sac_cfg = cfg, sac_cfg
+        self.dir = level_dir(out, level)
+        self.archive_path = archive_path
+        self.progress = progress
+        self.agents: dict = {}
+        self.buffers: dict = {}
+        self.rolling: dict = {}
+        self.best: dict = {}
+        self.step = 0
+        self.episodes = 0
+        self.invalid = 0
+        self.eval_curves = 0
+        self.elapsed = 0.0  # wall seconds of earlier sessions (resume)
+        self.last_eval: dict = {}
+        self.warm_started: dict = {}  # key -> the agent file it started from
+        self.rng = np.random.default_rng([seed, level, 11])
+
+    # -- agents ----------------------------------------------------------------------------------
+    def agent(self, key):
+
+        if key not in self.agents:
+            self.agents[key] = sac.SAC(OBS_DIM, ACT_DIM, self.sac_cfg, seed=agent_seed(self.seed, key))
+            if self.cfg.warm_start:
+                self._warm_start(key, self.agents[key])
+            self.buffers[key] = sac.ReplayBuffer(OBS_DIM, ACT_DIM, self.cfg.buffer_capacity,
+                                                     seed=agent_seed(self.seed + 1, key))
+            self.rolling.setdefault(key, deque(maxlen=self.cfg.rolling))
+        return self.agents[key]
+
+    def _warm_start(self, key: str, agent) -> None:
+
+        if self.partition not in ("C", "AC") or self.level == 0:
+            return
+        mtype = key.partition("_")[2]  # AC keys are G{n}_{move type}
+        for c in range(self.level - 1, -1, -1):
+            f = level_dir(self.dir.parent, c) / "best" / f"{partition_key(self.partition, c, mtype)}.pt"
+            if f.is_file():
+                src = sac.SAC.load(f)
+                for name in ("actor", "critic", "critic_target"):
+                    getattr(agent, name).load_state_dict(getattr(src, name).state_dict())
+                self.warm_started[key] = str(f)
+                return
+
+    def policy(self, deterministic: bool) -> Policy:
+        def pol(obs, srcs, moves):
+            keys = [agent_key(self.partition, s, m) for s, m in zip(srcs, moves)]
+            out = np.empty((len(obs), ACT_DIM), np.float32)
+            for k in set(keys):
+                rows = [i for i, kk in enumerate(keys) if kk == k]
+                out[rows] = self.agent(k).act(obs[rows], deterministic=deterministic).reshape(len(rows), ACT_DIM)
+            return out
+
+        return pol
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def save_agents(self, which: str, keys=None) -> None:
+        for k in keys if keys is not None else list(self.agents):
+            util.save_torch(self.agents[k].state_dict(), self.dir / which / f"{k}.pt")
+
+    def save_checkpoint(self, wall: float) -> None:
+        self.archive.save(self.dir / "archive.npz")
+        self.save_agents("last")
+        ck = {
+            "format": "knot-skills-train-v1",
+            "partition": self.partition, "level": self.level, "seed": self.seed,
+            "step": self.step, "episodes": self.episodes, "invalid": self.invalid,
+            "eval_curves": self.eval_curves, "elapsed": float(wall),
+            "rng": json.dumps(self.rng.bit_generator.state),
+            "best": dict(self.best), "last_eval": json.dumps(self.last_eval),
+            "rolling": {k: [bool(x) for x in v] for k, v in self.rolling.items()},
+            "agents": {k: a.state_dict() for k, a in self.agents.items()},
+            "buffers": {k: b.state_dict() for k, b in self.buffers.items()} if self.cfg.save_buffers else {},
+        }
+        util.save_torch(ck, self.dir / "checkpoint.pt")
+
+    def load_checkpoint(self) -> None:
+        import torch
+
+        path = self.dir / "checkpoint.pt"
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:
+            raise ValueError(f"{path}: not a readable checkpoint ({str(e).splitlines()[0][:200] if str(e) else type(e).__name__})") from None
+        if not isinstance(ck, dict) or ck.get("format") != "knot-skills-train-v1":
+            raise ValueError(f"{path}: not a knot skills checkpoint")
+        if ck["partition"] != self.partition or int(ck["level"]) != self.level:
+            raise ValueError(f"{path} is a partition {ck['partition']} level {ck['level']} run, "
+                             f"not partition {self.partition} level {self.level}")
+        self.step, self.episodes, self.invalid = int(ck["step"]), int(ck["episodes"]), int(ck["invalid"])
+        self.eval_curves, self.elapsed = int(ck["eval_curves"]), float(ck["elapsed"])
+        self.rng.bit_generator.state = json.loads(ck["rng"])
+        self.best = {k: float(v) for k, v in ck["best"].items()}
+        self.last_eval = json.loads(ck["last_eval"])
+        for k, sd in ck["agents"].items():
+            self.agent(k).load_state_dict(sd)
+            self.rolling[k] = deque(ck["rolling"].get(k, []), maxlen=self.cfg.rolling)
+        for k, sd in ck["buffers"].items():
+            self.agent(k)
+            self.buffers[k].load_state_dict(sd)
+
+
+def _jsonl(path: Path, obj: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(obj, default=float) + "\n")
+
+
+FAILURE_KINDS = ("no change", "fewer crossings", "same move type, other parameters", "another move type",
+                 "not one move", "invalid")
+
+
+def failure_kind(e: Episode) -> str:
+    """What a failed episode did instead of its move: nothing ('no change', a time-out); lost
+    crossings the move should have kept ('fewer crossings': no move here removes one); one legal
+    move, of the goal's type or of another; a change no single move makes ('not one move'); or an
+    unstable curve ('invalid')."""
+    if e.outcome == "invalid":
+        return "invalid"
+    src, got = e.src, e.achieved
+    if got == src:
+        return "no change"
+    if got.n < src.n:
+        return "fewer crossings"
+    moves = successor_moves(src).get(got)
+    if not moves:
+        return "not one move"
+    if any(move_type(m) == move_type(e.move) for m in moves):
+        return "same move type, other parameters"
+    return "another move type"
+
+
+def _evaluate(pool, goals, policy, M, rewards, partition, batch: int = 64):
+    """Run the (Start, move) goals with `policy` (None: random, seeded per goal); success stats."""
+    eps = []
+    if policy is None:
+        policy = random_policy([np.random.default_rng([EVAL_SEED, 1, i]) for i in range(len(goals))])
+    for b in range(0, len(goals), batch):
+        chunk = goals[b : b + batch]
+        if getattr(policy, "uses_index", False):
+            base = policy
+
+            def pol(obs, srcs, moves, idx=None, _b=b, _base=base):
+                return _base(obs, srcs, moves, idx=[_b + i for i in idx])
+
+            pol.uses_index = True
+        else:
+            pol = policy
+        eps += run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, M, rewards=rewards)
+    per_agent: dict = {}
+    per_type: dict = {}
+    outcomes: dict = {}
+    failures: dict = {}  # move type -> failure kind -> episodes
+    for e in eps:
+        k = agent_key(partition, e.src, e.move)
+        per_agent.setdefault(k, []).append(e.success)
+        per_type.setdefault(move_type(e.move), []).append(e.success)
+        outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
+        if not e.success:
+            kinds, kind = failures.setdefault(move_type(e.move), {}), failure_kind(e)
+            kinds[kind] = kinds.get(kind, 0) + 1
+    n = len(eps)
+    succ = sum(e.success for e in eps)
+    return {
+        "success_rate": succ / n if n else 0.0,
+        "successes": int(succ),
+        "episodes": n,
+        "per_agent": {k: float(np.mean(v)) for k, v in sorted(per_agent.items())},
+        "per_move_type": {k: float(np.mean(v)) for k, v in sorted(per_type.items())},
+        "outcomes": outcomes,
+        "failures": {t: {k: v[k] for k in FAILURE_KINDS if k in v} for t, v in sorted(failures.items())},
+        "curves": int(sum(len(e.actions) + (e.outcome == "invalid") for e in eps)),
+    }
+
+
+def train(
+    partition: str = "C",
+    level: int = 0,
+    steps: int = 20000,
+    workers: int = 1,
+    seed: int = 0,
+    out: str | os.PathLike = "runs/skills-C",
+    resume: bool = False,
+    archive: str | os.PathLike | None = None,
+    cfg: TrainConfig | None = None,
+    sac_cfg=None,
+    progress: bool = True,
+    max_seconds: float | None = None,
+    pool=None,
+) -> dict:
+    """Train the agents of `partition` on `level` for `steps` real curves (hindsight copies and
+    evaluation curves not counted) and write DIR/level{K}/ (see the module docstring).
+
+    archive: the .npz to start from; default: level 0 builds its own (straight rope + random-curve
+    variants), level k > 0 reads DIR/level{k-1}/archive.npz. resume: continue DIR/level{K}/checkpoint.pt
+    up to `steps` in total. max_seconds: stop (saving everything) after this much wall time.
+    pool: a rope worker pool to use (e.g. `sweeps.cluster.RayPool`); the caller keeps and closes it.
+    Ctrl-C / SIGTERM save a checkpoint and return with 'interrupted': True.
+    Returns {'out', 'steps', 'success_rate' (last evaluation), 'best_success_rate', 'curves_per_s',
+    'updates_per_s', 'episodes', 'archive', 'interrupted', ...}."""
+    cfg = cfg or TrainConfig()
+    sac_cfg = sac_cfg or sac.SACConfig()
+    _check_args(partition, level, steps, workers, cfg)
+    tr = _Trainer(partition, level, Path(out), seed, workers, cfg, sac_cfg, archive, progress)
+    if (tr.dir / "checkpoint.pt").exists() and not resume:
+        raise ValueError(f"{tr.dir} already holds a run: pass --resume to continue it or choose another --out")
+    tr.dir.mkdir(parents=True, exist_ok=True)
+    old_term = _sigterm_as_ctrl_c()
+    own_pool = pool is None
+    pool = rope_sim.Pool(workers) if own_pool else pool
+    interrupted = False
+    t0 = time.time()
+    try:
+        if resume and (tr.dir / "checkpoint.pt").exists():
+            _resume(tr)
+        else:
+            _start(tr, pool, Path(out))
+        eval_set = eval_goals(tr.archive_start, partition, level, tr.cfg.eval_episodes)
+        for src, m in goal_space(tr.archive_start, partition, level):
+            tr.agent(agent_key(partition, src, m))
+        _run_loop(tr, pool, steps, eval_set, tr.cfg.rewards, tr.dir / "metrics.jsonl", t0, max_seconds)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        _restore_sigterm(old_term)
+    wall = tr.elapsed + (time.time() - t0)
+    try:
+        if hasattr(tr, "archive"):
+            tr.save_checkpoint(wall)
+            if not tr.best:  # no evaluation happened yet: last is the best we have
+                tr.save_agents("best")
+        result = _result(tr, out, wall, interrupted)
+        _jsonl(tr.dir / "metrics.jsonl", {"kind": "end", **result})
+    finally:
+        if own_pool:  # a pool passed in is the caller's to close
+            pool.terminate() if interrupted else pool.close()
+    return result
+
+
+def _check_args(partition, level, steps, workers, cfg: TrainConfig) -> None:
+    level_sources(partition, level)
+    if not 0.0 <= cfg.random_frac <= 1.0:
+        raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
+    if cfg.M < 1 or cfg.n_envs < 1 or cfg.eval_episodes < 1 or cfg.checkpoint_every < 1:
+        raise ValueError("M, n_envs, eval_episodes and checkpoint_every must be >= 1")
+    if not cfg.checkpoint_seconds > 0:
+        raise ValueError(f"checkpoint_seconds={cfg.checkpoint_seconds} must be > 0")
+    if steps < 1:
+        raise ValueError(f"steps={steps} must be >= 1")
+    if workers < 1:
+        raise ValueError(f"workers={workers} must be >= 1")
+
+
+def _sigterm_as_ctrl_c():
+    """SIGTERM behaves like Ctrl-C (save and exit cleanly); returns the old handler."""
+    try:
+        return signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
+    except ValueError:  # not the main thread
+        return None
+
+
+def _restore_sigterm(old) -> None:
+    if old is not None:
+        try:
+            signal.signal(signal.SIGTERM, old)
+        except ValueError:
+            pass
+
+
+def _start(tr: _Trainer, pool, out: Path) -> None:
+    """A new run: its start archive (see `train`), config.json and an empty metrics.jsonl."""
+    import torch
+
+    cfg, d, level, seed = tr.cfg, tr.dir, tr.level, tr.seed
+    if tr.archive_path is not None:
+        start = Archive.load(tr.archive_path, seed=seed)
+    elif level == 0:
+        start = level0_archive(pool, cfg.level0_variants, seed=seed, cap=cfg.archive_cap)
+    else:
+        prev = level_dir(out, level - 1) / "archive.npz"
+        if not prev.exists():
+            raise ValueError(f"level {level} starts from level {level - 1}'s archive: {prev} not found "
+                             f"(train level {level - 1} first, or pass --archive)")
+        start = Archive.load(prev, seed=seed)
+    start.save(d / "archive_start.npz")
+    tr.archive_start = start
+    tr.archive = Archive.load(d / "archive_start.npz", seed=seed)
+    tr.archive.cap = cfg.archive_cap
+    config = {"partition": tr.partition, "level": level, "seed": seed, "workers": tr.workers,
+              "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(tr.sac_cfg),
+              "obs_dim": OBS_DIM, "act_dim": ACT_DIM, "rho_dim": RHO_DIM}
+    util.write_json(d / "config.json", config)
+    util.write_text(d / "metrics.jsonl", "")
+    if cfg.torch_threads > 0:
+        torch.set_num_threads(cfg.torch_threads)
+
+
+def _resume(tr: _Trainer) -> None:
+    """Continue from checkpoint.pt with the run's own settings; metrics.jsonl loses the lines the
+    killed segment wrote after the checkpoint, so that its steps never go backwards."""
+    import torch
+
+    d = tr.dir
+    saved = read_config(d)
+    try:
+        tr.cfg = TrainConfig(**saved["train"])
+        tr.sac_cfg = sac.config_from_dict(saved["sac"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{d / 'config.json'}: not this version's training config ({util.one_line(e)})") from None
+    tr.load_checkpoint()
+    tr.archive_start = Archive.load(d / "archive_start.npz", seed=tr.seed)
+    tr.archive = Archive.load(d / "archive.npz", seed=tr.seed + tr.step)
+    metrics = d / "metrics.jsonl"
+    lines = metrics.read_text().splitlines() if metrics.exists() else []
+    kept = [ln for ln in lines if _line_step(ln) <= tr.step]
+    util.write_text(metrics, "".join(ln + "\n" for ln in kept))
+    if tr.cfg.torch_threads > 0:
+        torch.set_num_threads(tr.cfg.torch_threads)
+
+
+def _line_step(line: str) -> float:
+    """The training step a metrics.jsonl line was written at (inf for a damaged line: dropped)."""
+    try:
+        return float(json.loads(line).get("step", 0))
+    except (ValueError, AttributeError, TypeError):
+        return float("inf")
+
+
+def _result(tr: _Trainer, out, wall, interrupted) -> dict:
+    total_updates = sum(a.n_updates for a in tr.agents.values())
+    return {
+        "out": str(out), "dir": str(tr.dir), "partition": tr.partition, "level": tr.level,
+        "steps": tr.step, "episodes": tr.episodes, "invalid_episodes": tr.invalid,
+        "success_rate": tr.last_eval.get("success_rate", 0.0),
+        "best_success_rate": {k: v for k, v in tr.best.items()},
+        "rolling_success": {k: (float(np.mean(v)) if v else 0.0) for k, v in tr.rolling.items()},
+        "updates": total_updates,
+        "curves_per_s": tr.step / wall if wall > 0 else 0.0,
+        "updates_per_s": total_updates / wall if wall > 0 else 0.0,
+        "seconds": wall,
+        "archive": {"states": len(tr.archive.states()), "configurations": len(tr.archive)} if hasattr(tr, "archive") else {},
+        "interrupted": interrupted,
+        "warm_started": dict(tr.warm_started),
+    }
+
+
+def _progress(tr: _Trainer, steps: int):
+    """A rich progress display on stderr (None when switched off)."""
+    if not tr.progress:
+        return None
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    prog = Progress(TextColumn("[bold]train {task.fields[tag]}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                    TextColumn("{task.fields[stats]}"), TimeRemainingColumn(), console=Console(stderr=True),
+                    transient=False, refresh_per_second=2)
+    prog.start()
+    prog.add_task("train", total=steps, completed=tr.step, tag=f"{tr.partition} L{tr.level}", stats="")
+    return prog
+
+
+def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
+    """One round: n_envs episodes (some with random actions), archived, stored with their hindsight
+    and symmetric copies. Returns {agent key: real curves it got}."""
+    cfg = tr.cfg
+    goals = sample_goals(tr.archive, tr.partition, tr.level, cfg.n_envs, tr.rng)
+    if tr.step < cfg.random_steps:
+        flags = np.ones(len(goals), bool)
+    else:
+        flags = tr.rng.random(len(goals)) < cfg.random_frac
+    eps = run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], _mixed_policy(tr, flags), cfg.M,
+                       rewards=rewards)
+    new: dict = {}
+    for e, is_random in zip(eps, flags):
+        tr.step += len(e.actions) + (1 if e.outcome == "invalid" else 0)
+        tr.episodes += 1
+        for j, ok in enumerate(e.ok):
+            if ok and e.pdatas[j].n <= cfg.archive_max_crossings:
+                tr.archive.add(e.pdatas[j], e.snapshots[j], e.points[j])
+        if e.outcome == "invalid":
+            tr.invalid += 1
+            continue
+        key = agent_key(tr.partition, e.src, e.move)
+        new[key] = new.get(key, 0) + len(e.actions)
+        tr.agent(key)
+        if not is_random:
+            tr.rolling[key].append(e.success)
+        _store(tr, e, rewards)
+        if cfg.augment:
+            for sym in SYMMETRIES:
+                f = transform_episode(e, sym)
+                if f is not None:
+                    _store(tr, f, rewards)
+    return new
+
+
+def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_seconds):
+    cfg = tr.cfg
+    prog = _progress(tr, steps)
+    win_t, win_steps, win_upd = time.time(), tr.step, sum(a.n_updates for a in tr.agents.values())
+    last_log = 0.0
+    last_ck_t = time.time()
+    next_eval = (tr.step // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every > 0 else None
+    next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+    rates = (0.0, 0.0)
+    try:
+        while tr.step < steps:
+            if max_seconds is not None and time.time() - t0 > max_seconds:
+                break
+            for key, n in _collect(tr, pool, rewards).items():
+                tr.agents[key].update(tr.buffers[key], env_steps=n)
+            now = time.time()
+            if now - win_t >= 5.0:
+                upd = sum(a.n_updates for a in tr.agents.values())
+                rates = ((tr.step - win_steps) / (now - win_t), (upd - win_upd) / (now - win_t))
+                win_t, win_steps, win_upd = now, tr.step, upd
+            roll = {k: float(np.mean(v)) for k, v in tr.rolling.items() if v}
+            if prog is not None:
+                rs = " ".join(f"{k}:{v:.2f}" for k, v in sorted(roll.items()))
+                ev = f" eval {tr.last_eval['success_rate']:.2f}" if tr.last_eval else ""
+                prog.update(prog.task_ids[0], completed=min(tr.step, steps),
+                            stats=f"{rates[0]:.1f} curves/s {rates[1]:.0f} upd/s | roll {rs}{ev} | arch {len(tr.archive.states())} st")
+            if now - last_log >= cfg.log_seconds:
+                last_log = now
+                _jsonl(metrics, {"kind": "train", "time": now, "seconds": tr.elapsed + now - t0, "step": tr.step,
+                                 "episodes": tr.episodes, "curves_per_s": rates[0], "updates_per_s": rates[1],
+                                 "rolling_success": roll, "alpha": {k: a.alpha for k, a in tr.agents.items()},
+                                 "buffer": {k: len(b) for k, b in tr.buffers.items()},
+                                 "archive_states": len(tr.archive.states()), "archive_configurations": len(tr.archive)})
+            if next_eval is not None and tr.step >= next_eval:
+                next_eval += cfg.eval_every
+                _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
+            if tr.step >= next_ck or now - last_ck_t >= cfg.checkpoint_seconds:
+                next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                last_ck_t = now
+                tr.save_checkpoint(tr.elapsed + now - t0)
+        if not tr.last_eval or tr.last_eval.get("step") != tr.step:
+            _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
+    finally:
+        if prog is not None:
+            prog.stop()
+
+
+def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
+    """The agents' stochastic policy, with uniform random actions for the flagged episodes."""
+    agents = tr.policy(deterministic=False)
+
+    def pol(obs, srcs, moves, idx=None):
+        flags = random_rows[np.asarray(idx, dtype=int)]
+        out = np.empty((len(obs), ACT_DIM), np.float32)
+        if flags.any():
+            out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), ACT_DIM))
+        if (~flags).any():
+            keep = np.nonzero(~flags)[0]
+            out[keep] = agents(obs[keep], [srcs[i] for i in keep], [moves[i] for i in keep])
+        return out
+
+    pol.uses_index = True
+    return pol
+
+
+def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
+    """An episode's transitions into its agent's buffer, and its hindsight copies into theirs."""
+    key = agent_key(tr.partition, e.src, e.move)
+    tr.agent(key)
+    tr.buffers[key].add(*episode_transitions(e, rewards))
+    if tr.cfg.her:
+        for m, trans in her_copies(e, rewards):
+            k2 = agent_key(tr.partition, e.src, m)
+            tr.agent(k2)
+            tr.buffers[k2].add(*trans)
+
+
+def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):
+    res = _evaluate(pool, eval_set, tr.policy(deterministic=True), tr.cfg.M, rewards, tr.partition)
+    tr.eval_curves += res["curves"]
+    res["step"] = tr.step
+    tr.last_eval = res
+    improved = [k for k, v in res["per_agent"].items() if k in tr.agents and (k not in tr.best or v > tr.best[k])]
+    for k in improved:
+        tr.best[k] = res["per_agent"][k]
+    tr.save_agents("best", improved)
+    _jsonl(metrics, {"kind": "eval", "time": time.time(), "seconds": tr.elapsed + time.time() - t0, **res,
+                     "improved": improved})
+
+
+# ---------------------------------------------------------------------------------------------
+# trained skills: loading, acting, evaluation
+# ---------------------------------------------------------------------------------------------
+
+
+# ---------------------------------------------------------------------------------------------
+# skill evaluation on a level's fixed goals
+# ---------------------------------------------------------------------------------------------
+
+
+def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skills", workers: int = 1,
+               deterministic: bool = True, which: str = "best") -> dict:
+    """Success of the trained skills (or of random curves, same M) on the level's fixed goal set:
+    `episodes` (start configuration, move) pairs drawn with a fixed seed from the archive the level
+    started with (DIR/level{K}/archive_start.npz). executor 'both' runs the two on the same goals.
+    Returns {'success_rate', 'successes', 'episodes', 'per_agent', 'per_move_type', 'outcomes', ...}."""
+    if executor not in ("skills", "random", "both"):
+        raise ValueError(f"executor must be skills, random or both, got {executor!r}")
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes} must be >= 1")
+    dirs = [d for d in level_dirs(Path(policies)) if int(read_config(d)["level"]) == level]
+    if not dirs:
+        raise ValueError(f"{policies}: no level {level} run (expected level{level}/config.json)")
+    d = dirs[0]
+    conf = read_config(d)
+    partition, M, rewards = conf["partition"], int(conf["train"]["M"]), config_rewards(conf)
+    goals = eval_goals(Archive.load(d / "archive_start.npz"), partition, level, episodes)
+    out = {"level": level, "partition": partition, "episodes": episodes, "M": M, "policies": str(policies)}
+    with rope_sim.Pool(workers) as pool:
+        runs = {}
+        if executor in ("skills", "both"):
+            sk = Skills.load(policies, which=which)
+            t = time.time()
+            runs["skills"] = _evaluate(pool, goals, sk.policy(deterministic), M, rewards, partition)
+            runs["skills"]["seconds"] = time.time() - t
+        if executor in ("random", "both"):
+            t = time.time()
+            runs["random"] = _evaluate(pool, goals, None, M, rewards, partition)
+            runs["random"]["seconds"] = time.time() - t
+    if executor == "both":
+        out.update(executor="both", skills=runs["skills"], random=runs["random"],
+                   success_rate=runs["skills"]["success_rate"], random_success_rate=runs["random"]["success_rate"],
+                   ratio=(runs["skills"]["success_rate"] / runs["random"]["success_rate"]
+                          if runs["random"]["success_rate"] > 0 else float("inf")))
+    else:
+        out.update(executor=executor, **runs[executor])
+    return out
+
+
+def archive_summary(path) -> dict:
+    """What an archive (an .npz, or a run folder holding archive.npz) contains."""
+    path = Path(path)
+    if path.is_dir():
+        cands = [path / "archive.npz"] + [d / "archive.npz" for d in level_dirs(path)[::-1]]
+        found = [c for c in cands if c.is_file()]
+        if not found:
+            raise ValueError(f"{path}: no archive.npz here or in its level folders")
+        path = found[0]
+    s = Archive.load(path).summary()
+    s["path"] = str(path)
+    return s
