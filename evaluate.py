@@ -16,7 +16,6 @@ run again (a crash is a failure in the tables until then).
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import time
 import traceback
@@ -28,23 +27,54 @@ import knots
 import pictures
 import topology
 import util
-from planner import REPO, Executor, Plans, tie
+from planner import REPO, Executor, Plans, progress_info, tie
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
 NAMED_SETS = ("overhand", "overhand-left", "overhand-right", "figure8")
 
 
 def testsets_path() -> Path:
-    """testsets.json: $KNOT_TESTSETS, else the copy shipped in the repository."""
+    """testsets.json: $KNOT_TESTSETS, else the copy shipped in policies/."""
     env = os.environ.get("KNOT_TESTSETS")
-    for p in ([Path(env)] if env else []) + [REPO / "testsets.json"]:
-        if p.is_file():
-            return p
+    if env:
+        if not Path(env).is_file():
+            raise util.BadInput(f"KNOT_TESTSETS={env}: no such file")
+        return Path(env)
+    p = REPO / "policies" / "testsets.json"
+    if p.is_file():
+        return p
     raise ValueError("testsets.json not found: set KNOT_TESTSETS or reinstall the package")
 
 
+def _check_testsets(ts) -> None:
+    """The shape of a testsets.json: sets of P-data strings, positive caps (ValueError naming the key)."""
+    if not isinstance(ts, dict) or not isinstance(ts.get("sets"), dict):
+        raise ValueError("not a test-set file (expected an object with a 'sets' mapping)")
+    for name, goals in ts["sets"].items():
+        if not isinstance(goals, list) or not goals:
+            raise ValueError(f"sets.{name}: expected a non-empty list of P-data strings")
+        for i, g in enumerate(goals):
+            try:
+                topology.parse_pdata(g)
+            except ValueError as e:
+                raise ValueError(f"sets.{name}[{i}]: {util.one_line(e)}") from None
+    caps = ts.get("time_cap_minutes", {})
+    if not isinstance(caps, dict):
+        raise ValueError("time_cap_minutes: expected a mapping of set names to minutes")
+    for name, m in caps.items():
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 < m < float("inf"):
+            raise ValueError(f"time_cap_minutes.{name}: {m!r} is not a positive number of minutes")
+
+
 def load_testsets() -> dict:
-    return json.loads(testsets_path().read_text())
+    """testsets.json, checked (BadInput naming the file when it is damaged)."""
+    path = testsets_path()
+    ts = util.read_json(path, "test-set file", max_bytes=16 * 2**20)
+    try:
+        _check_testsets(ts)
+    except ValueError as e:
+        raise util.BadInput(f"{path}: {e}") from None
+    return ts
 
 
 def set_names() -> list[str]:
@@ -85,9 +115,12 @@ def _settled(rec: dict, cap_s: float, policies: str | None = None) -> bool:
 
 
 def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
-             workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None) -> dict:
+             workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None,
+             progress=None) -> dict:
     """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name).
-    Writes the per-run records, the success table and the anytime plot; returns the summary."""
+    Writes the per-run records, the success table and the anytime plot; returns the summary.
+    `progress(state)` is called as runs settle and while one runs: state has 'done', 'total',
+    'solved', 'label', 'seed' and, during a run, 'run' (`planner.progress_info` of its search)."""
     from rope_sim import Pool
 
     out = Path(out)
@@ -105,28 +138,32 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
                                           "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
     own_pool = pool is None
     runs = []
+
+    def report(label, seed, search=None):
+        if progress is not None:
+            progress({"done": len(runs), "total": len(goals) * len(seeds), "solved": sum(bool(r.get("success")) for r in runs),
+                      "label": label, "seed": seed, "run": None if search is None else progress_info(search)})
+
     try:
         for i, (label, diagrams) in enumerate(goals):
             for seed in seeds:
+                report(label, seed)
                 path = _record_path(out, set_name, column, i, seed)
-                if path.is_file():
-                    try:
-                        rec = json.loads(path.read_text())
-                    except json.JSONDecodeError:
-                        rec = {}
-                    if _settled(rec, cap_s, policies):
-                        rec = dict(rec, skipped=True)
-                        runs.append(rec)
-                        if log:
-                            log(f"{label} seed {seed}: {rec['status']} (recorded, skipped)")
-                        continue
+                rec = _read_record(path) or {}  # {} when there is none, or it is damaged
+                if _settled(rec, cap_s, policies):
+                    rec = dict(rec, skipped=True)
+                    runs.append(rec)
+                    if log:
+                        log(f"{label} seed {seed}: {rec['status']} (recorded, skipped)")
+                    continue
                 if pool is None:
                     pool = Pool(workers)
                 rec = {"set": set_name, "column": column, "goal": i, "label": label, "seed": seed, "cap_s": cap_s,
                        "workers": pool.workers, "policies": policies, "goals": [str(p) for p in diagrams]}
                 t0 = time.monotonic()
                 try:
-                    r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label)
+                    r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label,
+                            progress=lambda search, label=label, seed=seed: report(label, seed, search))
                     traj_path = path.with_suffix(".traj.json")
                     util.write_json(traj_path, r.trajectory)
                     rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
@@ -165,19 +202,51 @@ def collect(out) -> dict:
     out = Path(out)
     res: dict = {}
     for man in sorted((out / "runs").glob("*/*/manifest.json")):
-        m = json.loads(man.read_text())
+        m = read_manifest(man)
+        if not m["seeds"] or not m["goals"]:  # left by an old run with no seeds: nothing to report
+            continue
         recs = []
         for p in sorted(man.parent.glob("g*_s*.json")):
             if p.name.endswith(".traj.json"):
                 continue
-            try:
-                r = json.loads(p.read_text())
-            except json.JSONDecodeError:
-                continue
-            if r.get("seed") in m["seeds"] and r.get("goal", -1) < len(m["goals"]):
+            r = _read_record(p)
+            if r is not None and r["seed"] in m["seeds"] and 0 <= r["goal"] < len(m["goals"]):
                 recs.append(r)
         res.setdefault(m["set"], {})[m["column"]] = {"manifest": m, "records": recs}
     return res
+
+
+def read_manifest(path) -> dict:
+    """One column's manifest.json, checked (BadInput naming it when it is damaged)."""
+    m = util.read_json(path, "eval manifest")
+    ok = (isinstance(m, dict) and isinstance(m.get("set"), str) and isinstance(m.get("column"), str)
+          and isinstance(m.get("seeds"), list) and all(isinstance(x, int) and not isinstance(x, bool) for x in m["seeds"])
+          and isinstance(m.get("goals"), list) and isinstance(m.get("cap_s"), (int, float))
+          and not isinstance(m.get("cap_s"), bool) and m["cap_s"] > 0)
+    if not ok:
+        raise util.BadInput(f"{path}: not an eval manifest (set, column, cap_s, seeds, goals); "
+                            "delete its folder to drop that column")
+    return m
+
+
+def _read_record(path) -> dict | None:
+    """One run's record, or None when it is damaged (the run is then run again)."""
+    try:
+        r = util.read_json(path, "run record")
+    except util.BadInput:
+        return None
+    num = (lambda x: isinstance(x, (int, float)) and not isinstance(x, bool))  # noqa: E731
+    if (isinstance(r, dict) and isinstance(r.get("seed"), int) and isinstance(r.get("goal"), int)
+            and isinstance(r.get("status"), str) and num(r.get("seconds")) and num(r.get("cap_s", 0))
+            and (r["status"] != "solved" or num(r.get("curves")))):
+        return r
+    return None
+
+
+def check_folder(out) -> None:
+    """Before a run: every manifest already in the output folder OUT can be read (BadInput naming
+    the first that cannot), so that the reports at the end do not fail after the work."""
+    collect(out)
 
 
 def _solved(entry) -> list:
@@ -190,7 +259,7 @@ def _cell(entry) -> dict:
     total = len(m["goals"]) * len(m["seeds"])
     solved = _solved(entry)
     med = (lambda k: float(np.median([r[k] for r in solved])) if solved else None)
-    return {"success_rate": len(solved) / total, "solved": len(solved), "done": len(recs), "total": total,
+    return {"success_rate": len(solved) / max(total, 1), "solved": len(solved), "done": len(recs), "total": total,
             "cap_s": m["cap_s"], "seeds": list(m["seeds"]), "median_seconds_solved": med("seconds"),
             "median_curves_solved": med("curves"), "crashes": sum(r.get("status") == "crash" for r in recs)}
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -110,12 +111,13 @@ def sample_curves(net, points, src: PData, goal: PData, k: int, rng: np.random.G
 # ---------------------------------------------------------------------------------------------
 def collect_inverse_data(n_samples: int, pool: Pool, seed: int = 0, max_src_crossings: int = 3,
                          batch: int | None = None, keep_same_prob: float = 0.2, level_cap: int = 3000,
-                         log=None, log_every_s: float = 15.0) -> dict:
+                         log=None, log_every_s: float = 15.0, progress=None) -> dict:
     """Random curves from a growing set of configurations; every stable result that adds exactly one
     crossing is a sample (source points, source P-data, result P-data, curve). Results with up to
     `max_src_crossings` crossings become sources in turn (chains 0 -> 1 -> 2 -> 3 -> 4), and a share
     of the results that keep their crossing count too (bent ropes cross more easily).
-    Source levels are drawn uniformly, so the crossing counts are balanced."""
+    Source levels are drawn uniformly, so the crossing counts are balanced.
+    `progress(samples, curves_tried)` is called after every batch."""
     rng = np.random.default_rng(seed)
     sim = RopeSim(pool.cfg)
     snap = sim.reset()
@@ -154,6 +156,8 @@ def collect_inverse_data(n_samples: int, pool: Pool, seed: int = 0, max_src_cros
                     lvl.append(item)
                 else:
                     lvl[int(rng.integers(len(lvl)))] = item
+        if progress is not None:
+            progress(len(curves), tried)
         if log is not None and time.monotonic() >= next_log:
             next_log = time.monotonic() + log_every_s
             log(f"{time.monotonic() - t0:6.0f}s  curves {tried}  samples {len(curves)}/{n_samples}  "
@@ -244,6 +248,8 @@ def train_inverse(data: dict, seed: int = 0, epochs: int = 300, batch: int = 256
     n = len(data["curves"])
     if n < 10:
         raise ValueError(f"need at least 10 samples to train, got {n}")
+    if epochs < 1:
+        raise ValueError(f"epochs={epochs} must be >= 1")
     order = rng.permutation(n)
     n_val = max(1, int(round(val_frac * n)))
     val = _tensors(data, order[:n_val], augment)
@@ -273,14 +279,24 @@ def load_inverse(path):
     if not path.is_file():
         raise ValueError(f"no inverse model at {path}: train one with `knot train-inverse --out DIR`")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # e.g. on foreign pickles: we raise below
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)  # never runs pickled code
     except Exception as e:  # corrupt or not a torch file
-        raise ValueError(f"{path} is not a readable inverse-model checkpoint ({e.__class__.__name__})")
+        raise ValueError(f"{path} is not a readable inverse-model checkpoint ({util.torch_load_reason(e)})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != INVERSE_FORMAT:
         raise ValueError(f"{path} is not a {INVERSE_FORMAT} checkpoint")
     if ckpt.get("enc_max_crossings") != ENC_MAX_CROSSINGS:
         raise ValueError(f"{path} encodes up to {ckpt.get('enc_max_crossings')} crossings, this code {ENC_MAX_CROSSINGS}")
-    net = _inverse_net(int(ckpt["hidden"]), int(ckpt["layers"]))
-    net.load_state_dict(ckpt["state_dict"])
+    for key, hi in (("hidden", 4096), ("layers", 16)):
+        v = ckpt.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
+            raise ValueError(f"{path}: damaged {INVERSE_FORMAT} checkpoint ({key} {v!r} is not an integer in [1, {hi}])")
+    net = _inverse_net(ckpt["hidden"], ckpt["layers"])
+    try:
+        net.load_state_dict(ckpt["state_dict"])
+    except (KeyError, TypeError, RuntimeError, AttributeError) as e:
+        msg = " ".join(str(e).split())[:200]
+        raise ValueError(f"{path}: damaged {INVERSE_FORMAT} checkpoint ({type(e).__name__}: {msg})") from None
     net.eval()
     return net, ckpt

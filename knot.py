@@ -2,14 +2,18 @@
 from __future__ import annotations
 
 import json
+import math
+import os
 import sys
 
 import click
 from rich.console import Console
 
+import display
 import util
 
-console = Console(stderr=True)
+console = display.ERR  # logs and progress: stderr
+report = Console()  # results and tables: stdout, so that `knot targets | less` shows them
 
 
 def emit_json(obj) -> None:
@@ -19,24 +23,97 @@ def emit_json(obj) -> None:
 
 def fail(msg: str, code: int = 2):
     """Bad input: a one-line error and a non-zero exit, never a traceback."""
-    click.echo(f"error: {msg}", err=True)
+    click.echo(f"error: {' '.join(str(msg).split())}", err=True)
     sys.exit(code)
 
 
-def parse_duration(text: str) -> float:
-    """`90s`, `10m`, `1h` or a bare number of seconds -> seconds (bad input: exit 2, one line)."""
-    try:
-        return util.parse_duration(text)
-    except util.BadInput as e:
-        fail(str(e))
+def interrupted(how_to_resume: str):
+    """Ctrl-C: one line saying how to resume, exit 130."""
+    click.echo(f"interrupted: {how_to_resume}", err=True)
+    sys.exit(130)
 
 
 one_line = util.one_line
 
 
+# ---- input checked before any work: each failure is one line naming the value (exit 2) ----
+class Parsed(click.ParamType):
+    """A click type from one of util's parsers: its ValueError becomes click's one-line usage error."""
+
+    def __init__(self, name: str, parse, **kw):
+        self.name, self.parse, self.kw = name, parse, kw
+
+    def convert(self, value, param, ctx):
+        if not isinstance(value, str):
+            return value
+        try:
+            return self.parse(value, **self.kw)
+        except ValueError as e:
+            self.fail(str(e), param, ctx)
+
+
+SEED = click.IntRange(0, util.MAX_SEED)
+SEEDS = Parsed("seeds", util.parse_seeds)
+DURATION = Parsed("duration", util.parse_duration)
+WIDTHS = Parsed("ints", util.parse_widths)
+# simulator workers: 1..4 x this machine's cores; up to 256 where the command also takes --address
+# (it then checks the local bound itself, `_local_workers`)
+WORKERS = Parsed("integer", util.parse_workers)
+CLUSTER_WORKERS = Parsed("integer", util.parse_workers, cluster=True)
+
+
+class FiniteRange(click.FloatRange):
+    """A float range that also refuses nan and inf (click's lets nan through)."""
+
+    def convert(self, value, param, ctx):
+        v = super().convert(value, param, ctx)
+        if not math.isfinite(v):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return v
+
+
+def _local_workers(workers, address) -> None:
+    if workers is not None and address is None and workers > util.max_local_workers():
+        fail(f"--workers {workers}: more than {util.max_local_workers()} (4 x this machine's {os.cpu_count() or 1} "
+             "cores); use --address to run more on a cluster")
+
+
+def _checked(check, *args):
+    """One of util's checks (check_out_dir, check_out_file, check_address), bad input as one line, exit 2."""
+    try:
+        return check(*args)
+    except util.BadInput as e:
+        fail(str(e))
+
+
+def _address(address):
+    """--address, checked before anything starts."""
+    if address is not None:
+        try:
+            util.check_address(address)
+        except util.BadInput as e:
+            fail(f"--address {e}")
+    return address
+
+
+NOT_REACHED = 3  # the exit code of a run that did not reach its goal (see `knot --help`)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def cli():
-    """knot: teach a simulated robot to tie knots with TWISTED-RL skills."""
+    """knot: teach a simulated robot to tie knots with TWISTED-RL skills.
+
+    \b
+    Exit codes:
+      0    done
+      1    internal error (a bug: set KNOT_TRACEBACK=1 for the traceback)
+      2    bad input: one line on stderr naming the value or file
+      3    ran to the end without reaching its goal: `tie` not solved within --budget,
+           `eval` with a crashed run, `replay` ending in another state than its trajectory,
+           `sweep` with a failed trial, `train` stopped by --max-time before --steps
+      130  interrupted (Ctrl-C): a line on stderr says how to resume
+    Results and tables go to stdout; logs and progress go to stderr.
+    """
 
 
 @cli.group()
@@ -48,8 +125,8 @@ def bench():
 @bench.command("sim")
 @click.option("--curves", default=200, show_default=True, type=click.IntRange(min=10),
               help="random curves for the timing, overlap and scaling passes, and mirrored pairs for the reversal test")
-@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=2), help="workers for the scaling figure")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--workers", default=2, show_default=True, type=Parsed("integer", util.parse_workers, lo=2), help="workers for the scaling figure")
+@click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--json", "as_json", is_flag=True, help="print the figures as one JSON object (last line)")
 def bench_sim_cmd(curves, workers, seed, as_json):
     """The rope simulator's performance figures, measured in one run, against their targets.
@@ -66,7 +143,7 @@ def bench_sim_cmd(curves, workers, seed, as_json):
     import bench as bench_mod
 
     fig = bench_mod.bench_sim(curves=curves, seed=seed, workers=workers, log=lambda msg: console.log(msg))
-    console.print(bench_mod.sim_report(fig))
+    report.print(bench_mod.sim_report(fig))
     if as_json:
         emit_json(fig)
 
@@ -100,13 +177,16 @@ def targets_cmd(as_json):
     tab.add_column("P-data (compact)")
     for name, ps in t.items():
         tab.add_row(name, str(len(ps)), "\n".join(p.compact() or "(no crossings)" for p in ps))
-    console.print(tab)
+    report.print(tab)
+
+
+MAX_SHOW_CROSSINGS = 1000  # a diagram with more is refused by `knot show` (its picture alone would take minutes)
 
 
 @cli.command("show")
 @click.option("--pdata", "pdata_text", default=None, help="a P-data string ('1: U 4 -\\n2: ...' or 1U4-_2U5+)")
-@click.option("--points", "points_file", default=None, type=click.Path(dir_okay=False),
-              help="a .npy file of rope points, (N+1) x 3 (22 x 3 for our rope)")
+@click.option("--points", "points_file", default=None,
+              help="a .npy file of rope points, (N+1) x 3 (22 x 3 for our rope; at most 1,000 points)")
 @click.option("--png", "png_out", default=None, type=click.Path(dir_okay=False), help="write a picture here")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
 def show_cmd(pdata_text, points_file, png_out, as_json):
@@ -117,32 +197,29 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
 
     Example: knot show --pdata '1U4-_2U5+_3O6+_4O1-_5O2+_6U3+' --png state.png --json
     """
-    import numpy as np
     import knots
     import pictures
     import topology
 
     if (pdata_text is None) == (points_file is None):
         fail("give exactly one of --pdata or --points")
+    if png_out:
+        _checked(util.check_out_file, png_out, "--png")
     params = None
     if points_file is not None:
         try:
-            pts = np.load(points_file, allow_pickle=False)
-        except OSError as e:
-            fail(f"cannot read {points_file}: {e.strerror or e}")
-        except ValueError:
-            fail(f"cannot read {points_file}: not a numeric .npy array")
-        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 2:
-            fail(f"{points_file}: expected an (N+1) x 3 array of points, got shape {pts.shape}")
-        try:
+            pts = topology.load_points(points_file)
             p, params = topology.crossings_from_points(pts)
         except ValueError as e:
-            fail(str(e))
+            fail(one_line(e))
     else:
         try:
             p = topology.parse_pdata(pdata_text)
         except ValueError as e:
-            fail(str(e))
+            shown = pdata_text if len(pdata_text) <= 60 else pdata_text[:57] + "..."
+            fail(f"--pdata {shown!r}: {one_line(e)}")
+    if p.n > MAX_SHOW_CROSSINGS:
+        fail(f"{points_file or '--pdata'}: {p.n:,} crossings, more than the {MAX_SHOW_CROSSINGS:,} knot show reads")
     d = topology.Diagram(p)
     k = knots.knot_type(p)
     out = _topo_state_dict(p, d, k)
@@ -161,11 +238,11 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
         emit_json(out)
         return
     kn = k.name + (f" ({k.chirality})" if k.chirality else "") + ("  [ambiguous: over|under closure]" if k.ambiguous else "")
-    console.print(f"[bold]{p.n} crossings[/bold], closure {kn}, Jones {k.jones}")
-    console.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
+    report.print(f"[bold]{p.n} crossings[/bold], closure {kn}, Jones {k.jones}")
+    report.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
     click.echo(str(p) if p.n else "(no crossings)")
     if png_out:
-        console.print(f"picture: {png_out}")
+        report.print(f"picture: {png_out}")
 
 
 @cli.command("graph")
@@ -201,15 +278,15 @@ def graph_cmd(max_crossings, list_states, reference, as_json):
     if as_json:
         emit_json(out)
         return
-    console.print(f"{out['move_set']} move set, up to {max_crossings} crossings, built in {secs:.2f} s")
+    report.print(f"{out['move_set']} move set, up to {max_crossings} crossings, built in {secs:.2f} s")
     for n, c in counts.items():
-        console.print(f"  {n} crossings: {c} states")
-    console.print(f"  {G.number_of_nodes()} states, {G.number_of_edges()} edges "
+        report.print(f"  {n} crossings: {c} states")
+    report.print(f"  {G.number_of_nodes()} states, {G.number_of_edges()} edges "
                   f"({by_kind['R1']} R1, {by_kind['R2']} R2, {by_kind['Cross']} Cross moves)")
 
 
 @bench.command("topology")
-@click.option("--seconds", default=2.0, show_default=True, type=click.FloatRange(0.1, 60),
+@click.option("--seconds", default=2.0, show_default=True, type=FiniteRange(0.1, 60),
               help="time spent measuring P-data conversions")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
 def bench_topology(seconds, as_json):
@@ -225,18 +302,18 @@ def bench_topology(seconds, as_json):
         emit_json(out)
         return
     for line in bench_mod.topology_report(out):
-        console.print(line)
+        report.print(line)
 
 
 # ---- SAC commands (sac.py) ----
 @bench.command("sac")
 @click.option("--steps", default=8000, show_default=True, type=click.IntRange(min=200), help="env steps per run")
-@click.option("--seeds", default="0,1,2", show_default=True, help="comma-separated seeds")
-@click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(min=0, min_open=True),
+@click.option("--seeds", default="0,1,2", show_default=True, type=SEEDS, help="comma-separated seeds")
+@click.option("--lr", default=1e-3, show_default=True, type=FiniteRange(min=0, min_open=True),
               help="learning rate of both (rl-zoo Pendulum setting)")
-@click.option("--hidden", default="256,256", show_default=True, help="hidden widths of both")
-@click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="torch threads")
-@click.option("--rope-obs", default=115, show_default=True, type=click.IntRange(min=1),  # = mdp.OBS_DIM
+@click.option("--hidden", default="256,256", show_default=True, type=WIDTHS, help="hidden widths of both")
+@click.option("--threads", default=1, show_default=True, type=click.IntRange(1, 256), help="torch threads")
+@click.option("--rope-obs", default=115, show_default=True, type=click.IntRange(1, 10_000),  # = mdp.OBS_DIM
               help="observation size for the updates/s figure (mdp.OBS_DIM: 66 rope coordinates + the 49-number move encoding)")
 @click.option("--update-rounds", default=12, show_default=True, type=click.IntRange(min=1),
               help="alternating timing bursts of 40 updates per contestant")
@@ -256,19 +333,12 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
     from util import BadInput
 
     try:
-        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
-        hidden_t = tuple(int(h) for h in hidden.split(","))
-    except ValueError:
-        seed_list, hidden_t = [], ()
-    if not seed_list or not all(h > 0 for h in hidden_t):
-        fail(f"bad --seeds {seeds!r} or --hidden {hidden!r}: use comma-separated integers, e.g. 0,1,2 and 256,256")
-    try:
-        res = bench_mod.bench_sac(steps, seed_list, lr, hidden_t, threads, rope_obs, update_rounds, no_sb3,
+        res = bench_mod.bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3,
                                   sequential_update, log=console.print)
     except BadInput as e:
         fail(str(e))
     for item in bench_mod.sac_report(res):
-        console.print(item)
+        report.print(item)
     if as_json:
         emit_json(res)
 
@@ -313,11 +383,10 @@ class FieldType(click.ParamType):
             if self.kind == (bool | None):
                 return {"auto": None, "on": True, "true": True, "off": False, "false": False}[t]
             if self.kind == tuple[int, ...]:
-                v = tuple(int(x) for x in t.split(","))
-                return v
+                return util.parse_widths(t)
             v = None if self.kind == (float | None) and t in ("auto", "none") else float(t)
-        except (ValueError, KeyError):
-            self.fail(f"{value!r} is not a valid {self.name}", param, ctx)
+        except (ValueError, KeyError) as e:
+            self.fail(str(e) if self.kind == tuple[int, ...] else f"{value!r} is not a valid {self.name}", param, ctx)
         if v is not None and not math.isfinite(v):
             self.fail(f"{value!r} must be finite", param, ctx)
         return v
@@ -379,14 +448,16 @@ def _train_classes():
               help="Curriculum level: source states with this many crossings (C, AC) or up to it (G, A).")
 @click.option("--steps", type=click.IntRange(min=1), default=20000, show_default=True,
               help="Real curves to train for (in total, with --resume).")
-@click.option("--workers", type=click.IntRange(1, 64), default=1, show_default=True, help="Simulator worker processes.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@click.option("--out", type=click.Path(file_okay=False), default=None,
+@click.option("--workers", type=CLUSTER_WORKERS, default=1, show_default=True,
+              help="Simulator worker processes (at most 4 per core; with --address, Ray actors).")
+@click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--out", default=None,
               help="Policies folder (default runs/skills-PARTITION); the level writes OUT/levelK/.")
 @click.option("--resume", is_flag=True, help="Continue OUT/levelK/checkpoint.pt.")
-@click.option("--archive", type=click.Path(dir_okay=False), default=None,
+@click.option("--archive", default=None,
               help="Archive .npz to start from (default: level 0 builds one, level k reads OUT/level{k-1}/archive.npz).")
-@click.option("--max-time", default=None, help="Stop (saving) after this wall time, e.g. 55m.")
+@click.option("--max-time", type=DURATION, default=None,
+              help="Stop (saving) after this wall time, e.g. 55m (exit code 3 if --steps were not reached).")
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
@@ -400,33 +471,40 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
     import train
 
     tcls, scls = _train_classes()
+    _local_workers(workers, _address(address))
+    out = out or f"runs/skills-{partition}"
+    _checked(util.check_out_dir, out)
     try:
         cfg, sac_cfg = build_config(tcls, settings), build_config(scls, settings).validate()
-        max_seconds = parse_duration(max_time) if max_time else None
+        train.check_args(partition, level, steps, workers, cfg)
         pool = _make_pool(workers, address) if address else None
         try:
-            res = train.train(partition, level, steps, workers, seed, out or f"runs/skills-{partition}", resume,
-                              archive, cfg, sac_cfg, progress=not quiet, max_seconds=max_seconds, pool=pool)
+            res = train.train(partition, level, steps, workers, seed, out, resume,
+                              archive, cfg, sac_cfg, progress=not quiet, max_seconds=max_time, pool=pool)
         finally:
             if pool is not None:
                 pool.close()
     except (ValueError, KeyError, FileNotFoundError, TypeError) as e:
         fail(one_line(e))
-    if res.get("interrupted"):
-        console.print("[yellow]interrupted: checkpoint saved; continue with --resume")
-    console.print(f"[bold]{res['dir']}[/]: {res['steps']} steps, eval success {res['success_rate']:.3f}, "
-                  f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
+    report.print(f"[bold]{res['dir']}[/]: {res['steps']} steps, eval success {res['success_rate']:.3f}, "
+                 f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
     if as_json:
         emit_json(res)
+    if res.get("interrupted"):
+        interrupted(f"checkpoint saved in {res['dir']}; continue with the same command and --resume")
+    if res["steps"] < steps:
+        console.print(f"stopped by --max-time at {res['steps']} of {steps} steps; continue with --resume")
+        sys.exit(NOT_REACHED)
 
 
 @cli.command("skill-eval")
 @click.option("--policies", type=click.Path(exists=True, file_okay=False), required=True,
               help="A `knot train` output folder (or one of its level folders).")
-@click.option("--level", type=int, default=0, show_default=True)
-@click.option("--episodes", type=int, default=100, show_default=True, help="Goals in the fixed set (one episode each).")
+@click.option("--level", type=click.IntRange(0, 100), default=0, show_default=True)
+@click.option("--episodes", type=click.IntRange(1, 100_000), default=100, show_default=True,
+              help="Goals in the fixed set (one episode each).")
 @click.option("--executor", type=click.Choice(["skills", "random", "both"]), default="skills", show_default=True)
-@click.option("--workers", type=int, default=1, show_default=True)
+@click.option("--workers", type=WORKERS, default=1, show_default=True, help="Simulator worker processes.")
 @click.option("--stochastic", is_flag=True, help="Sample skill actions instead of the deterministic mean.")
 @click.option("--which", type=click.Choice(["best", "last"]), default="best", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on the last line.")
@@ -440,28 +518,15 @@ def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, whi
     try:
         res = train.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic, which=which)
     except (ValueError, KeyError, FileNotFoundError) as e:
-        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
-    from rich.table import Table
-
-    t = Table(title=f"level {level} goals ({res['episodes']} episodes, M={res['M']})")
-    t.add_column("executor")
-    t.add_column("success", justify="right")
-    t.add_column("per move type")
-    runs = [(n, res[n]) for n in ("skills", "random")] if executor == "both" else [(executor, res)]
-    for name, r in runs:
-        t.add_row(name, f"{r['success_rate']:.3f} ({r['successes']}/{r['episodes']})",
-                  " ".join(f"{k} {v:.2f}" for k, v in r["per_move_type"].items()))
-    console.print(t)
-    for name, r in runs:
-        for mtype, kinds in r["failures"].items():
-            console.print(f"{name}, failed {mtype}: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
+        fail(one_line(e))
+    report.print(display.skill_eval_table(res, level))
     if as_json:
         emit_json(res)
 
 
 @cli.command("export-policies")
 @click.argument("src", type=click.Path(exists=True, file_okay=False))
-@click.argument("dst", type=click.Path(file_okay=False))
+@click.argument("dst")
 @click.option("--which", type=click.Choice(["best", "last"]), default="best", show_default=True)
 @click.option("--force", is_flag=True, help="Write into a non-empty DST (its other levels are kept).")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON on the last line.")
@@ -474,12 +539,13 @@ def export_policies_cmd(src, dst, which, force, as_json):
     """
     import skills
 
+    _checked(util.check_out_dir, dst, "DST")
     try:
         m = skills.export_policies(src, dst, which, force=force)
     except (ValueError, KeyError, FileNotFoundError) as e:
-        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+        fail(one_line(e))
     for name, lv in m["levels"].items():
-        console.print(f"{name}: {', '.join(f'{k} ({b / 1e3:.0f} kB)' for k, b in lv['bytes'].items())}")
+        report.print(f"{name}: {', '.join(f'{k} ({b / 1e3:.0f} kB)' for k, b in lv['bytes'].items())}")
     if as_json:
         emit_json(m)
 
@@ -497,16 +563,8 @@ def archive_cmd(path, as_json):
     try:
         s = train.archive_summary(path)
     except (ValueError, KeyError) as e:
-        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
-    from rich.table import Table
-
-    t = Table(title=f"{s['path']}: {s['states']} states, {s['configurations']} configurations (cap {s['cap']})")
-    t.add_column("crossings", justify="right")
-    t.add_column("states", justify="right")
-    t.add_column("configurations", justify="right")
-    for n, v in sorted(s["by_crossings"].items(), key=lambda kv: int(kv[0])):
-        t.add_row(n, str(v["states"]), str(v["configurations"]))
-    console.print(t)
+        fail(one_line(e))
+    report.print(display.archive_table(s))
     if as_json:
         emit_json(s)
 
@@ -518,7 +576,8 @@ def _make_pool(workers, address):
     try:
         return make_pool(workers, address)
     except (ValueError, ConnectionError, RuntimeError) as e:
-        fail(str(e))
+        msg = one_line(e)
+        fail(msg if address is None or address in msg else f"--address {address}: {msg}")
 
 
 def _planner_executor(name, policies):
@@ -527,25 +586,44 @@ def _planner_executor(name, policies):
     try:
         return planner.make_executor(name, policies)
     except ValueError as e:
-        fail(str(e))
+        fail(one_line(e))
+
+
+def _claim_out_dir(base):
+    """A new folder for a run's default output: `base`, else base-2, base-3, ... (made atomically,
+    so that runs started together do not share one)."""
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 100_000):
+        p = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            p.mkdir()
+            return p
+        except FileExistsError:
+            continue
+    fail(f"{base}: 100,000 earlier runs are there; pass --out")
 
 
 @cli.command("tie")
 @click.option("--target", required=True, help="a named target (see `knot targets`) or a P-data string")
 @click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
 @click.option("--executor", type=click.Choice(["skills", "random", "inverse"]), default="skills", show_default=True)
-@click.option("--budget", default="30m", show_default=True, help="hard wall-clock limit, e.g. 90s, 10m, 1h")
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--out", type=click.Path(), default=None, help="output folder (default runs/tie/<target>_<executor>_s<seed>)")
+@click.option("--budget", "budget_s", default="30m", show_default=True, type=DURATION,
+              help="hard wall-clock limit, e.g. 90s, 10m, 1h")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+@click.option("--out", default=None,
+              help="output folder; default runs/tie/<target>_<executor>_s<seed>, or with -2, -3, ... added when "
+                   "an earlier run has that one (an --out given is written into, its files replaced)")
 @click.option("--gif", is_flag=True, help="also write an animation of the rope after each curve")
-@click.option("--workers", default=None, type=int, help="simulator processes (default: all cores)")
+@click.option("--workers", default=None, type=CLUSTER_WORKERS,
+              help="simulator processes (default: all cores; at most 4 per core; with --address, Ray actors)")
 @click.option("--address", default=None, help="run the simulator workers as Ray actors on this existing cluster")
+@click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address, as_json):
+def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, quiet, as_json):
     """Tie a knot: plan in the high-level graph and execute the moves on the simulated rope.
 
     Writes trajectory.json (the curves from the straight rope and the P-data after each), strip.png
-    and with --gif tie.gif.
+    and with --gif tie.gif. Exits 3 when the knot was not tied within the budget.
 
     Example: knot tie --target overhand --executor random --budget 10m --seed 0
     """
@@ -554,17 +632,23 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address
     import pictures
     import planner
 
+    _local_workers(workers, _address(address))
+    if len(target) > 1000:  # a target is a name or a P-data string of a few crossings
+        fail(f"--target of {len(target):,} characters: a target name or a P-data string has at most 1,000")
     try:
         label, goals = planner.resolve_goals(target)
     except ValueError as e:
-        fail(str(e))
-    budget_s = parse_duration(budget)
+        fail(one_line(e))
+    default = Path("runs") / "tie" / f"{label.replace('/', '_')}_{executor}_s{seed}"
+    _checked(util.check_out_dir, out if out is not None else default.parent)
     ex = _planner_executor(executor, policies)
-    out = Path(out) if out else Path("runs") / "tie" / f"{label.replace('/', '_')}_{executor}_s{seed}"
-    console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:.0f}s, seed {seed}")
     pool = _make_pool(workers, address)
     try:
-        res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label)
+        out = Path(out) if out is not None else _claim_out_dir(default)
+        console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
+        with display.tie_progress(label, budget_s, quiet) as progress:
+            res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
+                              progress=progress)
     finally:
         pool.close()
     traj_path = out / "trajectory.json"
@@ -574,13 +658,15 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address
     if gif:
         pictures.draw_gif(res.trajectory, out / "tie.gif", start)
     msg = "solved" if res.success else "not solved"
-    console.print(f"[bold]{msg}[/bold] in {res.seconds:.1f}s after {res.curves} curves; solution "
-                  f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
-                  f"reached {res.stats['reached']}; wrote {out}")
+    report.print(f"[bold]{msg}[/bold] in {res.seconds:.1f}s after {res.curves} curves; solution "
+                 f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
+                 f"reached {res.stats['reached']}; wrote {out}")
     if as_json:
         emit_json({"success": res.success, "executor": ex.describe(), "seconds": res.seconds, "curves": res.curves,
                    "solution_curves": len(res.trajectory["steps"]), "final_pdata": str(res.final_pdata),
                    "trajectory": str(traj_path)})
+    if not res.success:
+        sys.exit(NOT_REACHED)
 
 
 @cli.command("replay")
@@ -590,112 +676,107 @@ def tie_cmd(target, policies, executor, budget, seed, out, gif, workers, address
 def replay_cmd(traj, points_out, as_json):
     """Re-execute a trajectory in a fresh simulator and check its final P-data.
 
+    Exits 3 when the replay ends in another state than the trajectory says.
+
     Example: knot replay runs/tie/overhand_random_s0/trajectory.json --points-out final.npy
     """
-
-
     import planner
 
+    if points_out:
+        _checked(util.check_out_file, points_out, "--points-out")
     try:
         t = planner.load_trajectory(traj)
         r = planner.replay(t)
     except ValueError as e:
-        fail(str(e))
+        msg = one_line(e)
+        fail(msg if msg.startswith(str(traj)) else f"{traj}: {msg}")
     if points_out:
         util.save_npy(points_out, r.points)
-    console.print(f"replayed {len(t['steps'])} curves: final {r.final_pdata.compact() or 'unknot'} "
-                  f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
+    report.print(f"replayed {len(t['steps'])} curves: final {r.final_pdata.compact() or 'unknot'} "
+                 f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
     if not r.same_code:
         console.print("warning: the trajectory was recorded with a different rope_sim.py/topology.py "
                       f"({t.get('code')} vs {planner.CODE_DIGEST})")
     if as_json:
         emit_json({"final_pdata": str(r.final_pdata), "matches": r.matches, "same_code": r.same_code})
     if not r.matches:
-        sys.exit(1)
+        sys.exit(NOT_REACHED)
 
 
 @cli.command("eval")
 @click.option("--set", "set_name", required=True, help="3-easy, 3-medium, 3-medium-1h, 3-hard, 3-eval, 4-eval, knots, overhand, figure8, ...")
-@click.option("--seeds", default="0,7,42,101,324", show_default=True)
-@click.option("--cap", default=None, help="wall-time cap per run (default: the set's, 30m or 60m)")
+@click.option("--seeds", default="0,7,42,101,324", show_default=True, type=SEEDS)
+@click.option("--cap", default=None, type=DURATION, help="wall-time cap per run (default: the set's, 30m or 60m)")
 @click.option("--executor", type=click.Choice(["skills", "random", "inverse"]), default="skills", show_default=True)
 @click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
-@click.option("--out", type=click.Path(), default="runs/eval", show_default=True)
-@click.option("--workers", default=None, type=int, help="simulator processes (default: all cores)")
+@click.option("--out", default="runs/eval", show_default=True)
+@click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: all cores; at most 4 per core)")
+@click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, as_json):
+def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, quiet, as_json):
     """The evaluation protocol: every goal of a set × seeds, a cap per run; resumes where it stopped.
 
-    Writes per-run JSON, table.md (Table I layout) and anytime_<set>.png under --out.
+    Writes per-run JSON, table.md (Table I layout) and anytime_<set>.png under --out. Exits 0 when
+    every run finished (solved or not: the table is the result), 3 when a run crashed (a rerun
+    runs it again).
 
     Example: knot eval --set 3-easy --executor random --cap 5m --seeds 0,7
     """
     import evaluate
 
     try:
-        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
-    except ValueError:
-        fail(f"bad --seeds {seeds!r}: use e.g. 0,7,42")
-    try:
         evaluate.set_goals(set_name)
+        _checked(util.check_out_dir, out)
+        evaluate.check_folder(out)
     except ValueError as e:
-        fail(str(e))
+        fail(one_line(e))
     ex = _planner_executor(executor, policies)
-    summary = evaluate.run_eval(set_name, ex, out, seeds=seed_list, cap_s=parse_duration(cap) if cap else None,
-                                workers=workers, log=console.log, policies=policies)
-    tab = evaluate.table(out)
-    from rich.table import Table
-
-    cols = sorted({c for row in tab.values() for c in row})
-    t = Table(title=f"success rate (Table I layout), {out}")
-    t.add_column("set")
-    for c in cols:
-        t.add_column(c)
-    for s in sorted(tab):
-        t.add_row(s, *[f"{100 * tab[s][c]['success_rate']:.0f}% ({tab[s][c]['solved']}/{tab[s][c]['total']})"
-                       if c in tab[s] else "–" for c in cols])
-    console.print(t)
+    with display.eval_progress(set_name, ex.describe(), quiet) as progress:
+        summary = evaluate.run_eval(set_name, ex, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
+                                    policies=policies, progress=progress)
+    report.print(display.eval_table(evaluate.table(out), out))
     med = summary["median_seconds_solved"]
-    console.print(f"{set_name} / {summary['column']}: {summary['solved']}/{summary['total']} solved "
-                  f"({100 * summary['success_rate']:.0f}%), median time per solve "
-                  f"{'-' if med is None else f'{med:.1f}s'}, crashes {summary['crashes']}")
+    report.print(f"{set_name} / {summary['column']}: {summary['solved']}/{summary['total']} solved "
+                 f"({100 * summary['success_rate']:.0f}%), median time per solve "
+                 f"{'-' if med is None else f'{med:.1f}s'}, crashes {summary['crashes']}")
     if as_json:
         emit_json({"set": set_name, "success_rate": summary["success_rate"], "column": summary["column"],
                    "median_seconds_solved": med, "runs": summary["runs"]})
+    if summary["crashes"]:
+        sys.exit(NOT_REACHED)
 
 
 @cli.command("train-inverse")
-@click.option("--samples", default=4000, show_default=True, type=int, help="transitions that add one crossing")
-@click.option("--out", type=click.Path(), default="runs/inverse", show_default=True)
-@click.option("--workers", default=None, type=int, help="simulator processes (default: all cores)")
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--epochs", default=300, show_default=True, type=int, help="at most; early stopping on validation")
+@click.option("--samples", default=4000, show_default=True, type=click.IntRange(10, 10**7),
+              help="transitions that add one crossing")
+@click.option("--out", default="runs/inverse", show_default=True)
+@click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: all cores; at most 4 per core)")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+@click.option("--epochs", default=300, show_default=True, type=click.IntRange(1, 10**6),
+              help="at most; early stopping on validation")
+@click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
+def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
     """Collect random-curve transitions that add one crossing and train TWISTED's inverse model.
 
     Writes DIR/data.npz and DIR/inverse.pt (use it with --executor inverse --policies DIR).
 
     Example: knot train-inverse --samples 2000 --out runs/inverse
     """
-    from pathlib import Path
-
-
     import inverse
     from rope_sim import Pool
 
-    if samples < 10:
-        fail("--samples must be at least 10")
-    out = Path(out)
+    out = _checked(util.check_out_dir, out)
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
     with Pool(workers) as pool:
         console.log(f"collecting {samples} transitions with {pool.workers} worker(s)")
-        data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log)
+        with display.samples_progress(samples, quiet) as progress:
+            data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log, progress=progress)
     util.save_npz(data_path, **data)
     ckpt, info = inverse.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
     inverse.save_inverse(ckpt, out / "inverse.pt")
-    console.print(f"{info['samples']} samples ({int(data['curves_tried'])} curves tried), "
+    report.print(f"{info['samples']} samples ({int(data['curves_tried'])} curves tried), "
                   f"{info['train_rows']} training rows with symmetric images, val loss {info['val_loss']:.3f} "
                   f"(link part {info['val_link_nll']:.3f} vs {info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
     if as_json:
@@ -710,7 +791,7 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, as_json):
 @click.argument("file")
 @click.option("--address", default=None,
               help="Run on an existing Ray cluster (its head's HOST:PORT, or auto) instead of a private local one.")
-@click.option("--out", type=click.Path(file_okay=False), default="runs/sweeps", show_default=True,
+@click.option("--out", default="runs/sweeps", show_default=True,
               help="Results go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
 @click.option("--json", "as_json", is_flag=True, help="Print {out, csv, trials: [...]} as JSON on the last line.")
 def sweep_cmd(file, address, out, as_json):
@@ -718,32 +799,42 @@ def sweep_cmd(file, address, out, as_json):
 
     FILE is a path, or the name of a shipped sweep (smoke, partitions, rewards). The schema is in
     sweeps/runner.py. Writes OUT/NAME/results.csv and one folder per trial; rerunning the same sweep
-    skips the trials already done. Exits 1 if a trial failed or was interrupted (the others still
-    run), 2 on a bad file or an unreachable cluster.
+    skips the trials already done. Exits 3 if a trial failed (the others still run), 130 if trials
+    were interrupted (rerun to resume them), 2 on a bad file or an unreachable cluster.
 
     Example: knot sweep sweeps/smoke.yaml --out runs/sweeps
     """
     from sweeps.runner import SweepError, load_sweep, results_table, run_sweep
 
+    _address(address)
     try:
         sweep = load_sweep(file)
-    except SweepError as e:
-        fail(str(e))
+    except (SweepError, util.BadInput) as e:
+        fail(one_line(e))
+    _checked(util.check_out_dir, out)
     try:
         res = run_sweep(sweep, out, address=address, log=lambda msg: console.print(msg, markup=False, highlight=False))
     except RuntimeError as e:  # e.g. the cluster cannot be reached
-        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
-    console.print(results_table(res))
-    console.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
-                  f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")
+        fail(one_line(e))
+    report.print(results_table(res))
+    report.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
+                 f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")
     if as_json:
         emit_json({"out": res["out"], "csv": res["csv"], "trials": res["trials"]})
-    if res["failed"] or res["interrupted"]:
-        sys.exit(1)
+    if res["interrupted"]:
+        interrupted(f"{res['interrupted']} trial(s) did not finish; rerun the same command to resume them")
+    if res["failed"]:
+        sys.exit(NOT_REACHED)
+
+
+RESUME = {"train": "rerun the same command with --resume to continue from the last checkpoint",
+          "eval": "rerun the same command to resume: the runs already recorded are skipped",
+          "sweep": "rerun the same command to resume: finished trials are reused"}
 
 
 def main():
-    """The entry point: bad usage is one line and exit 2, Ctrl-C is exit 130 with a line on resuming."""
+    """The entry point: bad usage is one line and exit 2, Ctrl-C is exit 130 with a line on
+    resuming, and anything unexpected one line and exit 1 (KNOT_TRACEBACK=1: the traceback)."""
     try:
         code = cli.main(prog_name="knot", standalone_mode=False)
     except click.UsageError as e:
@@ -753,8 +844,19 @@ def main():
         click.echo(f"error: {' '.join(e.format_message().split())}", err=True)
         sys.exit(e.exit_code)
     except (click.Abort, KeyboardInterrupt):
-        click.echo("interrupted: rerun the same command to resume (train needs --resume)", err=True)
-        sys.exit(130)
+        command = next((a for a in sys.argv[1:] if a in cli.commands), None)
+        interrupted(RESUME.get(command, "rerun the same command to start again"))
+    except util.BadInput as e:  # bad input found below the command's own checks
+        fail(one_line(e))
+    except BrokenPipeError:  # `knot targets | head`: the reader has gone
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)
+    except Exception as e:  # the safety net: a bug, never a traceback unless asked for
+        if os.environ.get("KNOT_TRACEBACK"):
+            raise
+        click.echo(f"error: internal error: {type(e).__name__}: {one_line(e)} (set KNOT_TRACEBACK=1 for the traceback)",
+                   err=True)
+        sys.exit(1)
     sys.exit(code if isinstance(code, int) else 0)
 
 

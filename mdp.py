@@ -281,6 +281,25 @@ def her_moves(src, move, achieved) -> list:
 # ---------------------------------------------------------------------------------------------
 
 
+@lru_cache(maxsize=1)
+def snapshot_dim() -> int:
+    """The length of a rope snapshot (qpos + qvel of the rope model)."""
+    sim = rope_sim.RopeSim()
+    return sim.nq + sim.nv
+
+
+def check_configurations(snapshots: np.ndarray, points: np.ndarray) -> None:
+    """K stored rope configurations, as files hold them: snapshots (K, snapshot_dim()) and points
+    (K, 22, 3), finite floats. ValueError saying what does not fit."""
+    k = len(snapshots)
+    if snapshots.ndim != 2 or snapshots.dtype.kind != "f" or (k and snapshots.shape[1] != snapshot_dim()):
+        raise ValueError(f"snapshots of shape {snapshots.shape}, not K x {snapshot_dim()} floats")
+    if points.shape != (k, N_POINTS, 3) or points.dtype.kind != "f":
+        raise ValueError(f"points of shape {points.shape}, not {k} x {N_POINTS} x 3 floats")
+    if not (np.isfinite(snapshots).all() and np.isfinite(points).all()):
+        raise ValueError("snapshots or points contain NaN or inf")
+
+
 @dataclass
 class Start:
     """Where an episode starts: a snapshot, its 22 points and its P-data (computed if omitted)."""

@@ -26,9 +26,7 @@ trained on random transitions that add one crossing), `skills` (the trained agen
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
-import json
 import os
 import time
 from collections import Counter
@@ -42,6 +40,7 @@ import knots
 import mdp
 import rope_sim
 import topology
+import util
 from rope_sim import Curve, PhysicsConfig, Pool, RopeSim, random_curve
 from topology import PData, pdata_from_points
 
@@ -464,6 +463,14 @@ class Search:
         return dict(sorted(Counter(p.n for p in self._configs).items()))
 
 
+def progress_info(search: Search) -> dict:
+    """What a progress display shows of a running search: time, curves, tree size, the best state."""
+    best = search.tree.nodes[search.best_node()].pdata
+    return {"seconds": search.elapsed(), "curves": int(search.stats["curves"]), "nodes": len(search.tree),
+            "best": best.compact() or "unknot", "best_crossings": best.n, "moves_left": search.plans.dist.get(best),
+            "solved": search.goal_node is not None}
+
+
 @dataclass
 class TieResult:
     success: bool
@@ -476,9 +483,11 @@ class TieResult:
 
 def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, seed: int = 0,
         workers: int | None = None, pool: Pool | None = None, policies=None, cfg: SearchConfig | None = None,
-        physics: PhysicsConfig | None = None, log=None, log_every_s: float = 10.0, label: str = "") -> TieResult:
+        physics: PhysicsConfig | None = None, log=None, log_every_s: float = 10.0, label: str = "",
+        progress=None) -> TieResult:
     """Tie one of the goal diagrams within `budget_s` seconds of wall time (a hard limit: checked before
-    every batch). Bad goals raise ValueError before anything runs; an executor's exception propagates."""
+    every batch). Bad goals raise ValueError before anything runs; an executor's exception propagates.
+    `progress(search)` is called after every iteration (a display reads `progress_info(search)`)."""
     t_start = time.monotonic()
     deadline = t_start + float(budget_s)
     if isinstance(executor, str):
@@ -494,6 +503,8 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
         next_log = t_start + log_every_s
         while search.goal_node is None and time.monotonic() < deadline:
             search.step(deadline)
+            if progress is not None:
+                progress(search)
             if log is not None and time.monotonic() >= next_log:
                 next_log = time.monotonic() + log_every_s
                 el = search.elapsed()
@@ -545,26 +556,78 @@ def _physics_to_json(cfg: PhysicsConfig | None) -> dict:
     return (cfg or PhysicsConfig()).to_dict()
 
 
+PHYSICS_FACTOR = 100.0  # a trajectory's physics numbers lie within this factor of PhysicsConfig's defaults
+
+
+def _physics_value(name: str, default, v):
+    """One physics field of a trajectory, checked against PhysicsConfig's default (its type, and
+    for a positive number within PHYSICS_FACTOR of it, so that a replay cannot be made to crawl)."""
+    if isinstance(default, tuple):
+        if not isinstance(v, (list, tuple)) or len(v) != len(default):
+            raise ValueError(f"physics.{name}: expected a list of {len(default)} numbers, got {v!r}")
+        return tuple(_physics_value(f"{name}[{i}]", d, x) for i, (d, x) in enumerate(zip(default, v)))
+    if isinstance(default, bool) or isinstance(default, str):
+        if type(v) is not type(default):
+            raise ValueError(f"physics.{name}: expected a {type(default).__name__}, got {v!r}")
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(default, int) and not isinstance(v, int)):
+        raise ValueError(f"physics.{name}: expected {'an integer' if isinstance(default, int) else 'a number'}, got {v!r}")
+    if not np.isfinite(v) or (default >= 0 > v):
+        raise ValueError(f"physics.{name}: {v!r} is out of range")
+    if default > 0 and not default / PHYSICS_FACTOR <= v <= default * PHYSICS_FACTOR:
+        raise ValueError(f"physics.{name}: {v!r} is more than {PHYSICS_FACTOR:g} times off the default {default!r}")
+    return v
+
+
 def _physics_from_json(d: dict | None) -> PhysicsConfig:
     if not d:
         return PhysicsConfig()
-    names = {f.name: f for f in dataclasses.fields(PhysicsConfig)}
-    unknown = sorted(set(d) - set(names))
+    if not isinstance(d, dict):
+        raise ValueError(f"physics: expected a mapping, got {type(d).__name__}")
+    defaults = PhysicsConfig().to_dict()
+    unknown = sorted(set(d) - set(defaults))
     if unknown:
         raise ValueError(f"trajectory physics has unknown fields {unknown}")
-    return PhysicsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+    return PhysicsConfig(**{k: _physics_value(k, defaults[k], v) for k, v in d.items()})
+
+
+MAX_TRAJECTORY_STEPS = 10_000  # curves in a trajectory file (a replay runs about 45 a second)
+
+
+def _check_steps(steps) -> None:
+    if len(steps) > MAX_TRAJECTORY_STEPS:
+        raise ValueError(f"{len(steps):,} steps, more than the {MAX_TRAJECTORY_STEPS:,} a trajectory may have")
+    for i, s in enumerate(steps):
+        if not isinstance(s, dict) or not isinstance(s.get("curve"), list):
+            raise ValueError(f"steps[{i}]: expected an object with a 'curve' list")
+        try:
+            Curve.from_list(s["curve"])
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"steps[{i}].curve: {util.one_line(e)}") from None
+        if "pdata" in s:
+            try:
+                topology.parse_pdata(s["pdata"])
+            except ValueError as e:
+                raise ValueError(f"steps[{i}].pdata: {util.one_line(e)}") from None
 
 
 def load_trajectory(path) -> dict:
-    """Read and check a trajectory file (ValueError with a one-line message when it is not one)."""
-    try:
-        traj = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ValueError(f"no such trajectory file: {path}")
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path} is not a trajectory file ({e.__class__.__name__})")
+    """Read and check a trajectory file: its format, every curve (ranges), the P-data, the physics
+    and the size. ValueError with a one-line message naming the file when it is not one."""
+    traj = util.read_json(path, "trajectory file")
     if not isinstance(traj, dict) or traj.get("format") != TRAJECTORY_FORMAT or not isinstance(traj.get("steps"), list):
-        raise ValueError(f"{path} is not a {TRAJECTORY_FORMAT} file")
+        raise ValueError(f"{path}: not a {TRAJECTORY_FORMAT} file")
+    try:
+        _check_steps(traj["steps"])
+        if not isinstance(traj.get("final_pdata"), str):
+            raise ValueError("final_pdata: missing, or not a P-data string")
+        try:
+            topology.parse_pdata(traj["final_pdata"])
+        except ValueError as e:
+            raise ValueError(f"final_pdata: {util.one_line(e)}") from None
+        _physics_from_json(traj.get("physics"))
+    except ValueError as e:
+        raise ValueError(f"{path}: {util.one_line(e)}") from None
     return traj
 
 
@@ -580,7 +643,11 @@ class ReplayResult:
 def replay(traj: dict, sim: RopeSim | None = None) -> ReplayResult:
     """Re-execute a trajectory's curves in a fresh simulator, from the straight rope."""
     curves = [Curve.from_list(s["curve"]) for s in traj["steps"]]
-    sim = sim or RopeSim(_physics_from_json(traj.get("physics")))
+    if sim is None:
+        try:
+            sim = RopeSim(_physics_from_json(traj.get("physics")))
+        except Exception as e:  # e.g. an integrator MuJoCo does not know: the file's physics is bad
+            raise ValueError(f"the trajectory's physics cannot build the rope ({util.one_line(e)})") from None
     sim.reset()
     pdatas = []
     for c in curves:

@@ -11,6 +11,7 @@ agent files) or the small actor-only form that `export_policies` writes and `pol
 from __future__ import annotations
 
 import json
+import math
 import zlib
 from pathlib import Path
 from typing import Sequence
@@ -40,20 +41,33 @@ def level_dirs(path) -> list:
 def read_config(level_dir) -> dict:
     """A level folder's config.json, checked for what loading needs (ValueError naming the file)."""
     path = Path(level_dir) / "config.json"
+    conf = util.read_json(path, "training config", max_bytes=MAX_CONFIG_BYTES)
+    if not isinstance(conf, dict):
+        raise ValueError(f"{path}: not a knot training config (expected a JSON object)")
     try:
-        conf = json.loads(path.read_text())
         t = conf["train"]
+        if not isinstance(t, dict):
+            raise TypeError("train")
         mdp.check_partition(conf["partition"])
-        int(conf["level"]), int(t["M"]), float(t["reward_goal"]), float(t["reward_stay"]), float(t["reward_other"])
-    except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: cannot read it ({util.one_line(e)})") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not JSON (line {e.lineno}: {e.msg})") from None
+        _config_int(conf, "level", 0, 100)
+        _config_int(t, "M", 1, 1000, "train.")
+        for k in ("reward_goal", "reward_stay", "reward_other"):
+            if isinstance(t[k], bool) or not isinstance(t[k], (int, float)) or not math.isfinite(t[k]):
+                raise ValueError(f"train.{k}: {t[k]!r} is not a finite number")
     except (KeyError, TypeError) as e:
         raise ValueError(f"{path}: not a knot training config (missing or wrong field {util.one_line(e)})") from None
     except ValueError as e:
         raise ValueError(f"{path}: {util.one_line(e)}") from None
     return conf
+
+
+MAX_CONFIG_BYTES = 2**20  # a config.json is about 3 kB
+
+
+def _config_int(d: dict, key: str, lo: int, hi: int, prefix: str = "") -> None:
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ValueError(f"{prefix}{key}: {v!r} is not an integer in [{lo}, {hi}]")
 
 
 def config_rewards(conf: dict) -> Rewards:
@@ -144,22 +158,45 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
     dirs = level_dirs(src)
     if not dirs:
         raise ValueError(f"{src}: no trained skills (expected level*/config.json from `knot train`)")
+    if dst.exists() and not dst.is_dir():
+        raise ValueError(f"{dst}: is a file, not a folder")
     if dst.exists() and any(dst.iterdir()) and not force:
         raise ValueError(f"{dst} is not empty: pass --force to write the exported levels over it")
-    levels = {}
-    for d in dirs:
+    levels, exports = {}, {}
+    for d in dirs:  # read and check everything first: a bad file leaves DST as it was
         conf = read_config(d)
         files = {f.stem: f for f in sorted((d / which).glob("*.pt"))}
         if not files:
             raise ValueError(f"{d}: no agent files in {which}/")
-        lines = (d / "metrics.jsonl").read_text().splitlines() if (d / "metrics.jsonl").exists() else []
-        ends = [r for r in map(json.loads, lines) if r.get("kind") == "end"]
+        exports[d.name] = (conf, {k: sac.SAC.load(f).policy_state_dict() for k, f in files.items()})
+        ends = [r for r in _jsonl_records(d / "metrics.jsonl") if r.get("kind") == "end"]
         levels[d.name] = {"end": ends[-1] if ends else None, "source": str(d)}
-        out = dst / d.name
+    for name, (conf, actors) in exports.items():
+        out = dst / name
         util.write_json(out / "config.json", conf)
-        for k, f in files.items():
-            util.save_torch(sac.SAC.load(f).policy_state_dict(), out / "best" / f"{k}.pt")
+        for k, sd in actors.items():
+            util.save_torch(sd, out / "best" / f"{k}.pt")
+        for stale in (out / "best").glob("*.pt"):  # agents of an earlier export into this level
+            if stale.stem not in actors:
+                stale.unlink()
     return write_manifest(dst, levels, which)
+
+
+def _jsonl_records(path) -> list:
+    """The JSON objects of a metrics.jsonl (damaged lines skipped)."""
+    try:
+        lines = Path(path).read_text(errors="replace").splitlines() if Path(path).is_file() else []
+    except OSError:
+        return []
+    out = []
+    for ln in lines:
+        try:
+            rec = json.loads(ln)
+        except (ValueError, RecursionError):
+            continue
+        if isinstance(rec, dict):
+            out.append(rec)
+    return out
 
 
 def write_manifest(dst, records: dict, which: str = "best") -> dict:
@@ -169,9 +206,10 @@ def write_manifest(dst, records: dict, which: str = "best") -> dict:
     old = {}
     if (dst / "MANIFEST.json").is_file():
         try:
-            old = json.loads((dst / "MANIFEST.json").read_text()).get("levels", {})
+            old = util.read_json(dst / "MANIFEST.json").get("levels", {})
         except (ValueError, AttributeError):
             old = {}
+        old = {k: v for k, v in old.items() if isinstance(v, dict)} if isinstance(old, dict) else {}
     manifest = {"format": "knot-policies-v1", "which": which, "levels": {}}
     for d in level_dirs(dst):
         conf = read_config(d)
@@ -182,3 +220,50 @@ def write_manifest(dst, records: dict, which: str = "best") -> dict:
                                       **rec}
     util.write_json(dst / "MANIFEST.json", manifest)
     return manifest
+
+
+# ---------------------------------------------------------------------------------------------
+# fixed goal sets: what `knot skill-eval` measures a policies folder on
+# ---------------------------------------------------------------------------------------------
+GOALS_FILE = "goals.npz"  # in a level folder, beside config.json
+MAX_GOALS = 10_000
+
+
+def save_goals(path, goals) -> None:
+    """A fixed goal set [(mdp.Start, move)] as an .npz: snapshots, points, each source's P-data, the
+    move's index among `mdp.moves_of(source)`, and its target (checked when it is read back)."""
+    srcs = [s.pdata for s, _ in goals]
+    util.save_npz(path, snapshots=np.stack([np.asarray(s.snapshot, np.float64) for s, _ in goals]),
+                  points=np.stack([np.asarray(s.points, np.float64) for s, _ in goals]),
+                  src=np.array([p.compact() for p in srcs], dtype=str),
+                  move_index=np.array([mdp.moves_of(p).index(m) for p, (_, m) in zip(srcs, goals)], dtype=np.int64),
+                  target=np.array([mdp.target_of(p, m).compact() for p, (_, m) in zip(srcs, goals)], dtype=str))
+
+
+def load_goals(path) -> list:
+    """Read a goal set written by `save_goals` (ValueError naming the file for anything else)."""
+    import topology
+
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            snaps, pts, src, idx, target = (z[k] for k in ("snapshots", "points", "src", "move_index", "target"))
+        n = len(src)
+        if not 0 < n <= MAX_GOALS or pts.shape != (n, mdp.N_POINTS, 3) or len(snaps) != n or len(idx) != n \
+                or len(target) != n or not np.isfinite(pts).all() or not np.isfinite(snaps).all():
+            raise ValueError("arrays of the wrong shape or with non-finite values")
+        goals = []
+        for i in range(n):
+            p = topology.parse_pdata(str(src[i]))
+            moves = mdp.moves_of(p)
+            if not 0 <= int(idx[i]) < len(moves):
+                raise ValueError(f"goal {i}: move {int(idx[i])} of {len(moves)}")
+            m = moves[int(idx[i])]
+            if mdp.target_of(p, m) != topology.parse_pdata(str(target[i])):
+                raise ValueError(f"goal {i}: the move does not lead to its recorded target")
+            goals.append((mdp.Start(snaps[i], pts[i], p), m))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such goal set") from None
+    except (OSError, KeyError, ValueError, IndexError) as e:
+        raise ValueError(f"{path}: not a knot goal set ({util.one_line(e)})") from None
+    return goals

@@ -125,6 +125,9 @@ def _validate(passages: tuple, check_planar: bool = True) -> None:
                              f"with {n} crossings has {n + 1}")
 
 
+MAX_PDATA_CHARS = 100_000  # a P-data text longer than this is refused (about 7,000 passages)
+
+
 def parse_pdata(text: Union[str, "PData"]) -> PData:
     """Parse the published text format (``'1: U 4 -\\n2: U 5 +...'``; a literal ``\\n``, ``;``
     or ``|`` also separates lines) or the compact form ``1U4-_2U5+``.  The empty string (or
@@ -133,6 +136,8 @@ def parse_pdata(text: Union[str, "PData"]) -> PData:
         return text
     if not isinstance(text, str):
         raise ValueError(f"P-data must be a string, got {type(text).__name__}")
+    if len(text) > MAX_PDATA_CHARS:
+        raise ValueError(f"P-data of {len(text):,} characters: at most {MAX_PDATA_CHARS:,} are read")
     t = text.strip()
     if t.lower() in ("", "unknot", "0", "s0", "trivial"):
         return UNKNOT
@@ -419,6 +424,57 @@ def pdata_from_points(points) -> PData:
 def passage_params(points) -> np.ndarray:
     """Per passage in rope order, its position along the rope: segment index + t in [0, N]."""
     return crossings_from_points(points)[1]
+
+
+#: The most points a points file may hold. Degenerate inputs (collinear stretches) send
+#: `crossings_from_points` to exact rational arithmetic, quadratic in the points: about 10 s
+#: for 1,000 collinear points, 85 s for 3,000.
+MAX_FILE_POINTS = 1000
+
+
+def load_points(path, max_points: int = MAX_FILE_POINTS) -> np.ndarray:
+    """An (N+1, 3) array of finite rope points from a .npy file, 2 <= N+1 <= max_points.
+    Pickled objects are never loaded. ValueError (one line, naming the file) otherwise."""
+    import os
+
+    try:
+        with open(path, "rb") as f:
+            if f.read(6) != b"\x93NUMPY":
+                f.seek(0)
+                kind = "an .npz archive" if f.read(4) == b"PK\x03\x04" else "not a .npy file"
+                raise ValueError(f"{path}: {kind}; give a .npy file of (N+1) x 3 points")
+            f.seek(0)
+            version = np.lib.format.read_magic(f)
+            if version not in ((1, 0), (2, 0)):
+                raise ValueError(f"{path}: .npy format {version[0]}.{version[1]}, not a plain array of numbers")
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read(f)
+            if dtype.hasobject:
+                raise ValueError(f"{path}: holds Python objects (pickled data is never loaded)")
+            if dtype.kind not in "iuf":
+                raise ValueError(f"{path}: {dtype} values, not real numbers")
+            if len(shape) != 2 or shape[1] != 3 or shape[0] < 2:
+                raise ValueError(f"{path}: expected an (N+1) x 3 array of points, got shape {shape}")
+            if shape[0] > max_points:
+                raise ValueError(f"{path}: {shape[0]:,} points, more than the {max_points:,} a points file may hold")
+            if os.fstat(f.fileno()).st_size - f.tell() < shape[0] * 3 * dtype.itemsize:
+                raise ValueError(f"{path}: truncated (shorter than its header says)")
+            f.seek(0)
+            pts = np.load(f, allow_pickle=False)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such points file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a folder, not a points file") from None
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read it ({e.strerror or e})") from None
+    except (EOFError, SyntaxError, TypeError, ValueError) as e:
+        if isinstance(e, ValueError) and str(e).startswith(f"{path}:"):
+            raise
+        raise ValueError(f"{path}: not a readable .npy file ({' '.join(str(e).split())[:200]})") from None
+    pts = np.asarray(pts, dtype=np.float64)
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{path}: the points contain NaN or inf")
+    return pts
 
 
 # --------------------------------------------------------------------------------------------

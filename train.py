@@ -20,6 +20,8 @@ import json
 import os
 import signal
 import time
+import zipfile
+import zlib
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 import mdp
+import prior
 import rope_sim
 import sac
 import topology
@@ -98,6 +101,15 @@ class TrainConfig:
     than from scratch for C level 1, with alpha copied (0/64 eval goals at 3k, 6k and 9k steps) and
     with it restarted (0, 1 and 0 of 64; alpha fell to 0.008 by itself), against 1/64 and 3/64 at
     3k and 6k from scratch (RESULTS.md §1). Not used for the shipped policies."""
+    prior_curves: int = 0
+    """Prior data (prior.py): this many single random curves from the level's start archive, each
+    labelled in hindsight with every move it performs, before the online episodes; they count as
+    real steps (curves) of the run. 0: off (the recipe the shipped skills were trained with)."""
+    prior_ratio: float = 0.5
+    """With prior data: the share of every SAC batch drawn from it (RLPD's symmetric sampling)."""
+    bc_steps: int = 0
+    """With prior data: Adam steps of behaviour cloning (maximum likelihood of the tanh-Gaussian
+    actor on the prior successes, SAC's batch size and actor_lr) before SAC starts."""
 
     @property
     def rewards(self) -> Rewards:
@@ -215,13 +227,17 @@ class Archive:
         if not path.is_file():
             raise ValueError(f"no archive at {path}")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                a = cls(cap=int(z["cap"]), seed=seed)
-                keys = [str(k) for k in z["states"]]
-                states = [topology.parse_pdata(k) for k in keys]
+            with open(path, "rb") as f:
+                if f.read(4) != b"PK\x03\x04":
+                    raise ValueError("not an .npz file")
+            with np.load(path, allow_pickle=False) as z:  # pickled objects are refused, never loaded
+                cap, keys = z["cap"], z["states"]
                 snaps, pts, idx, seen = z["snapshots"], z["points"], z["state_index"], z["seen"]
-        except (OSError, KeyError, ValueError) as e:
-            raise ValueError(f"{path} is not a knot archive ({e})") from None
+            _check_archive_arrays(cap, keys, snaps, pts, idx, seen)
+            a = cls(cap=int(cap), seed=seed)
+            states = [topology.parse_pdata(str(k)) for k in keys]
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            raise ValueError(f"{path} is not a knot archive ({util.one_line(e, 200)})") from None
         for p in states:
             a._snaps[p] = []
             a._points[p] = []
@@ -234,9 +250,15 @@ class Archive:
         return a
 
 
-# ---------------------------------------------------------------------------------------------
-# batched episodes on the pool
-# ---------------------------------------------------------------------------------------------
+def _check_archive_arrays(cap, keys, snaps, pts, idx, seen) -> None:
+    """The arrays of an archive file fit together (ValueError naming the first that does not)."""
+    mdp.check_configurations(snaps, pts)
+    n, kind = len(snaps), (lambda a, kinds: a.dtype.kind in kinds)  # noqa: E731
+    for name, good in (("cap", cap.shape == () and kind(cap, "iu") and 1 <= int(cap) <= 10**7),
+                       ("states", keys.ndim == 1 and kind(keys, "U")), ("seen", seen.shape == keys.shape and kind(seen, "iu")),
+                       ("state_index", idx.shape == (n,) and kind(idx, "iu") and (n == 0 or 0 <= idx.min() <= idx.max() < len(keys)))):
+        if not good:
+            raise ValueError(f"its {name} array does not fit the others")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -321,6 +343,7 @@ class _Trainer:
         self.elapsed = 0.0  # wall seconds of earlier sessions (resume)
         self.last_eval: dict = {}
         self.warm_started: dict = {}  # key -> the agent file it started from
+        self.learn_from: dict = {}  # key -> what its updates sample (prior.MixedBuffer), else its buffer
         self.rng = np.random.default_rng([seed, level, 11])
 
     # -- agents ----------------------------------------------------------------------------------
@@ -388,23 +411,27 @@ class _Trainer:
         try:
             ck = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as e:
-            raise ValueError(f"{path}: not a readable checkpoint ({str(e).splitlines()[0][:200] if str(e) else type(e).__name__})") from None
+            raise ValueError(f"{path}: not a readable checkpoint ({util.torch_load_reason(e)})") from None
         if not isinstance(ck, dict) or ck.get("format") != "knot-skills-train-v1":
             raise ValueError(f"{path}: not a knot skills checkpoint")
-        if ck["partition"] != self.partition or int(ck["level"]) != self.level:
-            raise ValueError(f"{path} is a partition {ck['partition']} level {ck['level']} run, "
+        if ck.get("partition") != self.partition or ck.get("level") != self.level:
+            raise ValueError(f"{path} is a partition {ck.get('partition')} level {ck.get('level')} run, "
                              f"not partition {self.partition} level {self.level}")
-        self.step, self.episodes, self.invalid = int(ck["step"]), int(ck["episodes"]), int(ck["invalid"])
-        self.eval_curves, self.elapsed = int(ck["eval_curves"]), float(ck["elapsed"])
-        self.rng.bit_generator.state = json.loads(ck["rng"])
-        self.best = {k: float(v) for k, v in ck["best"].items()}
-        self.last_eval = json.loads(ck["last_eval"])
-        for k, sd in ck["agents"].items():
-            self.agent(k).load_state_dict(sd)
-            self.rolling[k] = deque(ck["rolling"].get(k, []), maxlen=self.cfg.rolling)
-        for k, sd in ck["buffers"].items():
-            self.agent(k)
-            self.buffers[k].load_state_dict(sd)
+        try:
+            self.step, self.episodes, self.invalid = int(ck["step"]), int(ck["episodes"]), int(ck["invalid"])
+            self.eval_curves, self.elapsed = int(ck["eval_curves"]), float(ck["elapsed"])
+            self.rng.bit_generator.state = json.loads(ck["rng"])
+            self.best = {k: float(v) for k, v in ck["best"].items()}
+            self.last_eval = json.loads(ck["last_eval"])
+            for k, sd in ck["agents"].items():
+                self.agent(k).load_state_dict(sd)
+                self.rolling[k] = deque(ck["rolling"].get(k, []), maxlen=self.cfg.rolling)
+            for k, sd in ck["buffers"].items():
+                self.agent(k)
+                self.buffers[k].load_state_dict(sd)
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError, AttributeError) as e:
+            msg = " ".join(str(e).split())[:200]
+            raise ValueError(f"{path}: damaged knot skills checkpoint ({type(e).__name__}: {msg})") from None
 
 
 def _jsonl(path: Path, obj: dict) -> None:
@@ -506,10 +533,11 @@ def train(
     'updates_per_s', 'episodes', 'archive', 'interrupted', ...}."""
     cfg = cfg or TrainConfig()
     sac_cfg = sac_cfg or sac.SACConfig()
-    _check_args(partition, level, steps, workers, cfg)
+    check_args(partition, level, steps, workers, cfg)
     tr = _Trainer(partition, level, Path(out), seed, workers, cfg, sac_cfg, archive, progress)
     if (tr.dir / "checkpoint.pt").exists() and not resume:
         raise ValueError(f"{tr.dir} already holds a run: pass --resume to continue it or choose another --out")
+    _precheck(tr, Path(out), resume and (tr.dir / "checkpoint.pt").exists())
     tr.dir.mkdir(parents=True, exist_ok=True)
     old_term = _sigterm_as_ctrl_c()
     own_pool = pool is None
@@ -517,16 +545,21 @@ def train(
     interrupted = False
     t0 = time.time()
     try:
-        if resume and (tr.dir / "checkpoint.pt").exists():
-            _resume(tr)
-        else:
-            _start(tr, pool, Path(out))
+        resumed = resume and (tr.dir / "checkpoint.pt").exists()
+        _resume(tr) if resumed else _start(tr, pool, Path(out))
         eval_set = eval_goals(tr.archive_start, partition, level, tr.cfg.eval_episodes)
         for src, m in goal_space(tr.archive_start, partition, level):
             tr.agent(agent_key(partition, src, m))
+        if tr.cfg.prior_curves > 0:
+            draw = lambda n, rng: sample_goals(tr.archive_start, partition, level, n, rng)  # noqa: E731
+            _jsonl(tr.dir / "metrics.jsonl", {"kind": "prior", **prior.attach(tr, pool, draw, fresh=not resumed)})
         _run_loop(tr, pool, steps, eval_set, tr.cfg.rewards, tr.dir / "metrics.jsonl", t0, max_seconds)
     except KeyboardInterrupt:
         interrupted = True
+    except BaseException:
+        if own_pool:
+            pool.terminate()
+        raise
     finally:
         _restore_sigterm(old_term)
     wall = tr.elapsed + (time.time() - t0)
@@ -543,14 +576,20 @@ def train(
     return result
 
 
-def _check_args(partition, level, steps, workers, cfg: TrainConfig) -> None:
-    level_sources(partition, level)
+def _check_config(cfg: TrainConfig) -> None:
     if not 0.0 <= cfg.random_frac <= 1.0:
         raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
-    if cfg.M < 1 or cfg.n_envs < 1 or cfg.eval_episodes < 1 or cfg.checkpoint_every < 1:
-        raise ValueError("M, n_envs, eval_episodes and checkpoint_every must be >= 1")
     if not cfg.checkpoint_seconds > 0:
         raise ValueError(f"checkpoint_seconds={cfg.checkpoint_seconds} must be > 0")
+    for name, lo, hi in (("M", 1, 100), ("n_envs", 1, 4096), ("buffer_capacity", 1, 10**8), ("eval_episodes", 1, 10**5),
+                         ("archive_cap", 1, 10**6), ("checkpoint_every", 1, 10**12), ("rolling", 1, 10**6), ("torch_threads", 0, 1024)):
+        if not lo <= getattr(cfg, name) <= hi:
+            raise ValueError(f"{name}={getattr(cfg, name)} must be in [{lo}, {hi:,}]")
+
+
+def check_args(partition, level, steps, workers, cfg: TrainConfig) -> None:
+    level_sources(partition, level)
+    _check_config(cfg)
     if steps < 1:
         raise ValueError(f"steps={steps} must be >= 1")
     if workers < 1:
@@ -578,16 +617,7 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
     import torch
 
     cfg, d, level, seed = tr.cfg, tr.dir, tr.level, tr.seed
-    if tr.archive_path is not None:
-        start = Archive.load(tr.archive_path, seed=seed)
-    elif level == 0:
-        start = level0_archive(pool, cfg.level0_variants, seed=seed, cap=cfg.archive_cap)
-    else:
-        prev = level_dir(out, level - 1) / "archive.npz"
-        if not prev.exists():
-            raise ValueError(f"level {level} starts from level {level - 1}'s archive: {prev} not found "
-                             f"(train level {level - 1} first, or pass --archive)")
-        start = Archive.load(prev, seed=seed)
+    start = tr.start if tr.start is not None else level0_archive(pool, cfg.level0_variants, seed=seed, cap=cfg.archive_cap)
     start.save(d / "archive_start.npz")
     tr.archive_start = start
     tr.archive = Archive.load(d / "archive_start.npz", seed=seed)
@@ -607,12 +637,7 @@ def _resume(tr: _Trainer) -> None:
     import torch
 
     d = tr.dir
-    saved = read_config(d)
-    try:
-        tr.cfg = TrainConfig(**saved["train"])
-        tr.sac_cfg = sac.config_from_dict(saved["sac"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{d / 'config.json'}: not this version's training config ({util.one_line(e)})") from None
+    tr.cfg, tr.sac_cfg = _saved_configs(d)
     tr.load_checkpoint()
     tr.archive_start = Archive.load(d / "archive_start.npz", seed=tr.seed)
     tr.archive = Archive.load(d / "archive.npz", seed=tr.seed + tr.step)
@@ -624,10 +649,35 @@ def _resume(tr: _Trainer) -> None:
         torch.set_num_threads(tr.cfg.torch_threads)
 
 
+def _saved_configs(d: Path):
+    """(TrainConfig, SACConfig) of the run in level folder d, from its config.json (ValueError naming it)."""
+    saved = read_config(d)
+    try:
+        cfg = util.typed_dataclass(TrainConfig, saved["train"], "train")
+        sac_cfg = sac.config_from_dict(util.check_types(sac.SACConfig, saved["sac"], "sac", unknown_ok=True))
+        _check_config(cfg)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{d / 'config.json'}: not this version's training config ({util.one_line(e)})") from None
+    return cfg, sac_cfg
+
+
+def _precheck(tr: _Trainer, out: Path, resuming: bool) -> None:
+    """Read before any worker starts: a resumed run's config, or a new run's start archive (`tr.start`, None: build one)."""
+    prev = level_dir(out, tr.level - 1) / "archive.npz"
+    if resuming:
+        _saved_configs(tr.dir)
+    elif tr.archive_path is None and tr.level > 0 and not prev.exists():
+        raise ValueError(f"level {tr.level} starts from level {tr.level - 1}'s archive: {prev} not found "
+                         f"(train level {tr.level - 1} first, or pass --archive)")
+    path = tr.archive_path if tr.archive_path is not None else prev if tr.level > 0 else None
+    tr.start = Archive.load(path, seed=tr.seed) if path is not None and not resuming else None
+
+
 def _line_step(line: str) -> float:
     """The training step a metrics.jsonl line was written at (inf for a damaged line: dropped)."""
     try:
-        return float(json.loads(line).get("step", 0))
+        rec = json.loads(line)
+        return float(rec.get("step", rec.get("steps", 0)))
     except (ValueError, AttributeError, TypeError):
         return float("inf")
 
@@ -714,7 +764,7 @@ def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_sec
             if max_seconds is not None and time.time() - t0 > max_seconds:
                 break
             for key, n in _collect(tr, pool, rewards).items():
-                tr.agents[key].update(tr.buffers[key], env_steps=n)
+                tr.agents[key].update(tr.learn_from.get(key, tr.buffers[key]), env_steps=n)
             now = time.time()
             if now - win_t >= 5.0:
                 upd = sum(a.n_updates for a in tr.agents.values())
@@ -791,11 +841,6 @@ def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):
 
 
 # ---------------------------------------------------------------------------------------------
-# trained skills: loading, acting, evaluation
-# ---------------------------------------------------------------------------------------------
-
-
-# ---------------------------------------------------------------------------------------------
 # skill evaluation on a level's fixed goals
 # ---------------------------------------------------------------------------------------------
 
@@ -818,10 +863,10 @@ def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skill
     partition, M, rewards = conf["partition"], int(conf["train"]["M"]), config_rewards(conf)
     goals = eval_goals(Archive.load(d / "archive_start.npz"), partition, level, episodes)
     out = {"level": level, "partition": partition, "episodes": episodes, "M": M, "policies": str(policies)}
+    sk = Skills.load(policies, which=which) if executor in ("skills", "both") else None
     with rope_sim.Pool(workers) as pool:
         runs = {}
-        if executor in ("skills", "both"):
-            sk = Skills.load(policies, which=which)
+        if sk is not None:
             t = time.time()
             runs["skills"] = _evaluate(pool, goals, sk.policy(deterministic), M, rewards, partition)
             runs["skills"]["seconds"] = time.time() - t

@@ -10,7 +10,7 @@ restore + execute from its snapshot.
 Nothing of Ray is imported at module level; `import ray` happens in `connect()`.
 
 Code on the cluster: with an address, the driver ships its own copy of the package (the flat
-modules, the `sweeps` package, testsets.json and the shipped policies) as the job's `working_dir`,
+modules, the `sweeps` package and the shipped data in `policies/`) as the job's `working_dir`,
 so the cluster runs exactly the driver's code; its nodes need only the dependencies (numpy, mujoco,
 torch, ray) in a Python of the same minor version. Ray 2.61 clusters use token authentication:
 the client needs the cluster's token in ~/.ray/auth_token, $RAY_AUTH_TOKEN_PATH or $RAY_AUTH_TOKEN. Without an address (a private local instance, used by
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+import secrets
 import shutil
 import socket
 import tempfile
@@ -39,9 +40,9 @@ QUIET_ENV = {
 
 # What a cluster needs of the package: the flat modules (pyproject's py-modules), the sweeps
 # package, and the data files that planner.py / evaluate.py find beside them.
-CODE_MODULES = ("knot", "util", "rope_sim", "topology", "knots", "sac", "mdp", "rope_env", "skills", "train", "inverse",
-                "planner", "evaluate", "pictures", "bench")
-CODE_DATA = ("testsets.json", "policies")
+CODE_MODULES = ("knot", "util", "rope_sim", "topology", "knots", "sac", "mdp", "rope_env", "skills", "train", "prior",
+                "inverse", "planner", "evaluate", "pictures", "bench", "display")
+CODE_DATA = ("policies",)
 ROOT = Path(__file__).resolve().parent.parent
 
 # Ray's Unix sockets live at <temp>/session_<date>_<time>_<usec>_<pid>/sockets/<name>: about
@@ -96,6 +97,17 @@ def _check_reachable(address: str) -> None:
                            f"{e.strerror or e if isinstance(e, OSError) else 'expected HOST:PORT'}") from None
 
 
+def private_token() -> None:
+    """Give a private local Ray instance a fresh secret: with Ray's token authentication on, every
+    connection to its GCS, raylet and workers must present it. Ray 2.61's gRPC servers listen on all
+    interfaces whatever node IP is given (measured with `ss -ltnp`), so the token is what keeps the
+    instance private. Only this process and the processes it starts (which inherit the environment)
+    hold it. A token the user configured already is kept."""
+    if not any(os.environ.get(k) for k in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")):
+        os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
+    os.environ["RAY_AUTH_MODE"] = "token"
+
+
 def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir: str | None = None) -> bool:
     """Start Ray quietly: join `address`, or start a private local instance when it is None.
 
@@ -117,6 +129,7 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir
             os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), path) if p)
         kwargs.update(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
                       object_store_memory=256 * 2**20)
+        private_token()
         if temp_dir is not None:
             kwargs["_temp_dir"] = temp_dir
     staged = None

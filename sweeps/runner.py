@@ -110,6 +110,7 @@ TRAIN_AT_LEAST_ONE = ("n_envs", "eval_episodes", "archive_cap", "buffer_capacity
 EVAL_KEYS = ("set", "seeds", "cap", "goals", "executor", "workers")
 EVAL_EXECUTORS = ("skills", "random")
 RESOURCE_KEYS = ("cpu",)
+MAX_WORKERS = 64  # simulator processes inside one trial
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -172,7 +173,7 @@ def _type_name(v) -> str:
     return "null" if v is None else type(v).__name__
 
 
-def _check(key: str, value, kind, *, lo=None, choices=None):
+def _check(key: str, value, kind, *, lo=None, hi=None, choices=None):
     """One scalar of type `kind` (int, float, bool or str); ints pass as floats. Returns it."""
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
@@ -184,6 +185,8 @@ def _check(key: str, value, kind, *, lo=None, choices=None):
         raise SweepError(f"{key}: {value!r} is not a finite number")
     if lo is not None and value < lo:
         raise SweepError(f"{key}: {value!r} must be >= {lo}")
+    if hi is not None and value > hi:
+        raise SweepError(f"{key}: {value!r} must be <= {hi}")
     if choices is not None and value not in choices:
         raise SweepError(f"{key}: {value!r} is not one of {', '.join(map(str, choices))}")
     return value
@@ -305,7 +308,7 @@ def _check_train(raw, cpu) -> dict:
     steps = [_check(f"train.steps[{i}]" if isinstance(train["steps"], list) else "train.steps", v, int, lo=1)
              for i, v in enumerate(steps)]
     out = {"steps": steps, "levels": levels,
-           "workers": _check("train.workers", train.get("workers", max(1, int(cpu))), int, lo=1)}
+           "workers": _check("train.workers", train.get("workers", max(1, int(cpu))), int, lo=1, hi=MAX_WORKERS)}
     if "max_time" in train:
         out["max_seconds"] = _duration("train.max_time", train["max_time"])
     config = {}
@@ -335,6 +338,8 @@ def _check_sac(raw) -> dict:
     _unknown("sac", sac_over, [f.name for f in dataclasses.fields(sac_mod.SACConfig)])
     out = {k: _check_hint(f"sac.{k}", v, hints[k]) for k, v in sac_over.items()}
     try:
+        if "hidden" in out:  # 1 to 16 layers of 1 to 4096 units, as `knot train --hidden`
+            util.parse_widths(",".join(map(str, out["hidden"])))
         sac_mod.SACConfig(**_sac_kwargs(out)).validate()
     except (TypeError, ValueError) as e:
         raise SweepError(f"sac: {e}") from None
@@ -364,7 +369,7 @@ def _check_eval(raw, cpu) -> dict:
         if out["goals"] > len(goals):
             raise SweepError(f"eval.goals: {out['goals']} but set {out['set']} has {len(goals)} goals")
     out["executor"] = _check("eval.executor", ev.get("executor", "skills"), str, choices=EVAL_EXECUTORS)
-    out["workers"] = _check("eval.workers", ev.get("workers", max(1, int(cpu))), int, lo=1)
+    out["workers"] = _check("eval.workers", ev.get("workers", max(1, int(cpu))), int, lo=1, hi=MAX_WORKERS)
     return out
 
 
@@ -407,12 +412,23 @@ def load_sweep(path) -> Sweep:
         else:
             raise SweepError(f"{path}: no such sweep file")
     try:
-        raw = yaml.safe_load(p.read_text())
+        text = util.read_text(p, "sweep file", max_bytes=MAX_SWEEP_BYTES)
+        raw = yaml.safe_load(text)  # safe: tags such as !!python/object are refused, never run
+        util.check_nesting(raw, str(p), limit=MAX_SWEEP_NESTING)
+    except util.BadInput as e:
+        raise SweepError(str(e)) from None
+    except RecursionError:
+        raise SweepError(f"{p}: nested deeper than {MAX_SWEEP_NESTING} levels") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
-        raise SweepError(f"{p}: not valid YAML{where}: {getattr(e, 'problem', None) or e}") from None
+        problem = " ".join(str(getattr(e, "problem", None) or e).split())[:200]
+        raise SweepError(f"{p}: not valid YAML{where}: {problem}") from None
     return parse_sweep(raw, default_name=p.stem, source=str(p.resolve()))
+
+
+MAX_SWEEP_BYTES = 2**20  # a sweep file is a few hundred bytes
+MAX_SWEEP_NESTING = 16  # the schema nests 3 levels
 
 
 # ---------------------------------------------------------------------------------------------

@@ -383,4 +383,4 @@ def test_bench_sac_bad_input():
     from knot import cli
 
     res = CliRunner().invoke(cli, ["bench", "sac", "--seeds", "0,x"])
-    assert res.exit_code == 2 and "bad --seeds" in res.output
+    assert res.exit_code == 2 and "--seeds" in res.output and "'x'" in res.output

@@ -422,22 +422,19 @@ def test_cli_archive_and_errors(tmp_path):
 
 @pytest.mark.slow
 def test_kill_and_resume_continues_the_step_counter(tmp_path):
+    """kill -9 of `knot train --checkpoint-every 40`, then --resume: the step counter continues and
+    metrics.jsonl never goes back in steps (the killed segment's lines after the checkpoint go)."""
     out = tmp_path / "run"
-    code = (
-        "import skills\n"
-        "cfg = train.TrainConfig(n_envs=4, random_steps=40, eval_every=0, eval_episodes=4, checkpoint_every=40,"
-        " level0_variants=4, buffer_capacity=5000, M=4)\n"
-        "sac_cfg = sac.SACConfig(hidden=(32, 32), learning_starts=32, batch_size=32)\n"
-        f"train.train('C', 0, steps=100000, out={str(out)!r}, cfg=cfg, sac_cfg=sac_cfg, progress=False)\n"
-    )
-    p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    args = [sys.executable, "-m", "knot", "train", "--out", str(out), "--n-envs", "4", "--random-steps", "40",
+            "--eval-every", "0", "--eval-episodes", "4", "--checkpoint-every", "40", "--log-seconds", "0",
+            "--level0-variants", "4", "--buffer-capacity", "5000", "--M", "4", "--hidden", "32,32",
+            "--learning-starts", "32", "--batch-size", "32", "--quiet"]
+    p = subprocess.Popen(args + ["--steps", "100000"], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     ck = out / "level0" / "checkpoint.pt"
     t0 = time.time()
-    import torch
-
     step = 0
     while time.time() - t0 < 240:
-        time.sleep(1.0)
+        time.sleep(0.5)
         if ck.exists():
             try:
                 step = torch.load(ck, weights_only=True)["step"]
@@ -445,15 +442,20 @@ def test_kill_and_resume_continues_the_step_counter(tmp_path):
                 continue
             if step >= 80:
                 break
+    time.sleep(1.0)  # the killed segment writes metrics lines past its last checkpoint
     p.send_signal(signal.SIGKILL)
     p.wait(30)
     step = torch.load(ck, weights_only=True)["step"]
     assert step >= 40
-    cfg, sac_cfg = _tiny()
-    r = train.train("C", 0, steps=step + 40, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg, progress=False)
-    assert step + 40 <= r["steps"] < step + 40 + 4 * 4 + 1
+    r = subprocess.run(args + ["--steps", str(step + 40), "--resume", "--json"], cwd=ROOT, capture_output=True,
+                       text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert step + 40 <= res["steps"] < step + 40 + 4 * 4 + 1
     lines = [json.loads(x) for x in (out / "level0" / "metrics.jsonl").read_text().splitlines()]
-    assert [x["steps"] for x in lines if x["kind"] == "end"] == [r["steps"]]
+    steps = [x.get("step", x.get("steps")) for x in lines]
+    assert steps == sorted(steps), steps
+    assert [x["steps"] for x in lines if x["kind"] == "end"] == [res["steps"]]
 
 
 def test_failure_kind_names_what_happened_instead():

@@ -16,10 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     ["util", "topology", "sac", "rope_sim"],
     ["knots", "mdp", "sweeps.cluster"],
-    ["pictures", "skills"],
+    ["pictures", "skills", "prior"],
     ["train", "inverse"],
     ["rope_env", "planner"],
-    ["evaluate", "bench"],
+    ["evaluate", "bench", "display"],
     ["sweeps.runner"],
     ["knot"],
 ]
@@ -50,8 +50,16 @@ def _project_modules() -> set:
     return {str(p.relative_to(ROOT).with_suffix("")).replace("/", ".") for p in files}
 
 
-def test_every_module_has_a_layer():
+def test_every_module_has_a_layer_and_ships():
+    import tomllib
+
+    from sweeps.cluster import CODE_MODULES
+
     assert _project_modules() == set(LAYER), "add a new module to LAYERS (and to the README's layout)"
+    shipped = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["py-modules"]
+    flat = {m for m in LAYER if "." not in m}
+    assert set(shipped) == flat, "pyproject.toml's py-modules must list every top-level module"
+    assert set(CODE_MODULES) == flat, "sweeps/cluster.py's CODE_MODULES must list every top-level module"
 
 
 @pytest.mark.parametrize("module", sorted(LAYER))

@@ -226,8 +226,8 @@ def test_smoke_sweep_end_to_end(tmp_path):
     assert len(progress) == 2
     for p in progress:
         assert len(p.read_text().strip().splitlines()) == 1 + 3  # header + level 0 + 1 eval run + done
-    # progress lines and the table on stderr; Ray itself quiet (no banner, no status tables)
-    assert "sweep smoke: 2 trials" in r.stderr and "level 0 trained" in r.stderr
+    # the table on stdout, progress lines on stderr; Ray itself quiet (no banner, no status tables)
+    assert "sweep smoke: 2 trials" in r.stdout and "level 0 trained" in r.stderr
     for noise in ("Started a local Ray instance", "Trial status", "View detailed results", "== Status =="):
         assert noise not in r.stderr
     assert _ray_temp_dirs() <= before, "Ray's temp folder was left behind"
@@ -262,7 +262,7 @@ def test_failing_trial_is_reported_and_the_other_finishes(tmp_path):
     p.write_text(yaml.safe_dump(FAILING))
     out = tmp_path / "out"
     r, wall = _sweep([str(p), "--out", str(out)], cwd=tmp_path)
-    assert r.returncode == 1, r.stderr[-3000:]
+    assert r.returncode == 3, r.stderr[-3000:]  # a failed trial: ran to the end without reaching its goal
     res = json.loads(r.stdout.strip().splitlines()[-1])
     by_part = {t["partition"]: t for t in res["trials"]}
     assert by_part["G"]["status"] == "ok" and by_part["G"]["train_steps"] >= 48
@@ -271,12 +271,12 @@ def test_failing_trial_is_reported_and_the_other_finishes(tmp_path):
     assert [t["partition"] for t in res["trials"]] == ["G", "C"]  # failures sort last
     err = json.loads((Path(by_part["C"]["dir"]) / "error.json").read_text())
     assert "Traceback" in err["traceback"] and "ValueError" in err["error"]
-    assert "FAILED" in r.stderr and "failed" in r.stderr
+    assert "FAILED" in r.stderr and "failed" in r.stdout  # the progress line; the table
     with open(out / "failing" / "results.csv") as f:
         assert [row["status"] for row in csv.DictReader(f)] == ["ok", "error"]
     # rerun: G is reused, C runs again (and fails again)
     r2, _ = _sweep([str(p), "--out", str(out)], cwd=tmp_path)
-    assert r2.returncode == 1
+    assert r2.returncode == 3
     res2 = json.loads(r2.stdout.strip().splitlines()[-1])
     assert {t["partition"]: t["resumed"] for t in res2["trials"]} == {"G": True, "C": False}
     print(f"failing sweep: {wall:.1f}s wall")
@@ -415,7 +415,7 @@ def test_interrupted_sweep_resumes(tmp_path):
         time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     stdout, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 1
+    assert proc.returncode == 130
     res = json.loads(stdout.strip().splitlines()[-1])
     assert {t["status"] for t in res["trials"]} <= {"interrupted", "ok"} and "interrupted" in {t["status"] for t in res["trials"]}
     r2, _ = _sweep([str(p), "--out", str(out)], cwd=tmp_path)
@@ -450,3 +450,26 @@ def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     traj = json.loads((tmp_path / "tie" / "trajectory.json").read_text())
     assert traj["workers"] == 2 and json.loads(r.stdout.strip().splitlines()[-1])["curves"] > 0
+
+
+def test_private_local_ray_refuses_connections_without_its_token(tmp_path):
+    """The local Ray that knot starts (sweeps.cluster.connect with no address) has token
+    authentication on with a fresh secret: a client without it is refused."""
+    code = ("import json, os, sys, subprocess\n"
+            "from sweeps.cluster import connect, short_temp_dir\n"
+            "import ray\n"
+            "connect(None, num_cpus=1, temp_dir=short_temp_dir())\n"
+            "gcs = ray.get_runtime_context().gcs_address\n"
+            "env = {k: v for k, v in os.environ.items() if not k.startswith('RAY_AUTH')}\n"
+            "probe = f'import ray; ray.init(address={gcs!r}); print(\"CONNECTED\")'\n"
+            "r = subprocess.run([sys.executable, '-c', probe], env=env, capture_output=True, text=True, timeout=120)\n"
+            "print(json.dumps({'mode': os.environ.get('RAY_AUTH_MODE'), 'token': len(os.environ.get('RAY_AUTH_TOKEN', '')),"
+            " 'rc': r.returncode, 'connected': 'CONNECTED' in r.stdout,"
+            " 'refused': 'AuthenticationError' in r.stderr or 'InvalidAuthToken' in r.stderr}))\n"
+            "ray.shutdown()\n")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_AUTH")}
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                       env={**env, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out == {"mode": "token", "token": 64, "rc": 1, "connected": False, "refused": True}, out

@@ -9,7 +9,7 @@ import knots as K
 import topology as T
 
 # the published test sets, shipped with the repository
-TESTSETS = json.loads((pathlib.Path(__file__).resolve().parents[1] / "testsets.json").read_text())
+TESTSETS = json.loads((pathlib.Path(__file__).resolve().parents[1] / "policies" / "testsets.json").read_text())
 TEST_STATES = [s for v in TESTSETS["sets"].values() for s in v]
 
 

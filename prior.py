@@ -1,0 +1,245 @@
+"""Prior data: random-curve transitions from a level's start configurations, labelled in
+hindsight, a behaviour-cloning warm start of the actor on them, and RLPD-style mixed sampling.
+
+  * `collect(pool, sample, n_curves, ...)` runs `n_curves` single random curves from start
+    configurations drawn by `sample(n, rng) -> [(mdp.Start, move)]` (train passes
+    `train.sample_goals` on the level's start archive, so each curve also carries a randomly
+    chosen legal move). Every result is labelled with every legal move from its source that yields
+    the state it reached (`mdp.successor_moves(src)[achieved]`): those are the *successes*
+    (reward goal, terminal). The curve's own random move gives the rest of the data, with the
+    MDP's own reward (stay: bootstrapped; another change: terminal), so that the critic also sees
+    what does not work. Every curve is also stored under the rope's symmetries
+    (`mdp.transform_episode`). Deterministic under `seed` (the pool executes curves bit for bit).
+  * `bc_warm_start(agent, obs, act, ...)`: the actor's tanh-Gaussian fitted to the successes by
+    maximum likelihood (GCSL / behaviour cloning). Maximum likelihood rather than an MSE on the
+    mean, because it also fits log_std: SAC needs a stochastic policy whose spread covers the
+    successful curves (an MSE leaves the std at its random initial value).
+  * `MixedBuffer(online, prior, ratio)`: what SAC samples from; each batch holds round(ratio *
+    batch) prior transitions and the rest online (RLPD's symmetric sampling, Ball et al. 2023).
+  * `attach(trainer, pool, sample, fresh)`: the trainer's hook (train.py calls it when
+    TrainConfig.prior_curves > 0).
+
+Imports only modules below train (mdp, rope_sim, sac): train imports this module.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import mdp
+import sac
+from mdp import ACT_DIM, OBS_DIM, SYMMETRIES, Rewards, agent_key, episode_transitions, her_copies, transform_episode
+
+
+@dataclass
+class PriorData:
+    """What `collect` returns. transitions[key] = (obs, act, rew, next_obs, terminal) arrays;
+    successes[key] = (obs, act) of the transitions that performed their (hindsight) move;
+    reached = [(pdata, snapshot, points)] of every stable, settled result (for the archive)."""
+
+    transitions: dict = field(default_factory=dict)
+    successes: dict = field(default_factory=dict)
+    reached: list = field(default_factory=list)
+    curves: int = 0
+    invalid: int = 0
+    success_curves: int = 0  # curves whose result is one legal move from their source
+    by_type: dict = field(default_factory=dict)  # move type -> success labels (symmetric copies included)
+    labels: list = field(default_factory=list)  # (src, move, achieved) of every success label, in order
+
+    def buffers(self, seed: int = 0) -> dict:
+        """One sac.ReplayBuffer per agent key, holding exactly its prior transitions."""
+        out = {}
+        for i, (k, tr) in enumerate(sorted(self.transitions.items())):
+            b = sac.ReplayBuffer(OBS_DIM, ACT_DIM, max(len(tr[0]), 1), seed=seed * 1000 + 97 + i)
+            b.add(*tr)
+            out[k] = b
+        return out
+
+
+def labelled_episodes(e: mdp.Episode, augment: bool = True) -> list:
+    """A one-curve episode and (augment) its symmetric images; invalid ones dropped."""
+    if e.outcome == "invalid" or not e.actions:
+        return []
+    out = [e]
+    if augment:
+        out += [f for f in (transform_episode(e, s) for s in SYMMETRIES) if f is not None]
+    return out
+
+
+def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed, *, augment: bool = True,
+            her: bool = True, batch: int = 64) -> PriorData:
+    """`n_curves` random curves, one per start drawn by `sample(n, rng)`, labelled (see the module
+    docstring). `seed` (an int or a list of ints) fixes the starts, the moves and the curves."""
+    if n_curves < 0:
+        raise ValueError(f"n_curves={n_curves} must be >= 0")
+    seed = list(np.atleast_1d(seed).astype(int))
+    rng = np.random.default_rng(seed + [13])
+    acc: dict = {}  # key -> lists of transition arrays
+    succ: dict = {}
+    data = PriorData()
+    while data.curves < n_curves:
+        b = min(batch, n_curves - data.curves)
+        goals = sample(b, rng)
+        pol = mdp.random_policy([np.random.default_rng(seed + [14, data.curves + i]) for i in range(b)])
+        eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], pol, 1, rewards=rewards)
+        data.curves += b
+        for e in eps:
+            if e.outcome == "invalid":
+                data.invalid += 1
+                continue
+            if e.ok[0]:
+                data.reached.append((e.pdatas[0], e.snapshots[0], e.points[0]))
+            if mdp.successor_moves(e.src).get(e.achieved):
+                data.success_curves += 1
+            for f in labelled_episodes(e, augment):
+                key = agent_key(partition, f.src, f.move)
+                lab = [(f.move, episode_transitions(f, rewards))]
+                if her:
+                    lab += her_copies(f, rewards)
+                for m, tr in lab:
+                    acc.setdefault(key, []).append(tr)
+                    if m != f.move or f.success:
+                        succ.setdefault(key, []).append((tr[0][0], tr[1][0]))
+                        data.labels.append((f.src, m, f.achieved))
+                        t = mdp.move_type(m)
+                        data.by_type[t] = data.by_type.get(t, 0) + 1
+    for key, trs in acc.items():
+        data.transitions[key] = tuple(np.concatenate([t[i] for t in trs]).astype(np.float32) for i in range(5))
+    for key, pairs in succ.items():
+        data.successes[key] = (np.stack([p[0] for p in pairs]).astype(np.float32),
+                               np.stack([p[1] for p in pairs]).astype(np.float32))
+    return data
+
+
+# ---------------------------------------------------------------------------------------------
+# the warm start: behaviour cloning of the successes
+# ---------------------------------------------------------------------------------------------
+
+_EDGE = 0.999  # actions are clipped to +-_EDGE before atanh (a uniform curve can lie on the box's edge)
+
+
+def log_likelihood(actor, obs, act):
+    """log pi(a|s) per row of the actor's tanh-Gaussian (torch tensors in, a tensor out)."""
+    import torch
+
+    a = torch.clamp(act, -_EDGE, _EDGE)
+    u = torch.atanh(a)
+    mean, log_std = actor(obs)
+    z = (u - mean) * torch.exp(-log_std)
+    logn = (-0.5 * z.square() - log_std).sum(-1) - 0.5 * math.log(2 * math.pi) * u.shape[-1]
+    return logn - torch.log1p(-a.square()).sum(-1)
+
+
+def bc_warm_start(agent: sac.SAC, obs: np.ndarray, act: np.ndarray, steps: int, batch: int = 256,
+                  lr: float = 1e-3, seed: int = 0, holdout: float = 0.1) -> dict:
+    """Fit agent.actor to (obs, act) by maximum likelihood for `steps` Adam steps of `batch` rows
+    (its own optimiser: SAC's optimiser state is left alone). A `holdout` share is kept out of the
+    fit and scored. Returns {'examples', 'loglik_train_before/after', 'loglik_holdout_before/after',
+    'entropy_proxy_after' (mean log_std summed over action dims), 'seconds'}."""
+    import torch
+
+    t0 = time.time()
+    n = len(obs)
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(n)
+    n_hold = int(round(holdout * n)) if n >= 10 else 0
+    hold, fit = perm[:n_hold], perm[n_hold:]
+    O, A = torch.from_numpy(np.ascontiguousarray(obs, np.float32)), torch.from_numpy(np.ascontiguousarray(act, np.float32))
+
+    def score(idx):
+        if len(idx) == 0:
+            return float("nan")
+        with torch.no_grad():
+            return float(log_likelihood(agent.actor, O[idx], A[idx]).mean())
+
+    info = {"examples": int(n), "fit": int(len(fit)), "holdout": int(len(hold)),
+            "loglik_train_before": score(fit), "loglik_holdout_before": score(hold)}
+    opt = torch.optim.Adam(agent.actor.parameters(), lr=lr)
+    for _ in range(steps if len(fit) else 0):
+        idx = torch.from_numpy(fit[rng.integers(0, len(fit), size=min(batch, len(fit)))])
+        loss = -log_likelihood(agent.actor, O[idx], A[idx]).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        log_std = agent.actor(O[torch.from_numpy(fit[:4096])])[1] if len(fit) else torch.zeros(1, ACT_DIM)
+    info.update(loglik_train_after=score(fit), loglik_holdout_after=score(hold),
+                mean_log_std_after=float(log_std.sum(-1).mean()), steps=int(steps), seconds=time.time() - t0)
+    return info
+
+
+# ---------------------------------------------------------------------------------------------
+# RLPD sampling: every batch half prior, half online
+# ---------------------------------------------------------------------------------------------
+
+
+class MixedBuffer:
+    """Looks like a sac.ReplayBuffer to `SAC.update`: `sample(B)` draws round(ratio * B) rows from
+    `prior` and the rest from `online` (all from `prior` while `online` is empty)."""
+
+    def __init__(self, online: sac.ReplayBuffer, prior: sac.ReplayBuffer, ratio: float = 0.5):
+        if not 0.0 <= ratio <= 1.0:
+            raise ValueError(f"prior_ratio={ratio} must be in [0, 1]")
+        self.online, self.prior, self.ratio = online, prior, float(ratio)
+        self._out: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.online) + len(self.prior)
+
+    def sample(self, batch_size: int) -> tuple:
+        k = int(round(self.ratio * batch_size))
+        if len(self.online) == 0 or k >= batch_size:
+            return self.prior.sample(batch_size)
+        if k <= 0 or len(self.prior) == 0:
+            return self.online.sample(batch_size)
+        out = self._out.get(batch_size)
+        if out is None:
+            out = self._out[batch_size] = tuple(
+                np.empty((batch_size, *x.shape[1:]), np.float32) for x in self.online.sample(1))
+        for src, dst in ((self.prior.sample(k), slice(0, k)), (self.online.sample(batch_size - k), slice(k, batch_size))):
+            for x, o in zip(src, out):
+                o[dst] = x
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the trainer's hook
+# ---------------------------------------------------------------------------------------------
+
+
+def attach(tr, pool, sample, fresh: bool) -> dict:
+    """Collect the prior data of trainer `tr` (train._Trainer), make every agent with prior data
+    learn from a MixedBuffer, and for a new run (`fresh`): count the prior curves as real steps,
+    offer their results to the archive, and warm-start each agent's actor on its successes
+    (TrainConfig.bc_steps; saved as DIR/bc/<agent>.pt). A resumed run re-collects the same data
+    (same seed) and keeps its agents and step count. Returns a summary for metrics.jsonl."""
+    cfg = tr.cfg
+    if not 0.0 <= cfg.prior_ratio <= 1.0:
+        raise ValueError(f"prior_ratio={cfg.prior_ratio} must be in [0, 1]")
+    if cfg.bc_steps < 0:
+        raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
+    t0 = time.time()
+    data = collect(pool, sample, cfg.prior_curves, cfg.rewards, tr.partition, [tr.seed, tr.level],
+                   augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64))
+    info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
+            "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
+            "collect_seconds": time.time() - t0, "fresh": bool(fresh), "bc": {}}
+    for key, buf in data.buffers(tr.seed).items():
+        tr.agent(key)
+        tr.learn_from[key] = MixedBuffer(tr.buffers[key], buf, cfg.prior_ratio)
+    if fresh:
+        tr.step += data.curves
+        for p, snap, pts in data.reached:
+            if p.n <= cfg.archive_max_crossings:
+                tr.archive.add(p, snap, pts)
+        if cfg.bc_steps > 0:
+            for i, (key, (o, a)) in enumerate(sorted(data.successes.items())):
+                info["bc"][key] = bc_warm_start(tr.agent(key), o, a, cfg.bc_steps, tr.sac_cfg.batch_size,
+                                                tr.sac_cfg.actor_lr, seed=tr.seed * 1000 + 31 + i)
+            tr.save_agents("bc", sorted(data.successes))
+    info["step"] = tr.step
+    info["seconds"] = time.time() - t0
+    return info
