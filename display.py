@@ -109,7 +109,7 @@ def samples_progress(n_samples: int, quiet: bool = False):
 # result tables (printed on stdout by the CLI)
 # ---------------------------------------------------------------------------------------------
 def skill_eval_table(res: dict, level: int):
-    """The table of `train.skill_eval`'s result, and one line per executor and move type on what the
+    """The table of `evaluate.skill_eval`'s result, and one line per executor and move type on what the
     failed episodes did instead."""
     from rich.console import Group
     from rich.table import Table

@@ -333,3 +333,103 @@ def write_reports(out) -> dict:
     for s, cols in collected.items():
         pictures.anytime_plot({c: _anytime_curve(e) for c, e in cols.items()}, s, out / f"anytime_{s}.png")
     return tab
+
+
+# ---- skill evaluation: the skills, random curves and the inverse model on a level's fixed goals ----
+SKILL_EXECUTORS = ("skills", "random", "inverse", "both", "all")  # both: skills and random; all: the three
+
+
+def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skills", workers: int = 1,
+               deterministic: bool = True, which: str = "best", inverse_path=None) -> dict:
+    """Success on a level's fixed goal set: `episodes` (start configuration, move) pairs, one episode
+    of up to M curves each, drawn with a fixed seed from the archive the level started with
+    (DIR/level{K}/archive_start.npz) or read from the goal set shipped beside the policies
+    (DIR/level{K}/goals.npz). Each executor runs the same goals: the skills, uniform random curves,
+    or the inverse model (one sampled curve per step for the move's target; `inverse_path`, default
+    the shipped policies/inverse.pt). With several executors the result holds one entry each."""
+    import inverse
+    import rope_sim
+    import skills
+    import train
+
+    if executor not in SKILL_EXECUTORS:
+        raise ValueError(f"executor must be one of {', '.join(SKILL_EXECUTORS)}, got {executor!r}")
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes} must be >= 1")
+    dirs = [d for d in skills.level_dirs(Path(policies)) if int(skills.read_config(d)["level"]) == level]
+    if not dirs:
+        raise ValueError(f"{policies}: no level {level} run (expected level{level}/config.json)")
+    d = dirs[0]
+    conf = skills.read_config(d)
+    partition, M, rewards = conf["partition"], int(conf["train"]["M"]), skills.config_rewards(conf)
+    if (d / "archive_start.npz").is_file():
+        goals, source = train.eval_goals(train.Archive.load(d / "archive_start.npz"), partition, level, episodes), "archive_start.npz"
+    else:
+        goals, source = skills.load_goals(d / skills.GOALS_FILE)[:episodes], skills.GOALS_FILE
+    names = {"both": ["skills", "random"], "all": ["skills", "random", "inverse"]}.get(executor, [executor])
+    rngs = [np.random.default_rng([skills.EVAL_SEED, 2, i]) for i in range(len(goals))]
+    make = {"skills": lambda: skills.Skills.load(policies, which=which).policy(deterministic),
+            "random": lambda: None,
+            "inverse": lambda: inverse.episode_policy(inverse.load_inverse(
+                Path(inverse_path) if inverse_path else REPO / "policies" / "inverse.pt")[0], rngs)}
+    chosen = {n: make[n]() for n in names}  # load everything before the simulator starts
+    out = {"level": level, "partition": partition, "episodes": len(goals), "M": M, "policies": str(policies),
+           "goals": str(d / source), "executor": executor}
+    with rope_sim.Pool(workers) as pool:
+        for name, policy in chosen.items():
+            t = time.time()
+            out[name] = skills.evaluate_goals(pool, goals, policy, M, rewards, partition)
+            out[name]["seconds"] = time.time() - t
+    if len(names) == 1:
+        out.update(out.pop(names[0]))
+    else:
+        out["success_rate"] = out["skills"]["success_rate"]
+        for n in names[1:]:
+            rate = out[n]["success_rate"]
+            out[f"{n}_success_rate"] = rate
+            out[f"ratio_to_{n}"] = out["skills"]["success_rate"] / rate if rate > 0 else float("inf")
+    return out
+
+
+GOAL_SET_SIZE = 100  # the goals a shipped level carries for `knot skill-eval`
+
+
+def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
+    """`skills.export_policies`, plus each level's fixed goal set (levelK/goals.npz, the same
+    GOAL_SET_SIZE goals `skill_eval` draws from the run's start archive), so that the exported
+    folder can be checked with `knot skill-eval --policies DST`."""
+    import skills
+    import train
+
+    manifest = skills.export_policies(src, dst, which, force=force)
+    for d in skills.level_dirs(src):
+        conf = skills.read_config(d)
+        if (d / "archive_start.npz").is_file() and (Path(dst) / d.name).is_dir():
+            goals = train.eval_goals(train.Archive.load(d / "archive_start.npz"), conf["partition"], int(conf["level"]),
+                                     GOAL_SET_SIZE)
+            skills.save_goals(Path(dst) / d.name / skills.GOALS_FILE, goals)
+    return manifest
+
+
+def random_start_archive(pool, level: int, seed: int = 0, curves: int = 4000, cap: int = 200):
+    """Start configurations for `level` when the archive a level was trained from is gone: level 0's
+    start (`train.level0_archive`), then, level by level, single random curves from configurations
+    with one crossing fewer, keeping the results with exactly k crossings. A stand-in: a skill
+    trained from configurations its previous level harvested was trained on other ones."""
+    import mdp
+    import rope_sim
+    import train
+
+    arch = train.level0_archive(pool, 48, seed=seed, cap=cap)
+    rng = np.random.default_rng([seed, 31, level])
+    for k in range(1, level + 1):
+        srcs = arch.states(k - 1, k - 1)
+        for _ in range(0, curves, 64):
+            picks = [arch.sample(srcs[int(rng.integers(len(srcs)))], rng) for _ in range(64)]
+            jobs = [(snap, rope_sim.random_curve(rng)) for snap, _ in picks]
+            for r in pool.run(jobs):
+                if r.ok:
+                    p, _ = mdp.crossings(r.points)
+                    if p.n == k:
+                        arch.add(p, r.snapshot, r.points)
+    return arch

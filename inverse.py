@@ -92,6 +92,23 @@ def _inverse_loss(net, x, link, a):
     return (F.cross_entropy(logits, link, reduction="none") + nll_a).mean()
 
 
+def episode_policy(net, rngs):
+    """The inverse model as an `mdp.run_episodes` policy: one curve per step, sampled for the move's
+    target from the rope the observation shows; episode i draws from its own generator rngs[i]."""
+    import mdp
+
+    def policy(obs, srcs, moves, idx=None):
+        idx = range(len(obs)) if idx is None else idx
+        out = []
+        for o, src, m, i in zip(obs, srcs, moves, idx):
+            pts = mdp.unscale_eta(o[:mdp.OBS_POINTS_DIM])
+            out.append(mdp.curve_to_action(sample_curves(net, pts, src, mdp.target_of(src, m), 1, rngs[i])[0]))
+        return np.stack(out).astype(np.float32)
+
+    policy.uses_index = True
+    return policy
+
+
 def sample_curves(net, points, src: PData, goal: PData, k: int, rng: np.random.Generator) -> list[Curve]:
     """k curves from the model for the move src -> goal from the configuration `points`."""
     import torch

@@ -503,20 +503,27 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
 @click.option("--level", type=click.IntRange(0, 100), default=0, show_default=True)
 @click.option("--episodes", type=click.IntRange(1, 100_000), default=100, show_default=True,
               help="Goals in the fixed set (one episode each).")
-@click.option("--executor", type=click.Choice(["skills", "random", "both"]), default="skills", show_default=True)
+@click.option("--executor", type=click.Choice(["skills", "random", "inverse", "both", "all"]), default="skills",
+              show_default=True, help="both: skills and random curves; all: skills, random curves and the inverse model")
+@click.option("--inverse", "inverse_path", type=click.Path(dir_okay=False), default=None,
+              help="the inverse model for --executor inverse/all (default: the shipped policies/inverse.pt)")
 @click.option("--workers", type=WORKERS, default=1, show_default=True, help="Simulator worker processes.")
 @click.option("--stochastic", is_flag=True, help="Sample skill actions instead of the deterministic mean.")
 @click.option("--which", type=click.Choice(["best", "last"]), default="best", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on the last line.")
-def skill_eval_cmd(policies, level, episodes, executor, workers, stochastic, which, as_json):
-    """Success rate of trained skills, or of random curves with the same M, on a level's fixed goals.
+def skill_eval_cmd(policies, level, episodes, executor, inverse_path, workers, stochastic, which, as_json):
+    """Success rate of trained skills, random curves or the inverse model (same M) on a level's fixed goals.
+
+    The goals come from the level's start archive (a `knot train` folder) or from the goal set
+    shipped beside the policies (levelK/goals.npz), so `--policies policies` checks the shipped skills.
 
     Example: knot skill-eval --policies runs/skills-C --level 0 --episodes 200 --executor both --json
     """
-    import train
+    import evaluate
 
     try:
-        res = train.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic, which=which)
+        res = evaluate.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic,
+                                  which=which, inverse_path=inverse_path)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(one_line(e))
     report.print(display.skill_eval_table(res, level))
@@ -537,11 +544,11 @@ def export_policies_cmd(src, dst, which, force, as_json):
 
     Example: knot export-policies runs/skills-C runs/policies-C
     """
-    import skills
+    import evaluate
 
     _checked(util.check_out_dir, dst, "DST")
     try:
-        m = skills.export_policies(src, dst, which, force=force)
+        m = evaluate.export_policies(src, dst, which, force=force)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(one_line(e))
     for name, lv in m["levels"].items():

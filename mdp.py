@@ -139,6 +139,14 @@ def scale_eta(eta: np.ndarray) -> np.ndarray:
     return q.reshape(-1)
 
 
+def unscale_eta(scaled: np.ndarray) -> np.ndarray:
+    """The inverse of `scale_eta`: the network's units -> eta (22 x 3, metres, centred)."""
+    q = np.asarray(scaled, dtype=np.float64).reshape(N_POINTS, 3).copy()
+    q[:, :2] *= XY_SCALE
+    q[:, 2] = q[:, 2] * Z_SCALE + Z_REST
+    return q
+
+
 def make_obs(points: np.ndarray, move, params: Sequence[float]) -> np.ndarray:
     """The policy input (OBS_DIM float32): scale_eta(observe(points)) ++ encode_move(move, params)."""
     return np.concatenate([scale_eta(observe(points)), encode_move(move, params)])

@@ -21,7 +21,8 @@ import numpy as np
 import mdp
 import sac
 import util
-from mdp import ACT_DIM, OBS_DIM, Policy, Rewards, move_type, partition_key
+from mdp import (ACT_DIM, OBS_DIM, Episode, Policy, Rewards, agent_key, move_type, partition_key, random_policy,
+                 run_episodes, successor_moves)
 
 
 def agent_seed(seed: int, key: str) -> int:
@@ -220,6 +221,79 @@ def write_manifest(dst, records: dict, which: str = "best") -> dict:
                                       **rec}
     util.write_json(dst / "MANIFEST.json", manifest)
     return manifest
+
+
+# ---------------------------------------------------------------------------------------------
+# measuring skills on (start configuration, move) goals
+# ---------------------------------------------------------------------------------------------
+EVAL_SEED = 20240601  # the fixed goal sets and random-curve baselines are drawn with it
+
+
+FAILURE_KINDS = ("no change", "fewer crossings", "same move type, other parameters", "another move type",
+                 "not one move", "invalid")
+
+
+def failure_kind(e: Episode) -> str:
+    """What a failed episode did instead of its move: nothing ('no change', a time-out); lost
+    crossings the move should have kept ('fewer crossings': no move here removes one); one legal
+    move, of the goal's type or of another; a change no single move makes ('not one move'); or an
+    unstable curve ('invalid')."""
+    if e.outcome == "invalid":
+        return "invalid"
+    src, got = e.src, e.achieved
+    if got == src:
+        return "no change"
+    if got.n < src.n:
+        return "fewer crossings"
+    moves = successor_moves(src).get(got)
+    if not moves:
+        return "not one move"
+    if any(move_type(m) == move_type(e.move) for m in moves):
+        return "same move type, other parameters"
+    return "another move type"
+
+
+def evaluate_goals(pool, goals, policy, M, rewards, partition, batch: int = 64) -> dict:
+    """Run the (Start, move) goals with `policy` (None: random, seeded per goal); success stats."""
+    eps = []
+    if policy is None:
+        policy = random_policy([np.random.default_rng([EVAL_SEED, 1, i]) for i in range(len(goals))])
+    for b in range(0, len(goals), batch):
+        chunk = goals[b : b + batch]
+        if getattr(policy, "uses_index", False):
+            base = policy
+
+            def pol(obs, srcs, moves, idx=None, _b=b, _base=base):
+                return _base(obs, srcs, moves, idx=[_b + i for i in idx])
+
+            pol.uses_index = True
+        else:
+            pol = policy
+        eps += run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, M, rewards=rewards)
+    per_agent: dict = {}
+    per_type: dict = {}
+    outcomes: dict = {}
+    failures: dict = {}  # move type -> failure kind -> episodes
+    for e in eps:
+        k = agent_key(partition, e.src, e.move)
+        per_agent.setdefault(k, []).append(e.success)
+        per_type.setdefault(move_type(e.move), []).append(e.success)
+        outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
+        if not e.success:
+            kinds, kind = failures.setdefault(move_type(e.move), {}), failure_kind(e)
+            kinds[kind] = kinds.get(kind, 0) + 1
+    n = len(eps)
+    succ = sum(e.success for e in eps)
+    return {
+        "success_rate": succ / n if n else 0.0,
+        "successes": int(succ),
+        "episodes": n,
+        "per_agent": {k: float(np.mean(v)) for k, v in sorted(per_agent.items())},
+        "per_move_type": {k: float(np.mean(v)) for k, v in sorted(per_type.items())},
+        "outcomes": outcomes,
+        "failures": {t: {k: v[k] for k in FAILURE_KINDS if k in v} for t, v in sorted(failures.items())},
+        "curves": int(sum(len(e.actions) + (e.outcome == "invalid") for e in eps)),
+    }
 
 
 # ---------------------------------------------------------------------------------------------

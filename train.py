@@ -35,10 +35,10 @@ import sac
 import topology
 import util
 from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, SYMMETRIES, Episode, Policy, Rewards, Start, agent_key, crossings,
-                 episode_transitions, her_copies, move_type, moves_of, partition_key, random_policy, run_episodes,
-                 successor_moves, transform_episode)
+                 episode_transitions, her_copies, moves_of, partition_key, run_episodes,
+                 transform_episode)
 from rope_sim import N_POINTS
-from skills import Skills, agent_seed, config_rewards, level_dirs, read_config
+from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, read_config)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,7 +286,6 @@ def sample_goals(archive: Archive, partition: str, level: int, n: int, rng: np.r
     return out
 
 
-EVAL_SEED = 20240601
 
 
 def eval_goals(archive_start: Archive, partition: str, level: int, n: int):
@@ -437,73 +436,6 @@ class _Trainer:
 def _jsonl(path: Path, obj: dict) -> None:
     with open(path, "a") as f:
         f.write(json.dumps(obj, default=float) + "\n")
-
-
-FAILURE_KINDS = ("no change", "fewer crossings", "same move type, other parameters", "another move type",
-                 "not one move", "invalid")
-
-
-def failure_kind(e: Episode) -> str:
-    """What a failed episode did instead of its move: nothing ('no change', a time-out); lost
-    crossings the move should have kept ('fewer crossings': no move here removes one); one legal
-    move, of the goal's type or of another; a change no single move makes ('not one move'); or an
-    unstable curve ('invalid')."""
-    if e.outcome == "invalid":
-        return "invalid"
-    src, got = e.src, e.achieved
-    if got == src:
-        return "no change"
-    if got.n < src.n:
-        return "fewer crossings"
-    moves = successor_moves(src).get(got)
-    if not moves:
-        return "not one move"
-    if any(move_type(m) == move_type(e.move) for m in moves):
-        return "same move type, other parameters"
-    return "another move type"
-
-
-def _evaluate(pool, goals, policy, M, rewards, partition, batch: int = 64):
-    """Run the (Start, move) goals with `policy` (None: random, seeded per goal); success stats."""
-    eps = []
-    if policy is None:
-        policy = random_policy([np.random.default_rng([EVAL_SEED, 1, i]) for i in range(len(goals))])
-    for b in range(0, len(goals), batch):
-        chunk = goals[b : b + batch]
-        if getattr(policy, "uses_index", False):
-            base = policy
-
-            def pol(obs, srcs, moves, idx=None, _b=b, _base=base):
-                return _base(obs, srcs, moves, idx=[_b + i for i in idx])
-
-            pol.uses_index = True
-        else:
-            pol = policy
-        eps += run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, M, rewards=rewards)
-    per_agent: dict = {}
-    per_type: dict = {}
-    outcomes: dict = {}
-    failures: dict = {}  # move type -> failure kind -> episodes
-    for e in eps:
-        k = agent_key(partition, e.src, e.move)
-        per_agent.setdefault(k, []).append(e.success)
-        per_type.setdefault(move_type(e.move), []).append(e.success)
-        outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
-        if not e.success:
-            kinds, kind = failures.setdefault(move_type(e.move), {}), failure_kind(e)
-            kinds[kind] = kinds.get(kind, 0) + 1
-    n = len(eps)
-    succ = sum(e.success for e in eps)
-    return {
-        "success_rate": succ / n if n else 0.0,
-        "successes": int(succ),
-        "episodes": n,
-        "per_agent": {k: float(np.mean(v)) for k, v in sorted(per_agent.items())},
-        "per_move_type": {k: float(np.mean(v)) for k, v in sorted(per_type.items())},
-        "outcomes": outcomes,
-        "failures": {t: {k: v[k] for k in FAILURE_KINDS if k in v} for t, v in sorted(failures.items())},
-        "curves": int(sum(len(e.actions) + (e.outcome == "invalid") for e in eps)),
-    }
 
 
 def train(
@@ -828,7 +760,7 @@ def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
 
 
 def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):
-    res = _evaluate(pool, eval_set, tr.policy(deterministic=True), tr.cfg.M, rewards, tr.partition)
+    res = evaluate_goals(pool, eval_set, tr.policy(deterministic=True), tr.cfg.M, rewards, tr.partition)
     tr.eval_curves += res["curves"]
     res["step"] = tr.step
     tr.last_eval = res
@@ -843,45 +775,6 @@ def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):
 # ---------------------------------------------------------------------------------------------
 # skill evaluation on a level's fixed goals
 # ---------------------------------------------------------------------------------------------
-
-
-def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skills", workers: int = 1,
-               deterministic: bool = True, which: str = "best") -> dict:
-    """Success of the trained skills (or of random curves, same M) on the level's fixed goal set:
-    `episodes` (start configuration, move) pairs drawn with a fixed seed from the archive the level
-    started with (DIR/level{K}/archive_start.npz). executor 'both' runs the two on the same goals.
-    Returns {'success_rate', 'successes', 'episodes', 'per_agent', 'per_move_type', 'outcomes', ...}."""
-    if executor not in ("skills", "random", "both"):
-        raise ValueError(f"executor must be skills, random or both, got {executor!r}")
-    if episodes < 1:
-        raise ValueError(f"episodes={episodes} must be >= 1")
-    dirs = [d for d in level_dirs(Path(policies)) if int(read_config(d)["level"]) == level]
-    if not dirs:
-        raise ValueError(f"{policies}: no level {level} run (expected level{level}/config.json)")
-    d = dirs[0]
-    conf = read_config(d)
-    partition, M, rewards = conf["partition"], int(conf["train"]["M"]), config_rewards(conf)
-    goals = eval_goals(Archive.load(d / "archive_start.npz"), partition, level, episodes)
-    out = {"level": level, "partition": partition, "episodes": episodes, "M": M, "policies": str(policies)}
-    sk = Skills.load(policies, which=which) if executor in ("skills", "both") else None
-    with rope_sim.Pool(workers) as pool:
-        runs = {}
-        if sk is not None:
-            t = time.time()
-            runs["skills"] = _evaluate(pool, goals, sk.policy(deterministic), M, rewards, partition)
-            runs["skills"]["seconds"] = time.time() - t
-        if executor in ("random", "both"):
-            t = time.time()
-            runs["random"] = _evaluate(pool, goals, None, M, rewards, partition)
-            runs["random"]["seconds"] = time.time() - t
-    if executor == "both":
-        out.update(executor="both", skills=runs["skills"], random=runs["random"],
-                   success_rate=runs["skills"]["success_rate"], random_success_rate=runs["random"]["success_rate"],
-                   ratio=(runs["skills"]["success_rate"] / runs["random"]["success_rate"]
-                          if runs["random"]["success_rate"] > 0 else float("inf")))
-    else:
-        out.update(executor=executor, **runs[executor])
-    return out
 
 
 def archive_summary(path) -> dict:

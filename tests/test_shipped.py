@@ -42,3 +42,17 @@ def test_readme_main_job_in_miniature(tmp_path):
     assert res["success"] and res["executor"] == "skills-C"
     r = runner.invoke(cli, ["replay", str(tmp_path / "t" / "trajectory.json"), "--json"])
     assert r.exit_code == 0 and json.loads(r.output.strip().splitlines()[-1])["matches"]
+
+
+def test_shipped_goal_sets_load_and_skill_eval_runs_on_the_shipped_skills():
+    """Every shipped level carries its fixed goals; each goal's move is legal from its recorded start,
+    whose points give its P-data; `knot skill-eval --policies policies` runs on them."""
+    import evaluate
+    import topology
+
+    for k in (0, 1, 2):
+        goals = skills.load_goals(SHIPPED / f"level{k}" / skills.GOALS_FILE)
+        assert len(goals) == 100 and all(s.pdata.n == k for s, _ in goals)
+        assert all(topology.pdata_from_points(s.points) == s.pdata for s, _ in goals[:20])
+    res = evaluate.skill_eval(SHIPPED, 0, episodes=6, executor="all")
+    assert {res[n]["episodes"] for n in ("skills", "random", "inverse")} == {6}

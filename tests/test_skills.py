@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import evaluate
 import mdp
 import rope_env
 import rope_sim
@@ -392,12 +393,17 @@ def test_short_training_resume_eval_and_load(tmp_path):
     np.testing.assert_array_equal(shipped.act(o, [S0] * 3, [m] * 3, True), sk.act(o, [S0] * 3, [m] * 3, True))
     with pytest.raises(ValueError, match="no trained skills"):
         skills.export_policies(tmp_path / "ship" / "level0" / "best", tmp_path / "x")
-    ev = train.skill_eval(out, 0, episodes=4, executor="both")
+    ev = evaluate.skill_eval(out, 0, episodes=4, executor="both")
     assert ev["skills"]["episodes"] == ev["random"]["episodes"] == 4
-    ev2 = train.skill_eval(out, 0, episodes=4, executor="random")
+    ev2 = evaluate.skill_eval(out, 0, episodes=4, executor="random")
     assert ev2["success_rate"] == ev["random"]["success_rate"]  # same goals, same seeded curves
     with pytest.raises(ValueError):
-        train.skill_eval(out, 3, episodes=4)
+        evaluate.skill_eval(out, 3, episodes=4)
+    # an exported folder carries its goal set: skill-eval on it measures the same goals
+    evaluate.export_policies(out, tmp_path / "ship2")
+    ev3 = evaluate.skill_eval(tmp_path / "ship2", 0, episodes=4, executor="all")
+    assert ev3["goals"].endswith("goals.npz") and ev3["skills"]["successes"] == ev["skills"]["successes"]
+    assert ev3["random"]["successes"] == ev["random"]["successes"] and ev3["inverse"]["episodes"] == 4
     # the next level starts from this level's archive (or says why it cannot)
     arch = Archive.load(d / "archive.npz")
     if not arch.states(1, 1):
@@ -467,7 +473,7 @@ def test_failure_kind_names_what_happened_instead():
     (goal, target), (_, other_r1) = r1s[0], next((m, d) for m, d in r1s if d != r1s[0][1])
     r2 = next(d for d, ms in moves.items() if mdp.move_type(ms[0]) == "R2" and d != target)
     far = next(d for _, d in topology.successors(r2) if d not in moves)  # two moves away
-    kind = lambda got, outcome="other": train.failure_kind(  # noqa: E731
+    kind = lambda got, outcome="other": skills.failure_kind(  # noqa: E731
         mdp.Episode(src, goal, target, None, pdatas=[got], outcome=outcome))
     assert kind(src, "timeout") == "no change"
     assert kind(S0) == "fewer crossings"
