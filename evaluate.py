@@ -99,13 +99,16 @@ def set_goals(name: str) -> tuple[list[tuple[str, list]], float]:
     raise ValueError(f"unknown set {name!r}: use one of {', '.join(set_names())}")
 
 
-def _record_path(out: Path, set_name: str, column: str, i: int, seed: int) -> Path:
-    return out / "runs" / set_name / column / f"g{i:02d}_s{seed}.json"
+def _record_path(out: Path, set_name: str, column: str, i: int, seed: int, max_curves: int | None = None) -> Path:
+    """A run's record; runs under a curve budget keep their own records beside the wall-cap ones."""
+    budget = "" if max_curves is None else f"_c{int(max_curves)}"
+    return out / "runs" / set_name / column / f"g{i:02d}_s{seed}{budget}.json"
 
 
-def _settled(rec: dict, cap_s: float, policies: str | None = None) -> bool:
-    """Whether an existing record settles the run under `cap_s` with these policies (so resume skips it)."""
-    if rec.get("policies") != policies:
+def _settled(rec: dict, cap_s: float, policies: str | None = None, max_curves: int | None = None) -> bool:
+    """Whether an existing record settles the run under `cap_s` (and `max_curves`) with these
+    policies, so that resume skips it."""
+    if rec.get("policies") != policies or rec.get("max_curves") != max_curves:
         return False
     if rec.get("status") == "solved":
         return rec["seconds"] <= cap_s
@@ -116,7 +119,7 @@ def _settled(rec: dict, cap_s: float, policies: str | None = None) -> bool:
 
 def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
              workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None,
-             progress=None) -> dict:
+             progress=None, max_curves: int | None = None) -> dict:
     """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name).
     Writes the per-run records, the success table and the anytime plot; returns the summary.
     `progress(state)` is called as runs settle and while one runs: state has 'done', 'total',
@@ -141,16 +144,16 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
 
     def report(label, seed, search=None):
         if progress is not None:
-            progress({"done": len(runs), "total": len(goals) * len(seeds), "solved": sum(bool(r.get("success")) for r in runs),
-                      "label": label, "seed": seed, "run": None if search is None else progress_info(search)})
+            progress({"done": len(runs), "total": len(goals) * len(seeds), "label": label, "seed": seed,
+                      "solved": sum(bool(r.get("success")) for r in runs), "run": search and progress_info(search)})
 
     try:
         for i, (label, diagrams) in enumerate(goals):
             for seed in seeds:
                 report(label, seed)
-                path = _record_path(out, set_name, column, i, seed)
+                path = _record_path(out, set_name, column, i, seed, max_curves)
                 rec = _read_record(path) or {}  # {} when there is none, or it is damaged
-                if _settled(rec, cap_s, policies):
+                if _settled(rec, cap_s, policies, max_curves):
                     rec = dict(rec, skipped=True)
                     runs.append(rec)
                     if log:
@@ -159,10 +162,11 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
                 if pool is None:
                     pool = Pool(workers)
                 rec = {"set": set_name, "column": column, "goal": i, "label": label, "seed": seed, "cap_s": cap_s,
-                       "workers": pool.workers, "policies": policies, "goals": [str(p) for p in diagrams]}
+                       "max_curves": max_curves, "workers": pool.workers, "policies": policies,
+                       "goals": [str(p) for p in diagrams]}
                 t0 = time.monotonic()
                 try:
-                    r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label,
+                    r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label, max_curves=max_curves,
                             progress=lambda search, label=label, seed=seed: report(label, seed, search))
                     traj_path = path.with_suffix(".traj.json")
                     util.write_json(traj_path, r.trajectory)
@@ -186,9 +190,8 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
             pool.close()
     solved = [r for r in runs if r.get("success")]
     summary = {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds, "goals": len(goals),
-               "success_rate": len(solved) / max(1, len(goals) * len(seeds)),
-               "solved": len(solved), "total": len(goals) * len(seeds),
-               "crashes": sum(r["status"] == "crash" for r in runs),
+               "success_rate": len(solved) / max(1, len(goals) * len(seeds)), "solved": len(solved),
+               "total": len(goals) * len(seeds), "crashes": sum(r["status"] == "crash" for r in runs),
                "median_seconds_solved": float(np.median([r["seconds"] for r in solved])) if solved else None,
                "median_curves_solved": float(np.median([r["curves"] for r in solved])) if solved else None,
                "runs": runs}
@@ -212,7 +215,10 @@ def collect(out) -> dict:
             r = _read_record(p)
             if r is not None and r["seed"] in m["seeds"] and 0 <= r["goal"] < len(m["goals"]):
                 recs.append(r)
-        res.setdefault(m["set"], {})[m["column"]] = {"manifest": m, "records": recs}
+        for budget in sorted({r.get("max_curves") for r in recs} or {None}, key=lambda b: (b is not None, b or 0)):
+            column = m["column"] if budget is None else f"{m['column']} ({budget:,} curves)"
+            res.setdefault(m["set"], {})[column] = {"manifest": m, "records": [r for r in recs
+                                                                                if r.get("max_curves") == budget]}
     return res
 
 

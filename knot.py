@@ -624,9 +624,11 @@ def _claim_out_dir(base):
 @click.option("--workers", default=None, type=CLUSTER_WORKERS,
               help="simulator processes (default: all cores; at most 4 per core; with --address, Ray actors)")
 @click.option("--address", default=None, help="run the simulator workers as Ray actors on this existing cluster")
+@click.option("--max-curves", type=click.IntRange(1, 10**9), default=None,
+              help="also stop after this many simulated curves (a hard limit; with it alone a seeded run does not depend on the load)")
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, quiet, as_json):
+def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, max_curves, quiet, as_json):
     """Tie a knot: plan in the high-level graph and execute the moves on the simulated rope.
 
     Writes trajectory.json (the curves from the straight rope and the P-data after each), strip.png
@@ -655,7 +657,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
         console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
         with display.tie_progress(label, budget_s, quiet) as progress:
             res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
-                              progress=progress)
+                              progress=progress, max_curves=max_curves)
     finally:
         pool.close()
     traj_path = out / "trajectory.json"
@@ -718,9 +720,11 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
 @click.option("--out", default="runs/eval", show_default=True)
 @click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: all cores; at most 4 per core)")
+@click.option("--max-curves", type=click.IntRange(1, 10**9), default=None,
+              help="also stop each run after this many simulated curves; such runs keep their own records and table column")
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, quiet, as_json):
+def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves, quiet, as_json):
     """The evaluation protocol: every goal of a set × seeds, a cap per run; resumes where it stopped.
 
     Writes per-run JSON, table.md (Table I layout) and anytime_<set>.png under --out. Exits 0 when
@@ -740,7 +744,7 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, quiet, as_j
     ex = _planner_executor(executor, policies)
     with display.eval_progress(set_name, ex.describe(), quiet) as progress:
         summary = evaluate.run_eval(set_name, ex, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
-                                    policies=policies, progress=progress)
+                                    policies=policies, progress=progress, max_curves=max_curves)
     report.print(display.eval_table(evaluate.table(out), out))
     med = summary["median_seconds_solved"]
     report.print(f"{set_name} / {summary['column']}: {summary['solved']}/{summary['total']} solved "

@@ -343,7 +343,7 @@ class Episode:
     points: list = field(default_factory=list)
     snapshots: list = field(default_factory=list)
     ok: list = field(default_factory=list)
-    outcome: str = "running"  # 'goal', 'other', 'timeout' or 'invalid' (an unstable curve: discard)
+    outcome: str = "running"  # 'goal', 'other', 'timeout', 'invalid' (an unstable curve: discard), 'budget'
     steps: int = 0  # simulator steps spent
 
     @property
@@ -431,7 +431,10 @@ def run_episodes(pool, starts: Sequence[Start], moves: Sequence, policy: Policy,
         acts = np.clip(np.asarray(acts, dtype=np.float32).reshape(len(active), ACT_DIM), -1.0, 1.0)
         curves = [action_to_curve(a) for a in acts]
         results = pool.run([(snap, c) for (snap, _, _), c in zip(cur, curves)])
-        active = [i for k, i in enumerate(active) if advance(eps[i], obs[k], acts[k], curves[k], results[k], M, rewards)]
+        for i in active[len(results):]:  # a curve budget ran out before these episodes' next curve
+            eps[i].outcome = "budget"
+        active = [i for k, i in enumerate(active[: len(results)])
+                  if advance(eps[i], obs[k], acts[k], curves[k], results[k], M, rewards)]
     return eps
 
 

@@ -205,6 +205,24 @@ class Episode:
     stable: bool = True
 
 
+class CurveBudget:
+    """The pool a search runs on, with a hard limit on the curves it simulates in all (None: no
+    limit). A batch that would pass the limit runs only its first jobs. Every executor's curves go
+    through `run`, so they all count the same way: each curve sent to the simulator is one."""
+
+    def __init__(self, pool, limit: int | None = None):
+        self.pool, self.limit, self.used = pool, limit, 0
+        self.cfg, self.workers = pool.cfg, pool.workers
+
+    def exhausted(self) -> bool:
+        return self.limit is not None and self.used >= self.limit
+
+    def run(self, jobs) -> list:
+        jobs = list(jobs) if self.limit is None else list(jobs)[: max(0, self.limit - self.used)]
+        self.used += len(jobs)
+        return self.pool.run(jobs) if jobs else []
+
+
 def single_curve_episodes(pool: Pool, snapshot: np.ndarray, curves) -> list[Episode]:
     """Run each curve once from `snapshot` on the pool: one one-curve episode per curve."""
     out = []
@@ -344,7 +362,8 @@ class Search:
 
     def __init__(self, plans: Plans, executor: Executor, pool: Pool, seed: int = 0,
                  cfg: SearchConfig | None = None, sim: RopeSim | None = None):
-        self.plans, self.executor, self.pool = plans, executor, pool
+        self.plans, self.executor = plans, executor
+        self.pool = pool if isinstance(pool, CurveBudget) else CurveBudget(pool)
         self.cfg = cfg or SearchConfig()
         self.rng = np.random.default_rng(seed)
         self.t0 = time.monotonic()
@@ -374,7 +393,6 @@ class Search:
         out = []
         now = self.elapsed()
         for ep in episodes:
-            self.stats["curves"] += len(ep.curves)
             if not ep.stable:
                 self.stats["unstable"] += 1
                 continue
@@ -416,6 +434,10 @@ class Search:
             self.explore(deadline)
         else:
             self.follow_plan(deadline)
+        self.stats["curves"] = self.pool.used
+
+    def out_of_budget(self, deadline: float) -> bool:
+        return time.monotonic() >= deadline or self.pool.exhausted()
 
     def follow_plan(self, deadline: float) -> None:
         s = self.pick_start()
@@ -423,7 +445,7 @@ class Search:
         plan = self.plans.sample(s, self.rng)
         node = self.pick_config(s)
         for dst in plan[1:]:
-            if self.goal_node is not None or time.monotonic() >= deadline:
+            if self.goal_node is not None or self.out_of_budget(deadline):
                 return
             src = self.tree.nodes[node].pdata
             eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
@@ -441,7 +463,7 @@ class Search:
         states = list(self._configs)
         node = self.pick_config(states[int(self.rng.integers(len(states)))])
         left = self.cfg.explore_curves
-        while left > 0 and self.goal_node is None and time.monotonic() < deadline:
+        while left > 0 and self.goal_node is None and not self.out_of_budget(deadline):
             k = min(left, self.cfg.explore_batch)
             left -= k
             eps = single_curve_episodes(self.pool, self.tree.nodes[node].snapshot, [random_curve(self.rng) for _ in range(k)])
@@ -484,9 +506,11 @@ class TieResult:
 def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, seed: int = 0,
         workers: int | None = None, pool: Pool | None = None, policies=None, cfg: SearchConfig | None = None,
         physics: PhysicsConfig | None = None, log=None, log_every_s: float = 10.0, label: str = "",
-        progress=None) -> TieResult:
+        progress=None, max_curves: int | None = None) -> TieResult:
     """Tie one of the goal diagrams within `budget_s` seconds of wall time (a hard limit: checked before
-    every batch). Bad goals raise ValueError before anything runs; an executor's exception propagates.
+    every batch) and, if given, `max_curves` simulated curves (a hard limit: no curve past it runs);
+    whichever comes first ends the run. Under a curve budget alone the run depends only on the seed.
+    Bad goals raise ValueError before anything runs; an executor's exception propagates.
     `progress(search)` is called after every iteration (a display reads `progress_info(search)`)."""
     t_start = time.monotonic()
     deadline = t_start + float(budget_s)
@@ -498,10 +522,10 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
     if own_pool:
         pool = Pool(workers, cfg=physics)
     try:
-        search = Search(plans, executor, pool, seed=seed, cfg=cfg)
+        search = Search(plans, executor, CurveBudget(pool, max_curves), seed=seed, cfg=cfg)
         search.t0 = t_start
         next_log = t_start + log_every_s
-        while search.goal_node is None and time.monotonic() < deadline:
+        while search.goal_node is None and not search.out_of_budget(deadline):
             search.step(deadline)
             if progress is not None:
                 progress(search)
@@ -518,9 +542,11 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
         node = search.best_node()
         stats = dict(search.stats, reached=search.reached(), starts=dict(sorted(search.starts.items())),
                      nodes=len(search.tree), total_seconds=search.elapsed())
+        search.stats["curves"] = search.pool.used
         traj = trajectory_dict(search.tree.steps_to(node), success=success, seconds=seconds, goals=goals,
                                executor=executor.describe(), seed=seed, curves=search.stats["curves"],
-                               budget_s=budget_s, physics=pool.cfg, label=label, workers=pool.workers)
+                               budget_s=budget_s, physics=pool.cfg, label=label, workers=pool.workers,
+                               max_curves=max_curves)
         return TieResult(success, seconds, int(search.stats["curves"]), search.tree.nodes[node].pdata, traj, stats)
     finally:
         if own_pool:
@@ -531,7 +557,7 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
 # trajectories: file format, replay
 # ---------------------------------------------------------------------------------------------
 def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, budget_s, physics, label="",
-                    workers=None) -> dict:
+                    workers=None, max_curves=None) -> dict:
     final = steps[-1].pdata if steps else topology.parse_pdata("")
     return {
         "format": TRAJECTORY_FORMAT,
@@ -543,6 +569,7 @@ def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, b
         "seed": int(seed),
         "workers": workers,
         "budget_s": float(budget_s),
+        "max_curves": None if max_curves is None else int(max_curves),
         "curves_simulated": int(curves),
         "physics": _physics_to_json(physics),
         "code": dict(CODE_DIGEST),

@@ -2,6 +2,7 @@
 executor tying real goals on the real simulator, replay, the eval protocol (crashes, resume), the
 inverse-model baseline (inverse.py) and the CLI."""
 import json
+import time
 
 import networkx as nx
 import numpy as np
@@ -253,3 +254,44 @@ def test_skills_executor_runs_agent_episodes_in_the_planner(pool):
     # with an executor that has already been used (as in `knot eval`, where runs share it)
     again = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
     assert again.trajectory["steps"] == res.trajectory["steps"] and again.curves == res.curves
+
+
+def _busy(seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+@pytest.mark.parametrize("executor", ["random", "skills"])
+def test_curve_budget_is_hard_and_the_same_under_load(executor):
+    """`max_curves` is a hard limit on simulated curves, counted at the pool for every executor; under
+    it alone a seeded run gives the same result whether or not another process keeps a core busy."""
+    import multiprocessing
+
+    goals = planner.resolve_goals("figure8")[1]  # not reached in 150 curves
+    runs = []
+    for load in (False, True):
+        busy = multiprocessing.get_context("spawn").Process(target=_busy, args=(60.0,)) if load else None
+        if busy:
+            busy.start()
+        try:
+            r = planner.tie(goals, executor, budget_s=600.0, seed=3, workers=1, max_curves=150)
+        finally:
+            if busy:
+                busy.terminate()
+                busy.join()
+        runs.append(r)
+    a, b = runs
+    assert not a.success and a.curves == b.curves == 150 and a.trajectory["max_curves"] == 150
+    assert a.trajectory["steps"] == b.trajectory["steps"] and a.stats["reached"] == b.stats["reached"]
+
+
+def test_eval_records_under_a_curve_budget_sit_beside_the_wall_cap_ones(tmp_path):
+    goals = [("overhand", planner.resolve_goals("overhand")[1])]
+    ex = planner.make_executor("random")
+    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=2.0, goals=goals, workers=1)
+    s = evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=600.0, goals=goals, workers=1, max_curves=40)
+    assert s["runs"][0]["max_curves"] == 40 and s["runs"][0]["curves"] <= 40
+    names = sorted(p.name for p in (tmp_path / "runs" / "mine" / "random").glob("g*_s*.json") if ".traj" not in p.name)
+    assert names == ["g00_s0.json", "g00_s0_c40.json"]
+    assert set(evaluate.table(tmp_path)["mine"]) == {"random", "random (40 curves)"}
