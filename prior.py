@@ -95,11 +95,11 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
             if mdp.successor_moves(e.src).get(e.achieved):
                 data.success_curves += 1
             for f in labelled_episodes(e, augment):
-                key = agent_key(partition, f.src, f.move)
                 lab = [(f.move, episode_transitions(f, rewards))]
                 if her:
                     lab += her_copies(f, rewards)
-                for m, tr in lab:
+                for m, tr in lab:  # each label goes to the agent serving its move, as train._store does
+                    key = agent_key(partition, f.src, m)
                     acc.setdefault(key, []).append(tr)
                     if m != f.move or f.success:
                         succ.setdefault(key, []).append((tr[0][0], tr[1][0]))

@@ -58,6 +58,16 @@ def test_labels_are_the_moves_topology_computes(data):
     assert (term[r == np.float32(REWARDS.stay)] == 0).all() and (term[r != np.float32(REWARDS.stay)] == 1).all()
 
 
+def test_labels_go_to_the_agent_serving_their_move(pool, arch):
+    """Partition A: a hindsight label of another move type goes to that type's agent (as train._store
+    routes hindsight copies), so each agent's successes are of its own type."""
+    draw = lambda k, rng: train.sample_goals(arch, "A", 0, k, rng)  # noqa: E731
+    d = prior.collect(pool, draw, 48, REWARDS, "A", [0, 0])
+    assert d.successes and set(d.successes) <= set(mdp.MOVE_TYPES)
+    counts = {k: len(v[0]) for k, v in d.successes.items()}
+    assert counts == {t: n for t, n in d.by_type.items() if n}
+
+
 def test_collection_is_deterministic_under_a_seed(pool, arch, data):
     again = _collect(pool, arch)
     assert [(s.compact(), str(m), t.compact()) for s, m, t in again.labels] == \
