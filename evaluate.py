@@ -362,11 +362,10 @@ def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skill
         raise ValueError(f"executor must be one of {', '.join(SKILL_EXECUTORS)}, got {executor!r}")
     if episodes < 1:
         raise ValueError(f"episodes={episodes} must be >= 1")
-    dirs = [d for d in skills.level_dirs(Path(policies)) if int(skills.read_config(d)["level"]) == level]
-    if not dirs:
+    found = [(d, c) for d in skills.level_dirs(Path(policies)) for c in [skills.read_config(d)] if int(c["level"]) == level]
+    if not found:
         raise ValueError(f"{policies}: no level {level} run (expected level{level}/config.json)")
-    d = dirs[0]
-    conf = skills.read_config(d)
+    d, conf = found[0]
     partition, M, rewards = conf["partition"], int(conf["train"]["M"]), skills.config_rewards(conf)
     if (d / "archive_start.npz").is_file():
         goals, source = train.eval_goals(train.Archive.load(d / "archive_start.npz"), partition, level, episodes), "archive_start.npz"

@@ -372,8 +372,6 @@ class FieldType(click.ParamType):
                      tuple[int, ...]: "ints"}[kind]
 
     def convert(self, value, param, ctx):
-        import math
-
         if not isinstance(value, str):
             return value
         t = value.strip().lower()

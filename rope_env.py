@@ -62,11 +62,11 @@ class RopeEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if e.done:
             raise RuntimeError("the episode has ended: call reset()")
-        pre_params = e.current()[2]
+        snap, points, pre_params = e.current()
         curve = mdp.action_to_curve(action)
-        obs = mdp.make_obs(e.current()[1], e.move, pre_params)
+        obs = mdp.make_obs(points, e.move, pre_params)
         a = np.clip(np.asarray(action, dtype=np.float32).reshape(mdp.ACT_DIM), -1.0, 1.0)
-        r = rope_sim.run_curve(self.sim, e.current()[0], curve)
+        r = rope_sim.run_curve(self.sim, snap, curve)
         mdp.advance(e, obs, a, curve, r, self.M, self.rewards)
         if e.outcome == "invalid":
             return self._obs(pre_params), 0.0, False, True, {"invalid": True, "curve": curve, "outcome": "invalid",

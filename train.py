@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import mdp
 import prior
@@ -404,8 +405,6 @@ class _Trainer:
         util.save_torch(ck, self.dir / "checkpoint.pt")
 
     def load_checkpoint(self) -> None:
-        import torch
-
         path = self.dir / "checkpoint.pt"
         try:
             ck = torch.load(path, map_location="cpu", weights_only=True)
@@ -469,7 +468,8 @@ def train(
     tr = _Trainer(partition, level, Path(out), seed, workers, cfg, sac_cfg, archive, progress)
     if (tr.dir / "checkpoint.pt").exists() and not resume:
         raise ValueError(f"{tr.dir} already holds a run: pass --resume to continue it or choose another --out")
-    _precheck(tr, Path(out), resume and (tr.dir / "checkpoint.pt").exists())
+    resumed = resume and (tr.dir / "checkpoint.pt").exists()
+    _precheck(tr, Path(out), resumed)
     tr.dir.mkdir(parents=True, exist_ok=True)
     old_term = _sigterm_as_ctrl_c()
     own_pool = pool is None
@@ -477,8 +477,9 @@ def train(
     interrupted = False
     t0 = time.time()
     try:
-        resumed = resume and (tr.dir / "checkpoint.pt").exists()
         _resume(tr) if resumed else _start(tr, pool, Path(out))
+        if tr.cfg.torch_threads > 0:
+            torch.set_num_threads(tr.cfg.torch_threads)
         eval_set = eval_goals(tr.archive_start, partition, level, tr.cfg.eval_episodes)
         for src, m in goal_space(tr.archive_start, partition, level):
             tr.agent(agent_key(partition, src, m))
@@ -546,8 +547,6 @@ def _restore_sigterm(old) -> None:
 
 def _start(tr: _Trainer, pool, out: Path) -> None:
     """A new run: its start archive (see `train`), config.json and an empty metrics.jsonl."""
-    import torch
-
     cfg, d, level, seed = tr.cfg, tr.dir, tr.level, tr.seed
     start = tr.start if tr.start is not None else level0_archive(pool, cfg.level0_variants, seed=seed, cap=cfg.archive_cap)
     start.save(d / "archive_start.npz")
@@ -559,17 +558,13 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
               "obs_dim": OBS_DIM, "act_dim": ACT_DIM, "rho_dim": RHO_DIM}
     util.write_json(d / "config.json", config)
     util.write_text(d / "metrics.jsonl", "")
-    if cfg.torch_threads > 0:
-        torch.set_num_threads(cfg.torch_threads)
 
 
 def _resume(tr: _Trainer) -> None:
     """Continue from checkpoint.pt with the run's own settings; metrics.jsonl loses the lines the
-    killed segment wrote after the checkpoint, so that its steps never go backwards."""
-    import torch
-
+    killed segment wrote after the checkpoint, so that its steps never go backwards. The run's
+    settings were read by `_precheck`."""
     d = tr.dir
-    tr.cfg, tr.sac_cfg = _saved_configs(d)
     tr.load_checkpoint()
     tr.archive_start = Archive.load(d / "archive_start.npz", seed=tr.seed)
     tr.archive = Archive.load(d / "archive.npz", seed=tr.seed + tr.step)
@@ -577,8 +572,6 @@ def _resume(tr: _Trainer) -> None:
     lines = metrics.read_text().splitlines() if metrics.exists() else []
     kept = [ln for ln in lines if _line_step(ln) <= tr.step]
     util.write_text(metrics, "".join(ln + "\n" for ln in kept))
-    if tr.cfg.torch_threads > 0:
-        torch.set_num_threads(tr.cfg.torch_threads)
 
 
 def _saved_configs(d: Path):
@@ -597,7 +590,7 @@ def _precheck(tr: _Trainer, out: Path, resuming: bool) -> None:
     """Read before any worker starts: a resumed run's config, or a new run's start archive (`tr.start`, None: build one)."""
     prev = level_dir(out, tr.level - 1) / "archive.npz"
     if resuming:
-        _saved_configs(tr.dir)
+        tr.cfg, tr.sac_cfg = _saved_configs(tr.dir)
     elif tr.archive_path is None and tr.level > 0 and not prev.exists():
         raise ValueError(f"level {tr.level} starts from level {tr.level - 1}'s archive: {prev} not found "
                          f"(train level {tr.level - 1} first, or pass --archive)")
