@@ -14,8 +14,9 @@ How one run goes (`tie`):
   * Each iteration picks a start state among the reached states that have plans (∝ crossings + 1, as
     the reference), a plan from it and a configuration of it (uniform), then follows the plan: the
     executor proposes a batch of episodes for the plan's next move, they run on the worker pool,
-    every result that can still reach the goal and has at least the source's crossings joins T, and
-    the plan continues from a result that hit the planned next state (else it is dropped).
+    every configuration an episode passes through (a skill episode's intermediate ones too) that can
+    still reach the goal and has at least the source's crossings joins T, and the plan continues
+    from a result that hit the planned next state (else it is dropped).
   * With a small probability the iteration explores instead: random curves from a random reached
     configuration until a new useful state appears.
   * The run stops when a goal diagram is in T or the wall-clock budget is spent. The budget is
@@ -195,14 +196,19 @@ class Tree:
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class Episode:
-    """What an executor ran from one configuration: its curves, the P-data and points after each,
-    and the final snapshot. An unstable episode (a blown-up curve) is discarded by the planner."""
+    """What an executor ran from one configuration: its curves and the P-data, points and snapshot
+    after each. An unstable episode (a blown-up curve) holds only the curves before that one, each of
+    which the planner keeps like any other."""
 
     curves: list
     pdatas: list  # P-data after each curve
     points: list  # (22, 3) after each curve
-    snapshot: np.ndarray | None  # at the end
+    snapshots: list  # snapshot after each curve
     stable: bool = True
+
+    @property
+    def snapshot(self) -> np.ndarray | None:
+        return self.snapshots[-1] if self.snapshots else None
 
 
 class CurveBudget:
@@ -228,9 +234,9 @@ def single_curve_episodes(pool: Pool, snapshot: np.ndarray, curves) -> list[Epis
     out = []
     for c, r in zip(curves, pool.run([(snapshot, c) for c in curves])):
         if r.stable:
-            out.append(Episode([c], [pdata_from_points(r.points)], [r.points], r.snapshot))
+            out.append(Episode([c], [pdata_from_points(r.points)], [r.points], [r.snapshot]))
         else:
-            out.append(Episode([c], [], [], None, stable=False))
+            out.append(Episode([], [], [], [], stable=False))
     return out
 
 
@@ -299,8 +305,10 @@ class SkillsExecutor(Executor):
         mv = [moves[int(rng.integers(len(moves)))] for _ in range(self.batch)]
         eps = mdp.run_episodes(pool, [start] * self.batch, mv, self.skills.policy(self.deterministic),
                                self.skills.M, rewards=self.skills.rewards)
-        return [Episode(list(e.curves), list(e.pdatas), list(e.points), e.snapshots[-1] if e.snapshots else None,
-                        stable=e.outcome != "invalid" and bool(e.curves)) for e in eps]
+        # an episode ends at its first topology change (mdp.step_outcome): every step before the
+        # last is a configuration of the source state; an unstable curve leaves the steps before it
+        return [Episode(list(e.curves), list(e.pdatas), list(e.points), list(e.snapshots),
+                        stable=e.outcome != "invalid") for e in eps]
 
     def describe(self):
         return f"skills-{self.skills.partition}"
@@ -388,33 +396,43 @@ class Search:
             self._start_states.append(p)
 
     def absorb(self, parent: int, episodes) -> list[tuple[int, bool]]:
-        """Add every useful result to T: (node id, whether its state is new) per added result."""
+        """Add every useful configuration an episode passed through to T, each curve's result a node
+        whose parent is the one before it (the first's: `parent`), so each node's path replays to it.
+        A dropped result's curve joins the next kept node's edge. (node id, whether its state is
+        new) per added node, in order."""
         src = self.tree.nodes[parent].pdata
         out = []
         now = self.elapsed()
         for ep in episodes:
             if not ep.stable:
                 self.stats["unstable"] += 1
-                continue
-            p = ep.pdatas[-1]
-            if p.n < src.n or not self.plans.useful(p):
-                continue
-            steps = [Step(c, q, np.asarray(x, dtype=np.float32)) for c, q, x in zip(ep.curves, ep.pdatas, ep.points)]
-            i = self.tree.add(p, ep.snapshot, ep.points[-1], parent, steps, now)
-            new = p not in self._configs
-            if new:
-                self._configs[p] = []
-                self.first_reached[p] = now
-                self._note_state(p)
-            cfgs = self._configs[p]
-            if len(cfgs) < self.cfg.max_configs:
-                cfgs.append(i)
-            else:
-                cfgs[int(self.rng.integers(len(cfgs)))] = i
-            if self.goal_node is None and self.plans.is_goal(p):
-                self.goal_node = i
-            out.append((i, new))
+            at, pending = parent, []
+            for c, p, x, snap in zip(ep.curves, ep.pdatas, ep.points, ep.snapshots):
+                pending.append(Step(c, p, np.asarray(x, dtype=np.float32)))
+                if p.n < src.n or not self.plans.useful(p):
+                    self.stats["off_plan"] += 1
+                    continue
+                at = self.tree.add(p, snap, x, at, pending, now)
+                pending = []
+                out.append((at, self._keep(p, at, now)))
         return out
+
+    def _keep(self, p: PData, i: int, now: float) -> bool:
+        """Node i of state p joins p's configurations (at most max_configs: then it replaces a random
+        one); whether p is a new state."""
+        new = p not in self._configs
+        if new:
+            self._configs[p] = []
+            self.first_reached[p] = now
+            self._note_state(p)
+        cfgs = self._configs[p]
+        if len(cfgs) < self.cfg.max_configs:
+            cfgs.append(i)
+        else:
+            cfgs[int(self.rng.integers(len(cfgs)))] = i
+        if self.goal_node is None and self.plans.is_goal(p):
+            self.goal_node = i
+        return new
 
     def pick_start(self) -> PData:
         states = self._start_states

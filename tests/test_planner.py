@@ -295,3 +295,80 @@ def test_eval_records_under_a_curve_budget_sit_beside_the_wall_cap_ones(tmp_path
     names = sorted(p.name for p in (tmp_path / "runs" / "mine" / "random").glob("g*_s*.json") if ".traj" not in p.name)
     assert names == ["g00_s0.json", "g00_s0_c40.json"]
     assert set(evaluate.table(tmp_path)["mine"]) == {"random", "random (40 curves)"}
+
+
+# ---- the skills executor keeps every configuration its episodes pass through ----
+@pytest.fixture(scope="module")
+def shipped():
+    return planner.SkillsExecutor.load(planner.DEFAULT_POLICIES)
+
+
+def _replays(search, sim) -> None:
+    """Re-execute each leaf's chain of curves from the straight rope: every node on it ends in its
+    recorded P-data and points; the deepest leaf also through `planner.replay`."""
+    tree = search.tree
+    parents = {n.parent for n in tree.nodes}
+    leaves = [i for i in range(1, len(tree)) if i not in parents]
+    for i in leaves:
+        sim.reset()
+        for j in tree.path(i)[1:]:
+            node = tree.nodes[j]
+            for st in node.steps:
+                r = sim.execute(st.curve)
+                assert r.stable and topology.pdata_from_points(r.points) == st.pdata
+            assert st.pdata == node.pdata and np.allclose(r.points, node.points, atol=1e-5)
+            assert np.allclose(r.snapshot, node.snapshot)
+    deep = max(leaves, key=lambda i: len(tree.steps_to(i)))
+    traj = planner.trajectory_dict(tree.steps_to(deep), success=False, seconds=0.0, goals=[], executor="skills",
+                                   seed=0, curves=0, budget_s=1.0, physics=search.pool.cfg)
+    assert planner.replay(traj, sim).final_pdata == tree.nodes[deep].pdata
+
+
+def test_skills_batch_adds_every_configuration_and_each_replays(pool, shipped):
+    from rope_sim import RopeSim
+
+    plans = planner.Plans(planner.resolve_goals("overhand")[1], edge_ok=shipped.edge_ok)
+    search = planner.Search(plans, shipped, planner.CurveBudget(pool, 36), seed=0)
+    root = search.tree.nodes[0]
+    dst = plans.sample(root.pdata, search.rng)[1]
+    eps = shipped.episodes(root, dst, plans.moves(root.pdata, dst), search.rng, search.pool, float("inf"))
+    added = search.absorb(0, eps)
+    kept = [(k, j) for k, e in enumerate(eps) for j, p in enumerate(e.pdatas) if p.n >= root.pdata.n and plans.useful(p)]
+    assert len(added) == len(kept) == len(search.tree) - 1
+    assert len(added) > sum(1 for e in eps if e.curves)  # intermediate configurations joined T
+    ids = iter(i for i, _ in added)
+    for e in eps:
+        at = 0
+        for j, p in enumerate(e.pdatas):
+            if p.n < root.pdata.n or not plans.useful(p):
+                continue
+            i = next(ids)
+            node = search.tree.nodes[i]
+            assert node.parent == at and node.pdata == p and np.array_equal(node.snapshot, e.snapshots[j])
+            at = i
+            if j < len(e.pdatas) - 1:  # the episode went on: it was still in the source state
+                assert p == root.pdata and len(node.steps) == 1
+    _replays(search, RopeSim(pool.cfg))
+    assert search.reached() and all(i in search._configs[search.tree.nodes[i].pdata] for i, _ in added)
+
+
+def _grown(pool, shipped, seed, curves=40):
+    plans = planner.Plans(planner.resolve_goals("overhand")[1], edge_ok=shipped.edge_ok)
+    search = planner.Search(plans, shipped, planner.CurveBudget(pool, curves), seed=seed)
+    while search.goal_node is None and not search.out_of_budget(float("inf")):
+        search.step(float("inf"))
+    return search
+
+
+def test_skills_search_tree_replays_and_is_the_same_under_a_seed(pool, shipped):
+    from rope_sim import RopeSim
+
+    a, b = _grown(pool, shipped, 5), _grown(pool, shipped, 5)
+    assert a.pool.used == b.pool.used == 40 and len(a.tree) == len(b.tree) > 1
+    for x, y in zip(a.tree.nodes, b.tree.nodes):
+        assert x.pdata == y.pdata and x.parent == y.parent and np.array_equal(x.snapshot, y.snapshot)
+        assert [s.curve for s in x.steps] == [s.curve for s in y.steps]
+    assert a._configs == b._configs and a.stats == b.stats
+    tree = a.tree.nodes
+    assert any(i and tree[n.parent].pdata == n.pdata for i, n in enumerate(tree))  # intermediate ones
+    _replays(a, RopeSim(pool.cfg))
