@@ -232,18 +232,23 @@ class Rewards:
     goal: float  # reached the move's target state
     stay: float  # topology unchanged
     other: float  # any other topology change
+    lost: float | None = None  # a change to fewer crossings (no move removes one); None: `other`
 
 
 def step_outcome(src, target, achieved, t: int, M: int, rewards: Rewards):
     """The rule of one step. `t` = curves executed so far in the episode (1..M).
     Returns (reward, terminated, truncated, outcome) with outcome 'goal', 'stay', 'timeout' or 'other'.
-    Time-out (stay at t == M) is truncation: the learner bootstraps from it."""
+    Time-out (stay at t == M) is truncation: the learner bootstraps from it. A change that loses
+    crossings of the start (the curve undid part of it) is an 'other' outcome with its own reward
+    `rewards.lost` when that is set."""
     if achieved == target:
         return rewards.goal, True, False, "goal"
     if achieved == src:
         if t >= M:
             return rewards.stay, False, True, "timeout"
         return rewards.stay, False, False, "stay"
+    if rewards.lost is not None and achieved.n < src.n:
+        return rewards.lost, True, False, "other"
     return rewards.other, True, False, "other"
 
 

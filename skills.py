@@ -55,6 +55,9 @@ def read_config(level_dir) -> dict:
         for k in ("reward_goal", "reward_stay", "reward_other"):
             if isinstance(t[k], bool) or not isinstance(t[k], (int, float)) or not math.isfinite(t[k]):
                 raise ValueError(f"train.{k}: {t[k]!r} is not a finite number")
+        lost = t.get("reward_lost")  # absent in configs written before it existed
+        if lost is not None and (isinstance(lost, bool) or not isinstance(lost, (int, float)) or not math.isfinite(lost)):
+            raise ValueError(f"train.reward_lost: {lost!r} is not a finite number or null")
     except (KeyError, TypeError) as e:
         raise ValueError(f"{path}: not a knot training config (missing or wrong field {util.one_line(e)})") from None
     except ValueError as e:
@@ -73,7 +76,9 @@ def _config_int(d: dict, key: str, lo: int, hi: int, prefix: str = "") -> None:
 
 def config_rewards(conf: dict) -> Rewards:
     t = conf["train"]
-    return Rewards(float(t["reward_goal"]), float(t["reward_stay"]), float(t["reward_other"]))
+    lost = t.get("reward_lost")
+    return Rewards(float(t["reward_goal"]), float(t["reward_stay"]), float(t["reward_other"]),
+                   None if lost is None else float(lost))
 
 
 class Skills:

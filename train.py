@@ -59,6 +59,9 @@ class TrainConfig:
     """Reward for a curve that leaves the topology unchanged."""
     reward_other: float = -1.0
     """Reward for any other topology change."""
+    reward_lost: float | None = None
+    """Reward for a change to fewer crossings than the start has (the curve undid part of the start
+    configuration; no move removes a crossing). auto: reward_other."""
     n_envs: int = 8
     """Episodes run in lockstep per round (the pool executes their curves in parallel)."""
     her: bool = True
@@ -114,7 +117,7 @@ class TrainConfig:
 
     @property
     def rewards(self) -> Rewards:
-        return Rewards(self.reward_goal, self.reward_stay, self.reward_other)
+        return Rewards(self.reward_goal, self.reward_stay, self.reward_other, self.reward_lost)
 
 
 def level_sources(partition: str, level: int) -> tuple[int, int]:

@@ -26,7 +26,7 @@ import train
 import util
 from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, Episode, Rewards, Start, action_to_curve, agent_key, curve_to_action,
                  encode_move, episode_transitions, her_copies, observe, step_outcome)
-from train import Archive
+from train import Archive, TrainConfig
 
 RW = Rewards(1.0, 0.0, -1.0)
 
@@ -151,6 +151,17 @@ def test_step_outcome_rules():
     assert step_outcome(S0, tgt, tgt, 1, 3, r)[0] == 5.0
     assert step_outcome(S0, tgt, S0, 1, 3, r)[0] == -0.1
     assert step_outcome(S0, tgt, other, 1, 3, r)[0] == -2.0
+
+
+def test_lost_crossings_get_their_own_reward_only_when_set():
+    levels = _states_by_crossings(2)
+    one, two = levels[1][0], levels[2]
+    tgt, side = two[0], two[1]
+    lost = Rewards(goal=1.0, stay=0.0, other=-0.25, lost=-1.0)
+    assert step_outcome(one, tgt, S0, 1, 7, lost) == (-1.0, True, False, "other")  # back to the unknot
+    assert step_outcome(one, tgt, side, 1, 7, lost) == (-0.25, True, False, "other")  # a change, none lost
+    assert step_outcome(one, tgt, S0, 1, 7, Rewards(1.0, 0.0, -0.25)) == (-0.25, True, False, "other")
+    assert TrainConfig(reward_lost=-0.5).rewards.lost == -0.5 and TrainConfig().rewards.lost is None
 
 
 def _fake_episode(straight, move, achieved_seq, outcome):
