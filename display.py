@@ -139,15 +139,48 @@ def archive_table(s: dict):
 
 
 def eval_table(tab: dict, out):
-    """`evaluate.table(out)` as a rich table: success per set and executor column."""
+    """`evaluate.table(out)` as rich tables, one per budget: success per set and executor column,
+    and at the reference curve budgets that budget allows."""
+    from rich.console import Group
     from rich.table import Table
 
-    cols = sorted({c for row in tab.values() for c in row})
-    t = Table(title=f"success rate (Table I layout), {out}")
-    t.add_column("set")
-    for c in cols:
-        t.add_column(c)
-    for s in sorted(tab):
-        t.add_row(s, *[f"{100 * tab[s][c]['success_rate']:.0f}% ({tab[s][c]['solved']}/{tab[s][c]['total']})"
-                       if c in tab[s] else "–" for c in cols])
-    return t
+    tables = []
+    for budget, rows in tab.items():
+        cols = sorted({c for row in rows.values() for c in row})
+        t = Table(title=f"success rate (Table I layout) at {budget}, {out}")
+        t.add_column("set")
+        for c in cols:
+            t.add_column(f"{c} ({budget})")
+        for s in sorted(rows):
+            t.add_row(s, *[_eval_cell(rows[s][c]) if c in rows[s] else "–" for c in cols])
+        tables.append(t)
+    return Group(*tables)
+
+
+def _eval_cell(x: dict) -> str:
+    at = "".join(f"\n{'≥' if v['lower_bound'] else ''}{100 * v['success_rate']:.0f}% at {int(n):,} curves"
+                 for n, v in x.get("at_curves", {}).items())
+    return f"{100 * x['success_rate']:.0f}% ({x['solved']}/{x['total']}){at}"
+
+
+def eval_summary(summary: dict) -> str:
+    """The last line of `knot eval`: one set, column and budget."""
+    med = summary["median_seconds_solved"]
+    return (f"{summary['set']} / {summary['column']} at {summary['budget']}: {summary['solved']}/{summary['total']} "
+            f"solved ({100 * summary['success_rate']:.0f}%), median time per solve "
+            f"{'-' if med is None else f'{med:.1f}s'}, crashes {summary['crashes']}")
+
+
+def tie_result(res, out) -> str:
+    """The result line of `knot tie` (rich markup)."""
+    msg = "solved" if res.success else "not solved"
+    return (f"[bold]{msg}[/bold] in {res.seconds:.1f}s after {res.curves} curves; solution "
+            f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
+            f"reached {res.stats['reached']}; wrote {out}")
+
+
+def tie_json(res, executor: str, traj_path) -> dict:
+    """`knot tie --json`'s object."""
+    return {"success": res.success, "executor": executor, "seconds": res.seconds, "curves": res.curves,
+            "solution_curves": len(res.trajectory["steps"]), "final_pdata": str(res.final_pdata),
+            "trajectory": str(traj_path), "max_curves": res.trajectory.get("max_curves")}

@@ -1,22 +1,27 @@
-"""The evaluation protocol: goal sets × seeds, a wall-time cap per run, success rate =
-solved / (goals × seeds), crashes and runs past the cap count as failures.
+"""The evaluation protocol: goal sets × seeds, a budget per run (a wall-time cap and, if given, a
+curve budget), success rate = solved / (goals × seeds); crashes and runs past the budget are failures.
 
-Output folder layout (`run_eval(..., out=DIR)`):
-  DIR/runs/<set>/<column>/manifest.json      the set's goals, seeds and cap for this column
-  DIR/runs/<set>/<column>/g<i>_s<seed>.json   one run: status solved|failed|crash, seconds, curves, ...
-  DIR/runs/<set>/<column>/g<i>_s<seed>.traj.json   its trajectory (to the goal, or to the closest state)
-  DIR/table.md, DIR/table.json               the success table: rows are sets, columns executors/partitions
-  DIR/anytime_<set>.png                      cumulative success vs wall time, one curve per column
-A column is what was evaluated: `random`, `inverse`, or `skills-<partition>`.
+Output folder layout (`run_eval(..., out=DIR)`), one folder per budget so that reruns under another
+budget add records beside the old ones:
+  DIR/runs/<set>/<column>/<budget>/manifest.json      the set's goals, seeds and the budget
+  DIR/runs/<set>/<column>/<budget>/g<i>_s<seed>.json   one run: status solved|failed|crash, seconds, curves, ...
+  DIR/runs/<set>/<column>/<budget>/g<i>_s<seed>.traj.json   its trajectory (to the goal, or the closest state)
+  DIR/table.md, DIR/table.json       the success tables, one per budget: rows are sets, columns executors
+  DIR/anytime_<set>.png              cumulative success vs wall time and vs curves, one curve per column
+A column is what was evaluated: `random`, `inverse`, or `skills-<partition>`; a budget folder is
+`cap<seconds>s` or `cap<seconds>s_c<curves>` (`budget_dir`). Folders of the older layout (records
+directly in <column>/, one manifest per column) are still read, each record under its own budget.
 
-Resume: a rerun skips every run whose record already settles it under the requested cap and the
-same --policies (solved within the cap, or failed under a cap at least as long). Crashed runs are
-run again (a crash is a failure in the tables until then).
+Resume: a rerun skips every run whose record settles it under the same budget and the same
+--policies (solved within the cap, or failed). Crashed runs are run again (a crash is a failure in
+the tables until then). With `parallel` or `address` the runs are Ray tasks, each with its own rope
+pool; every record is written (atomically) as soon as its run ends, so a killed eval resumes.
 """
 from __future__ import annotations
 
 import itertools
 import os
+import shutil
 import time
 import traceback
 from pathlib import Path
@@ -31,6 +36,34 @@ from planner import REPO, Executor, Plans, progress_info, tie
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
 NAMED_SETS = ("overhand", "overhand-left", "overhand-right", "figure8")
+
+# The curves the reference TWISTED-RL evaluation loop simulates in its 30 minutes (README, "Curve
+# budgets"): per planned move 18 parallel episodes of 2 curves on average, paced by the longest (7
+# curves), then 6 one-by-one replays: 42 curves per 13 × 0.72 s; 1800 s / 9.4 s × 42 ≈ 8,000.
+PAPER_CURVES = 8000
+ONE_PROCESS_CURVES = 2500  # one reference process alone for 30 minutes: 1800 s / 0.72 s a curve
+REPORT_CURVES = (ONE_PROCESS_CURVES, PAPER_CURVES)  # the tables give success at these curve budgets
+MAX_CURVES = 10**9
+
+
+def parse_max_curves(text) -> int | None:
+    """`--max-curves`: a positive integer, or `paper` (PAPER_CURVES); None stays None. BadInput otherwise."""
+    if text is None:
+        return None
+    if isinstance(text, bool):
+        raise util.BadInput(f"{text!r} is not a positive integer or 'paper'")
+    if isinstance(text, int):
+        n = text
+    elif str(text).strip().lower() == "paper":
+        return PAPER_CURVES
+    else:
+        try:
+            n = int(str(text).strip())
+        except ValueError:
+            raise util.BadInput(f"{text!r} is not a positive integer or 'paper'") from None
+    if not 1 <= n <= MAX_CURVES:
+        raise util.BadInput(f"{n} is not between 1 and {MAX_CURVES:,} (or 'paper', {PAPER_CURVES:,} curves)")
+    return n
 
 
 def testsets_path() -> Path:
@@ -99,33 +132,192 @@ def set_goals(name: str) -> tuple[list[tuple[str, list]], float]:
     raise ValueError(f"unknown set {name!r}: use one of {', '.join(set_names())}")
 
 
-def _record_path(out: Path, set_name: str, column: str, i: int, seed: int, max_curves: int | None = None) -> Path:
-    """A run's record; runs under a curve budget keep their own records beside the wall-cap ones."""
-    budget = "" if max_curves is None else f"_c{int(max_curves)}"
-    return out / "runs" / set_name / column / f"g{i:02d}_s{seed}{budget}.json"
+# ---- budgets and records ----
+def _num(x: float) -> str:
+    """A number for names and labels: 120.0 -> '120', 0.5 -> '0.5' (at most 3 decimals)."""
+    return f"{round(float(x), 3):.3f}".rstrip("0").rstrip(".")
+
+
+def budget_dir(cap_s: float, max_curves: int | None = None) -> str:
+    """The folder name of a budget: cap120s, or cap3600s_c8000 with a curve budget."""
+    return f"cap{_num(cap_s)}s" + ("" if max_curves is None else f"_c{int(max_curves)}")
+
+
+def _duration(seconds: float) -> str:
+    s = float(seconds)
+    for unit, n in (("h", 3600), ("m", 60)):
+        if s >= n and s % n == 0:
+            return f"{int(s // n)}{unit}"
+    return f"{_num(s)}s"
+
+
+def budget_label(cap_s: float, max_curves: int | None = None) -> str:
+    """A budget for people: 'cap 2m', or 'cap 1h, 8,000 curves (paper)'."""
+    if max_curves is None:
+        return f"cap {_duration(cap_s)}"
+    return f"cap {_duration(cap_s)}, {int(max_curves):,} curves" + (" (paper)" if max_curves == PAPER_CURVES else "")
+
+
+def _budget_order(cap_s: float, max_curves: int | None) -> tuple:
+    return (max_curves is not None, max_curves or 0, float(cap_s))
+
+
+def _record_path(out: Path, set_name: str, column: str, i: int, seed: int, cap_s: float,
+                 max_curves: int | None = None) -> Path:
+    """A run's record: in its budget's folder, so that no other budget's rerun replaces it."""
+    return out / "runs" / set_name / column / budget_dir(cap_s, max_curves) / f"g{i:02d}_s{seed}.json"
+
+
+def _legacy_record_path(out: Path, set_name: str, column: str, i: int, seed: int, max_curves: int | None) -> Path:
+    """Where the older layout kept it (read for resume and the tables, never written)."""
+    return out / "runs" / set_name / column / (f"g{i:02d}_s{seed}" + ("" if max_curves is None else f"_c{max_curves}") + ".json")
 
 
 def _settled(rec: dict, cap_s: float, policies: str | None = None, max_curves: int | None = None) -> bool:
-    """Whether an existing record settles the run under `cap_s` (and `max_curves`) with these
-    policies, so that resume skips it."""
-    if rec.get("policies") != policies or rec.get("max_curves") != max_curves:
+    """Whether an existing record settles the run under this very budget (`cap_s`, `max_curves`)
+    with these policies, so that resume skips it: solved within the cap, or failed."""
+    if rec.get("policies") != policies or rec.get("max_curves") != max_curves or rec.get("cap_s") != cap_s:
         return False
     if rec.get("status") == "solved":
         return rec["seconds"] <= cap_s
-    if rec.get("status") == "failed":
-        return rec.get("cap_s", 0.0) >= cap_s
-    return False
+    return rec.get("status") == "failed"
+
+
+def _existing(out: Path, job: dict) -> dict | None:
+    """A record that settles `job` already: in its budget folder, else in the older layout."""
+    for path in (Path(job["path"]), _legacy_record_path(out, job["set"], job["column"], job["goal"], job["seed"],
+                                                        job["max_curves"])):
+        rec = _read_record(path) if path.is_file() else None
+        if rec is not None and _settled(rec, job["cap_s"], job["policies"], job["max_curves"]):
+            return rec
+    return None
+
+
+# ---- running the runs ----
+def _run_one(job: dict, executor: Executor, pool, progress=None) -> tuple[dict, dict | None]:
+    """One (goal, seed) run on `pool`: (its record, its trajectory or None after a crash). Writes nothing."""
+    rec = {k: job[k] for k in ("set", "column", "goal", "label", "seed", "cap_s", "max_curves")}
+    rec.update(workers=pool.workers, policies=job["policies"], goals=[str(p) for p in job["diagrams"]])
+    t0 = time.monotonic()
+    traj = None
+    try:
+        r = tie(job["diagrams"], executor, budget_s=job["cap_s"], seed=job["seed"], pool=pool, label=job["label"],
+                max_curves=job["max_curves"], progress=progress)
+        traj = r.trajectory
+        rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
+                   final_pdata=str(r.final_pdata), solution_curves=len(r.trajectory["steps"]),
+                   trajectory=str(Path(job["path"]).with_suffix(".traj.json")), reached=r.stats["reached"])
+    except Exception as e:  # a crash is a failure, reported with its traceback
+        rec.update(status="crash", seconds=time.monotonic() - t0, error=f"{e.__class__.__name__}: {e}",
+                   traceback=traceback.format_exc())
+    rec["success"] = rec["status"] == "solved" and rec["seconds"] <= job["cap_s"]
+    return rec, traj
+
+
+def _task_run(job: dict, executor: Executor, workers: int) -> tuple[dict, dict | None]:
+    """A Ray task: one run on a rope pool of its own."""
+    from rope_sim import Pool
+
+    with Pool(workers) as pool:
+        return _run_one(job, executor, pool)
+
+
+def _store(job: dict, rec: dict, traj: dict | None) -> None:
+    """A finished run's trajectory, then its record (each written atomically)."""
+    if traj is not None:
+        util.write_json(Path(job["path"]).with_suffix(".traj.json"), traj)
+    util.write_json(job["path"], rec)
+
+
+def _run_sequential(jobs, executor, workers, pool, report, done) -> None:
+    from rope_sim import Pool
+
+    own_pool = pool is None
+    try:
+        for job in jobs:
+            report(job)
+            if pool is None:
+                pool = Pool(workers)
+            rec, traj = _run_one(job, executor, pool, progress=lambda search, job=job: report(job, search))
+            if rec["status"] == "crash" and own_pool:  # the pool may be broken: start a fresh one
+                pool.close()
+                pool = None
+            done(job, rec, traj)
+    finally:
+        if own_pool and pool is not None:
+            pool.close()
+
+
+def check_parallel(parallel: int | None, workers: int | None, address: str | None) -> None:
+    """Before any work (BadInput, one line): without an address, --parallel × --workers processes
+    fit this machine's bound; with one, the cluster accepts connections."""
+    from sweeps import cluster
+
+    if address is None and (parallel or 1) > 1 and parallel * (workers or 1) > util.max_local_workers():
+        raise util.BadInput(f"--parallel {parallel} × --workers {workers or 1}: more than {util.max_local_workers()} "
+                            f"processes (4 x this machine's {os.cpu_count() or 1} cores); use --address for a cluster")
+    if address is not None:
+        try:
+            cluster._check_reachable(address)  # the check `cluster.connect` makes
+        except RuntimeError as e:
+            raise util.BadInput(util.one_line(e)) from None
+
+
+def _run_ray(jobs, executor, workers: int, parallel: int | None, address: str | None, report, done) -> None:
+    """The runs as Ray tasks (`workers` CPUs each), at most `parallel` at a time (None: all), on a
+    private local Ray of parallel × workers CPUs, or on the cluster at `address`."""
+    from sweeps.cluster import connect, short_temp_dir
+
+    temp_dir = None if address else short_temp_dir()
+    owns = False
+    try:
+        owns = connect(address, num_cpus=(parallel or 1) * workers, temp_dir=temp_dir)
+        import ray
+
+        task = ray.remote(num_cpus=workers, max_retries=0)(_task_run)
+        ex_ref = ray.put(executor)
+        todo, pending = iter(jobs), {}
+
+        def submit() -> None:
+            job = next(todo, None)
+            if job is not None:
+                pending[task.remote(job, ex_ref, workers)] = job
+                report(job)
+
+        for _ in range(parallel or len(jobs)):
+            submit()
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ref)
+            try:
+                rec, traj = ray.get(ref)
+            except Exception as e:  # the task itself died (its worker killed, out of memory)
+                rec, traj = {**{k: job[k] for k in ("set", "column", "goal", "label", "seed", "cap_s", "max_curves")},
+                             "workers": workers, "policies": job["policies"],
+                             "goals": [str(p) for p in job["diagrams"]], "status": "crash", "seconds": 0.0,
+                             "error": util.one_line(e), "traceback": str(e), "success": False}, None
+            done(job, rec, traj)
+            submit()
+    finally:
+        if owns:
+            import ray
+
+            ray.shutdown()
+        if temp_dir is not None:
+            shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
              workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None,
-             progress=None, max_curves: int | None = None) -> dict:
-    """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name).
-    Writes the per-run records, the success table and the anytime plot; returns the summary.
-    `progress(state)` is called as runs settle and while one runs: state has 'done', 'total',
-    'solved', 'label', 'seed' and, during a run, 'run' (`planner.progress_info` of its search)."""
-    from rope_sim import Pool
-
+             progress=None, max_curves: int | None = None, parallel: int | None = 1,
+             address: str | None = None) -> dict:
+    """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name)
+    under one budget (`cap_s`, `max_curves`). Writes the per-run records, the success tables and the
+    anytime plots; returns the summary. `parallel=1` without `address` runs in this process (on
+    `pool`, or a `Pool(workers)` of its own); otherwise each run is a Ray task with a rope pool of
+    `workers` (default 1) processes, at most `parallel` at a time (None: as many as the cluster
+    fits). `progress(state)` is called as runs settle and while one runs in this process: state has
+    'done', 'total', 'solved', 'label', 'seed' and maybe 'run' (`planner.progress_info` of its search)."""
     out = Path(out)
     if goals is None:
         goals, default_cap = set_goals(set_name)
@@ -134,101 +326,109 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
         raise ValueError("cap_s is needed with explicit goals")
     for _, g in goals:
         Plans.check_goals(g)
-    seeds = [int(s) for s in seeds]
-    column = executor.describe()
-    folder = out / "runs" / set_name / column
-    util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds,
-                                          "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
-    own_pool = pool is None
-    runs = []
+    in_process = parallel == 1 and address is None
+    if pool is not None and not in_process:
+        raise ValueError("a pool is for the in-process path (parallel=1, no address)")
+    cap_s, seeds, column = float(cap_s), [int(s) for s in seeds], executor.describe()
+    folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
+    util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s,
+                                               "max_curves": max_curves, "seeds": seeds,
+                                               "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
+    jobs = [{"set": set_name, "column": column, "goal": i, "label": label, "seed": seed, "cap_s": cap_s,
+             "max_curves": max_curves, "policies": policies, "diagrams": list(diagrams),
+             "path": str(_record_path(out, set_name, column, i, seed, cap_s, max_curves))}
+            for i, (label, diagrams) in enumerate(goals) for seed in seeds]
+    runs: dict = {}
 
-    def report(label, seed, search=None):
+    def report(job, search=None):
         if progress is not None:
-            progress({"done": len(runs), "total": len(goals) * len(seeds), "label": label, "seed": seed,
-                      "solved": sum(bool(r.get("success")) for r in runs), "run": search and progress_info(search)})
+            progress({"done": len(runs), "total": len(jobs), "label": job["label"], "seed": job["seed"],
+                      "solved": sum(bool(r.get("success")) for r in runs.values()),
+                      "run": search and progress_info(search)})
 
-    try:
-        for i, (label, diagrams) in enumerate(goals):
-            for seed in seeds:
-                report(label, seed)
-                path = _record_path(out, set_name, column, i, seed, max_curves)
-                rec = _read_record(path) or {}  # {} when there is none, or it is damaged
-                if _settled(rec, cap_s, policies, max_curves):
-                    rec = dict(rec, skipped=True)
-                    runs.append(rec)
-                    if log:
-                        log(f"{label} seed {seed}: {rec['status']} (recorded, skipped)")
-                    continue
-                if pool is None:
-                    pool = Pool(workers)
-                rec = {"set": set_name, "column": column, "goal": i, "label": label, "seed": seed, "cap_s": cap_s,
-                       "max_curves": max_curves, "workers": pool.workers, "policies": policies,
-                       "goals": [str(p) for p in diagrams]}
-                t0 = time.monotonic()
-                try:
-                    r = tie(diagrams, executor, budget_s=cap_s, seed=seed, pool=pool, label=label, max_curves=max_curves,
-                            progress=lambda search, label=label, seed=seed: report(label, seed, search))
-                    traj_path = path.with_suffix(".traj.json")
-                    util.write_json(traj_path, r.trajectory)
-                    rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
-                               final_pdata=str(r.final_pdata), solution_curves=len(r.trajectory["steps"]),
-                               trajectory=str(traj_path), reached=r.stats["reached"])
-                except Exception as e:  # a crash is a failure, reported with its traceback
-                    rec.update(status="crash", seconds=time.monotonic() - t0, error=f"{e.__class__.__name__}: {e}",
-                               traceback=traceback.format_exc())
-                    if own_pool and pool is not None:  # the pool may be broken: start a fresh one
-                        pool.close()
-                        pool = None
-                rec["success"] = rec["status"] == "solved" and rec["seconds"] <= cap_s
-                util.write_json(path, rec)
-                runs.append(rec)
-                if log:
-                    log(f"{label} seed {seed}: {rec['status']} in {rec['seconds']:.1f}s"
-                        + (f", {rec.get('curves')} curves" if "curves" in rec else f" ({rec.get('error')})"))
-    finally:
-        if own_pool and pool is not None:
-            pool.close()
-    solved = [r for r in runs if r.get("success")]
-    summary = {"set": set_name, "column": column, "cap_s": cap_s, "seeds": seeds, "goals": len(goals),
-               "success_rate": len(solved) / max(1, len(goals) * len(seeds)), "solved": len(solved),
-               "total": len(goals) * len(seeds), "crashes": sum(r["status"] == "crash" for r in runs),
-               "median_seconds_solved": float(np.median([r["seconds"] for r in solved])) if solved else None,
-               "median_curves_solved": float(np.median([r["curves"] for r in solved])) if solved else None,
-               "runs": runs}
+    def done(job, rec, traj):
+        _store(job, rec, traj)
+        runs[job["goal"], job["seed"]] = rec
+        report(job)
+        if log:
+            log(f"{job['label']} seed {job['seed']}: {rec['status']} in {rec['seconds']:.1f}s"
+                + (f", {rec.get('curves')} curves" if "curves" in rec else f" ({rec.get('error')})"))
+
+    todo = []
+    for job in jobs:
+        rec = _existing(out, job)
+        if rec is None:
+            todo.append(job)
+            continue
+        runs[job["goal"], job["seed"]] = dict(rec, skipped=True)
+        if log:
+            log(f"{job['label']} seed {job['seed']}: {rec['status']} (recorded, skipped)")
+    if todo and in_process:
+        _run_sequential(todo, executor, workers, pool, report, done)
+    elif todo:
+        _run_ray(todo, executor, workers or 1, parallel, address, report, done)
     write_reports(out)
-    return summary
+    return _summary(set_name, column, cap_s, max_curves, seeds, goals, [runs[j["goal"], j["seed"]] for j in jobs])
+
+
+def _summary(set_name, column, cap_s, max_curves, seeds, goals, runs) -> dict:
+    solved = [r for r in runs if r.get("success")]
+    med = (lambda k: float(np.median([r[k] for r in solved])) if solved else None)  # noqa: E731
+    return {"set": set_name, "column": column, "cap_s": cap_s, "max_curves": max_curves,
+            "budget": budget_label(cap_s, max_curves), "seeds": seeds, "goals": len(goals),
+            "success_rate": len(solved) / max(1, len(runs)), "solved": len(solved), "total": len(runs),
+            "crashes": sum(r["status"] == "crash" for r in runs), "median_seconds_solved": med("seconds"),
+            "median_curves_solved": med("curves"), "runs": runs}
 
 
 # ---- reports over everything evaluated in a folder ----
-def collect(out) -> dict:
-    """{set: {column: {"manifest": ..., "records": [...]}}} from an output folder."""
-    out = Path(out)
-    res: dict = {}
-    for man in sorted((out / "runs").glob("*/*/manifest.json")):
-        m = read_manifest(man)
-        if not m["seeds"] or not m["goals"]:  # left by an old run with no seeds: nothing to report
+def _folder_records(folder: Path, m: dict) -> list:
+    """The readable records in a folder that belong to its manifest's goals and seeds."""
+    recs = []
+    for p in sorted(folder.glob("g*_s*.json")):
+        if p.name.endswith(".traj.json"):
             continue
-        recs = []
-        for p in sorted(man.parent.glob("g*_s*.json")):
-            if p.name.endswith(".traj.json"):
-                continue
-            r = _read_record(p)
-            if r is not None and r["seed"] in m["seeds"] and 0 <= r["goal"] < len(m["goals"]):
-                recs.append(r)
-        for budget in sorted({r.get("max_curves") for r in recs} or {None}, key=lambda b: (b is not None, b or 0)):
-            column = m["column"] if budget is None else f"{m['column']} ({budget:,} curves)"
-            res.setdefault(m["set"], {})[column] = {"manifest": m, "records": [r for r in recs
-                                                                                if r.get("max_curves") == budget]}
+        r = _read_record(p)
+        if r is not None and r["seed"] in m["seeds"] and 0 <= r["goal"] < len(m["goals"]):
+            recs.append(r)
+    return recs
+
+
+def collect(out) -> dict:
+    """{budget label: {set: {column: entry}}}, budgets in order (wall caps first, then by curves),
+    entry = {"manifest", "records", "cap_s", "max_curves"}. Older-layout folders give one entry per
+    budget their records were run under; a budget folder's records replace theirs run by run."""
+    out = Path(out)
+    found: dict = {}  # (set, column, cap_s, max_curves) -> (manifest, {(goal, seed): record})
+    for man in sorted((out / "runs").glob("*/*/manifest.json")):  # the older layout
+        m = read_manifest(man)
+        if m["seeds"] and m["goals"]:  # an old run with no seeds left nothing to report
+            for r in _folder_records(man.parent, m):
+                key = (m["set"], m["column"], float(r.get("cap_s") or m["cap_s"]), r.get("max_curves"))
+                found.setdefault(key, (m, {}))[1][r["goal"], r["seed"]] = r
+    for man in sorted((out / "runs").glob("*/*/*/manifest.json")):
+        m = read_manifest(man)
+        if m["seeds"] and m["goals"]:
+            key = (m["set"], m["column"], float(m["cap_s"]), m.get("max_curves"))
+            recs = {k: r for k, r in found.get(key, (m, {}))[1].items() if k[1] in m["seeds"] and k[0] < len(m["goals"])}
+            recs.update({(r["goal"], r["seed"]): r for r in _folder_records(man.parent, m)})
+            found[key] = (m, recs)
+    res: dict = {}
+    for (s, column, cap, mc), (m, recs) in sorted(found.items(), key=lambda kv: _budget_order(*kv[0][2:]) + kv[0][:2]):
+        res.setdefault(budget_label(cap, mc), {}).setdefault(s, {})[column] = {
+            "manifest": m, "records": [recs[k] for k in sorted(recs)], "cap_s": cap, "max_curves": mc}
     return res
 
 
 def read_manifest(path) -> dict:
-    """One column's manifest.json, checked (BadInput naming it when it is damaged)."""
+    """One manifest.json, checked (BadInput naming it when it is damaged)."""
     m = util.read_json(path, "eval manifest")
+    num = (lambda x: isinstance(x, (int, float)) and not isinstance(x, bool))  # noqa: E731
     ok = (isinstance(m, dict) and isinstance(m.get("set"), str) and isinstance(m.get("column"), str)
           and isinstance(m.get("seeds"), list) and all(isinstance(x, int) and not isinstance(x, bool) for x in m["seeds"])
-          and isinstance(m.get("goals"), list) and isinstance(m.get("cap_s"), (int, float))
-          and not isinstance(m.get("cap_s"), bool) and m["cap_s"] > 0)
+          and isinstance(m.get("goals"), list) and num(m.get("cap_s")) and m["cap_s"] > 0
+          and (m.get("max_curves") is None or (isinstance(m["max_curves"], int) and num(m["max_curves"])
+                                               and m["max_curves"] > 0)))
     if not ok:
         raise util.BadInput(f"{path}: not an eval manifest (set, column, cap_s, seeds, goals); "
                             "delete its folder to drop that column")
@@ -257,23 +457,39 @@ def check_folder(out) -> None:
 
 def _solved(entry) -> list:
     """The records of one column that solved within its cap."""
-    return [r for r in entry["records"] if r.get("status") == "solved" and r["seconds"] <= entry["manifest"]["cap_s"]]
+    return [r for r in entry["records"] if r.get("status") == "solved" and r["seconds"] <= entry["cap_s"]]
+
+
+def _at_curves(entry, total: int) -> dict:
+    """Success within n curves for each n of REPORT_CURVES the budget allows, read from the same
+    runs: a run solved in at most n curves counts. `lower_bound`: some unsolved run stopped (at its
+    cap) before n curves, so it might have been solved within n."""
+    out = {}
+    for n in REPORT_CURVES:
+        if entry["max_curves"] is not None and n > entry["max_curves"]:
+            continue
+        k = sum(r["curves"] <= n for r in _solved(entry))
+        cut = any(r.get("status") == "failed" and r.get("curves", n) < n for r in entry["records"])
+        out[str(n)] = {"solved": k, "success_rate": k / max(total, 1), "lower_bound": cut}
+    return out
 
 
 def _cell(entry) -> dict:
     m, recs = entry["manifest"], entry["records"]
     total = len(m["goals"]) * len(m["seeds"])
     solved = _solved(entry)
-    med = (lambda k: float(np.median([r[k] for r in solved])) if solved else None)
+    med = (lambda k: float(np.median([r[k] for r in solved])) if solved else None)  # noqa: E731
     return {"success_rate": len(solved) / max(total, 1), "solved": len(solved), "done": len(recs), "total": total,
-            "cap_s": m["cap_s"], "seeds": list(m["seeds"]), "median_seconds_solved": med("seconds"),
-            "median_curves_solved": med("curves"), "crashes": sum(r.get("status") == "crash" for r in recs)}
+            "cap_s": entry["cap_s"], "max_curves": entry["max_curves"],
+            "budget": budget_label(entry["cap_s"], entry["max_curves"]), "seeds": list(m["seeds"]),
+            "median_seconds_solved": med("seconds"), "median_curves_solved": med("curves"),
+            "crashes": sum(r.get("status") == "crash" for r in recs), "at_curves": _at_curves(entry, total)}
 
 
 def paired_speedups(cols: dict) -> dict:
-    """For every two columns of a set: over the (goal, seed) runs both solved within their caps, the
-    median of (time of the first / time of the second): how many times faster the second solved.
-    {"a/b": {"pairs": n, "median_speedup": x}}."""
+    """For every two columns of a set (at one budget): over the (goal, seed) runs both solved within
+    their caps, the median of (time of the first / time of the second): how many times faster the
+    second solved. {"a/b": {"pairs": n, "median_speedup": x}}."""
     solved = {c: {(r["goal"], r["seed"]): r["seconds"] for r in _solved(e)} for c, e in cols.items()}
     out = {}
     for a, b in itertools.combinations(sorted(solved), 2):
@@ -285,59 +501,105 @@ def paired_speedups(cols: dict) -> dict:
 
 
 def table(out, collected: dict | None = None) -> dict:
-    """The success table: {set: {column: cell}}; a cell gives the success rate over goals × seeds.
-    `collected`: the output of `collect(out)`, if the caller has read it already."""
+    """The success tables: {budget label: {set: {column: cell}}}; a cell gives the success rate over
+    goals × seeds, and at each of REPORT_CURVES within the budget. `collected`: `collect(out)`'s output."""
     collected = collect(out) if collected is None else collected
-    return {s: {c: _cell(e) for c, e in cols.items()} for s, cols in collected.items()}
+    return {b: {s: {c: _cell(e) for c, e in cols.items()} for s, cols in sets.items()} for b, sets in collected.items()}
+
+
+def _cell_text(x: dict) -> str:
+    txt = f"{100 * x['success_rate']:.0f}% ({x['solved']}/{x['total']})"
+    if x["median_seconds_solved"] is not None:
+        txt += f", median {x['median_seconds_solved']:.1f}s / {x['median_curves_solved']:.0f} curves"
+    at = [f"{'≥' if v['lower_bound'] else ''}{100 * v['success_rate']:.0f}% at {int(n):,} curves"
+          for n, v in x.get("at_curves", {}).items()]
+    if at:
+        txt += "; " + ", ".join(at)
+    txt += f"; seeds {','.join(map(str, x.get('seeds', [])))}"
+    if x["done"] < x["total"]:
+        txt += f" [{x['done']}/{x['total']} run]"
+    return txt
 
 
 def table_markdown(tab: dict, speedups: dict | None = None) -> str:
-    cols = sorted({c for row in tab.values() for c in row})
-    lines = ["| set | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
-    for s in sorted(tab):
-        cells = []
-        for c in cols:
-            x = tab[s].get(c)
-            if x is None:
-                cells.append("–")
-                continue
-            txt = f"{100 * x['success_rate']:.0f}% ({x['solved']}/{x['total']})"
-            if x["median_seconds_solved"] is not None:
-                txt += f", median {x['median_seconds_solved']:.1f}s / {x['median_curves_solved']:.0f} curves"
-            txt += f"; cap {x['cap_s'] / 60:g}m, seeds {','.join(map(str, x.get('seeds', [])))}"
-            if x["done"] < x["total"]:
-                txt += f" [{x['done']}/{x['total']} run]"
-            cells.append(txt)
-        lines.append(f"| {s} | " + " | ".join(cells) + " |")
-    lines.append("")
-    lines.append("Success = solved within the cap / (goals × seeds); crashes and runs past the cap are failures; "
-                 "medians are over the solved runs (wall time, and curves simulated by the whole search).")
-    if speedups:
-        lines += ["", "Paired: over the (goal, seed) runs both columns solved, the median of (time of A / time of B),",
-                  "i.e. how many times faster B solved.",
-                  "", "| set | A / B | pairs | B's median speedup over A |", "|---|---|---|---|"]
-        for s in sorted(speedups):
-            for k, v in speedups[s].items():
-                lines.append(f"| {s} | {k.replace('/', ' / ')} | {v['pairs']} | {v['median_speedup']:.2f}× |")
+    """table.md: one table per budget (its heading and each column header name it), then the
+    paired speedups per budget."""
+    lines = []
+    for budget, rows in tab.items():
+        cols = sorted({c for row in rows.values() for c in row})
+        lines += [f"### {budget}", "", "| set | " + " | ".join(f"{c} ({budget})" for c in cols) + " |",
+                  "|---" * (len(cols) + 1) + "|"]
+        for s in sorted(rows):
+            lines.append(f"| {s} | " + " | ".join(_cell_text(rows[s][c]) if c in rows[s] else "–" for c in cols) + " |")
+        lines.append("")
+    lines.append("Success = solved within the budget / (goals × seeds); crashes and runs past the budget are failures; "
+                 "medians are over the solved runs (wall time, and curves simulated by the whole search). "
+                 "'at N curves': the same runs, counting those solved within N curves (≥: some run hit its "
+                 "wall cap before N curves).")
+    pairs = [(b, s, k, v) for b, sets in (speedups or {}).items() for s in sorted(sets) for k, v in sets[s].items()]
+    if pairs:
+        lines += ["", "Paired: over the (goal, seed) runs both columns solved at one budget, the median of "
+                  "(time of A / time of B),", "i.e. how many times faster B solved.",
+                  "", "| budget | set | A / B | pairs | B's median speedup over A |", "|---|---|---|---|---|"]
+        lines += [f"| {b} | {s} | {k.replace('/', ' / ')} | {v['pairs']} | {v['median_speedup']:.2f}× |"
+                  for b, s, k, v in pairs]
     return "\n".join(lines) + "\n"
 
 
-def _anytime_curve(entry) -> tuple[list, int, float]:
-    """One column's input to `pictures.anytime_plot`: (wall times of the runs solved within the
-    cap, goals × seeds, the cap)."""
-    m = entry["manifest"]
-    return [r["seconds"] for r in _solved(entry)], len(m["goals"]) * len(m["seeds"]), m["cap_s"]
+def _curve_end(entry) -> int:
+    """Where a column's curves axis ends: its curve budget, else the most curves a run used."""
+    if entry["max_curves"] is not None:
+        return int(entry["max_curves"])
+    return max([int(r.get("curves", 0)) for r in entry["records"]] + [1])
+
+
+def anytime_plot(entries: dict, set_name: str, path) -> None:
+    """Cumulative success (solved / total) against wall time and against curves simulated, one
+    step curve per {label: entry}; each ends at its budget (the reference budgets dotted)."""
+    plt = pictures._pyplot()
+    fig, (ax_t, ax_c) = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for label, e in sorted(entries.items()):
+        total = len(e["manifest"]["goals"]) * len(e["manifest"]["seeds"])
+        solved = _solved(e)
+        ys = [0.0] + [(k + 1) / total for k in range(len(solved))] + [len(solved) / total]
+        times = sorted(r["seconds"] for r in solved)
+        line, = ax_t.step([0.0] + [t / 60 for t in times] + [e["cap_s"] / 60], ys, where="post",
+                          label=f"{label} ({len(solved)}/{total})")
+        curves = sorted(int(r["curves"]) for r in solved)
+        ax_c.step([0] + curves + [max(curves + [_curve_end(e)])], ys, where="post", color=line.get_color())
+    for n in REPORT_CURVES:
+        ax_c.axvline(n, color="grey", ls=":", lw=0.8)
+    ax_t.set_xlabel("wall time (min)")
+    ax_c.set_xlabel("curves simulated")
+    ax_t.set_ylabel("success rate")
+    ax_t.set_ylim(0, 1.02)
+    ax_t.set_xlim(left=0)
+    ax_c.set_xlim(left=0)
+    fig.suptitle(f"{set_name}: cumulative success vs wall time and vs curves (dotted: {ONE_PROCESS_CURVES:,} "
+                 f"and {PAPER_CURVES:,} curves)", fontsize=10)
+    for ax in (ax_t, ax_c):
+        ax.grid(alpha=0.3)
+    ax_t.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    try:
+        pictures.save_fig(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def write_reports(out) -> dict:
     out = Path(out)
     collected = collect(out)  # every record, read once
     tab = table(out, collected)
-    speedups = {s: paired_speedups(cols) for s, cols in collected.items()}
+    speedups = {b: {s: paired_speedups(cols) for s, cols in sets.items()} for b, sets in collected.items()}
     util.write_json(out / "table.json", {"table": tab, "paired_speedups": speedups})
     util.write_text(out / "table.md", table_markdown(tab, speedups))
-    for s, cols in collected.items():
-        pictures.anytime_plot({c: _anytime_curve(e) for c, e in cols.items()}, s, out / f"anytime_{s}.png")
+    per_set: dict = {}
+    for b, sets in collected.items():
+        for s, cols in sets.items():
+            per_set.setdefault(s, {}).update({f"{c}, {b}": e for c, e in cols.items()})
+    for s, entries in per_set.items():
+        anytime_plot(entries, s, out / f"anytime_{s}.png")
     return tab
 
 

@@ -608,6 +608,15 @@ def _claim_out_dir(base):
     fail(f"{base}: 100,000 earlier runs are there; pass --out")
 
 
+def _max_curves(text):
+    import evaluate
+
+    return evaluate.parse_max_curves(text)
+
+
+CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
+
+
 @cli.command("tie")
 @click.option("--target", required=True, help="a named target (see `knot targets`) or a P-data string")
 @click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
@@ -622,8 +631,8 @@ def _claim_out_dir(base):
 @click.option("--workers", default=None, type=CLUSTER_WORKERS,
               help="simulator processes (default: all cores; at most 4 per core; with --address, Ray actors)")
 @click.option("--address", default=None, help="run the simulator workers as Ray actors on this existing cluster")
-@click.option("--max-curves", type=click.IntRange(1, 10**9), default=None,
-              help="also stop after this many simulated curves (a hard limit; with it alone a seeded run does not depend on the load)")
+@click.option("--max-curves", type=CURVES, default=None, help="also stop after this many simulated curves, or "
+              "`paper` (the reference's 30 minutes); a hard limit: with it alone a seeded run does not depend on the load")
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
 def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, max_curves, quiet, as_json):
@@ -664,14 +673,9 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
     pictures.draw_strip(res.trajectory, out / "strip.png", start)
     if gif:
         pictures.draw_gif(res.trajectory, out / "tie.gif", start)
-    msg = "solved" if res.success else "not solved"
-    report.print(f"[bold]{msg}[/bold] in {res.seconds:.1f}s after {res.curves} curves; solution "
-                 f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
-                 f"reached {res.stats['reached']}; wrote {out}")
+    report.print(display.tie_result(res, out))
     if as_json:
-        emit_json({"success": res.success, "executor": ex.describe(), "seconds": res.seconds, "curves": res.curves,
-                   "solution_curves": len(res.trajectory["steps"]), "final_pdata": str(res.final_pdata),
-                   "trajectory": str(traj_path)})
+        emit_json(display.tie_json(res, ex.describe(), traj_path))
     if not res.success:
         sys.exit(NOT_REACHED)
 
@@ -717,40 +721,52 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--executor", type=click.Choice(["skills", "random", "inverse"]), default="skills", show_default=True)
 @click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
 @click.option("--out", default="runs/eval", show_default=True)
-@click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: all cores; at most 4 per core)")
-@click.option("--max-curves", type=click.IntRange(1, 10**9), default=None,
-              help="also stop each run after this many simulated curves; such runs keep their own records and table column")
+@click.option("--workers", default=None, type=WORKERS,
+              help="simulator processes (default: all cores, or 1 per run with --parallel/--address; at most 4 per core)")
+@click.option("--max-curves", type=CURVES, default=None,
+              help="also stop each run after this many simulated curves, or `paper` (the reference's 30 minutes)")
+@click.option("--parallel", type=click.IntRange(1, 1024), default=None,
+              help="runs at a time, each a Ray task with its own --workers (default 1: in this process, no Ray; "
+                   "with --address: as many as the cluster fits)")
+@click.option("--address", default=None, help="run the runs as Ray tasks on this existing cluster (HOST:PORT)")
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves, quiet, as_json):
-    """The evaluation protocol: every goal of a set × seeds, a cap per run; resumes where it stopped.
+def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves, parallel, address, quiet, as_json):
+    """The evaluation protocol: every goal of a set × seeds, a budget per run; resumes where it stopped.
 
-    Writes per-run JSON, table.md (Table I layout) and anytime_<set>.png under --out. Exits 0 when
-    every run finished (solved or not: the table is the result), 3 when a run crashed (a rerun
-    runs it again).
+    Writes per-run JSON (one folder per budget: reruns under another --cap or --max-curves add
+    records beside the old ones), table.md (Table I layout, one table per budget) and
+    anytime_<set>.png under --out. Exits 0 when every run finished (solved or not: the table is
+    the result), 3 when a run crashed (a rerun runs it again).
 
-    Example: knot eval --set 3-easy --executor random --cap 5m --seeds 0,7
+    Example: knot eval --set 3-easy --executor random --cap 5m --seeds 0,7 --parallel 2 --max-curves paper
     """
     import evaluate
 
+    _address(address)
     try:
         evaluate.set_goals(set_name)
         _checked(util.check_out_dir, out)
         evaluate.check_folder(out)
     except ValueError as e:
         fail(one_line(e))
+    _checked(evaluate.check_parallel, parallel, workers, address)
     ex = _planner_executor(executor, policies)
-    with display.eval_progress(set_name, ex.describe(), quiet) as progress:
-        summary = evaluate.run_eval(set_name, ex, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
-                                    policies=policies, progress=progress, max_curves=max_curves)
+    if address is not None:
+        console.log(f"eval on the Ray cluster {address}")
+    try:
+        with display.eval_progress(set_name, ex.describe(), quiet) as progress:
+            summary = evaluate.run_eval(set_name, ex, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
+                                        policies=policies, progress=progress, max_curves=max_curves,
+                                        parallel=parallel if parallel or address else 1, address=address)
+    except (ConnectionError, RuntimeError) as e:  # the cluster cannot be reached
+        if address is None:
+            raise
+        fail(one_line(e) if address in str(e) else f"--address {address}: {one_line(e)}")
     report.print(display.eval_table(evaluate.table(out), out))
-    med = summary["median_seconds_solved"]
-    report.print(f"{set_name} / {summary['column']}: {summary['solved']}/{summary['total']} solved "
-                 f"({100 * summary['success_rate']:.0f}%), median time per solve "
-                 f"{'-' if med is None else f'{med:.1f}s'}, crashes {summary['crashes']}")
+    report.print(display.eval_summary(summary))
     if as_json:
-        emit_json({"set": set_name, "success_rate": summary["success_rate"], "column": summary["column"],
-                   "median_seconds_solved": med, "runs": summary["runs"]})
+        emit_json({k: summary[k] for k in ("set", "success_rate", "column", "budget", "median_seconds_solved", "runs")})
     if summary["crashes"]:
         sys.exit(NOT_REACHED)
 

@@ -503,6 +503,16 @@ for v in ["nohost", "host:0", "host:99999", ":6379", "host:port"]:
     case(f"tie-address[{v}]", TIE + ["--address", v], ("--address", v))
     case(f"train-address[{v}]", TRAIN + ["--address", v], ("--address", v))
 case("tie-address-refused", TIE + ["--workers", "1", "--address", "127.0.0.1:1"], "127.0.0.1:1")
+# -- eval on Ray (--parallel, --address) and curve budgets (N or `paper`) --
+for v in ["nohost", "host:0", "host:99999", ":6379", "host:port"]:
+    case(f"eval-address[{v}]", EVAL + ["--address", v], ("--address", v))
+case("eval-address-refused", EVAL + ["--address", "127.0.0.1:1"], "127.0.0.1:1")
+for v in ["0", "-1", "abc", "1.5", ""]:
+    case(f"eval-parallel[{v}]", EVAL + ["--parallel", v], ("--parallel", v))
+case("eval-parallel-over-local", EVAL + ["--parallel", str(util.max_local_workers() + 1)], ("--parallel", "--address"))
+for v in ["0", "-1", "abc", "1.5", "", "papers", "1e3", "99999999999"]:
+    case(f"eval-max-curves[{v}]", EVAL + ["--max-curves", v], ("--max-curves", v))
+    case(f"tie-max-curves[{v}]", TIE + ["--max-curves", v], ("--max-curves", v))
 
 # -- test sets ($KNOT_TESTSETS) --
 TESTSETS = {

@@ -115,69 +115,6 @@ def test_budget_is_a_hard_limit(pool):
     assert planner.replay(res.trajectory).matches  # the best partial trajectory replays too
 
 
-# ---- evaluation ----
-class Boom(planner.RandomExecutor):
-    def episodes(self, *a, **k):
-        raise RuntimeError("boom inside the executor")
-
-
-def test_crash_inside_executor_counts_as_failure(tmp_path, pool):
-    goals = [("easy1", [topology.parse_pdata(EASY[0])])]
-    s = evaluate.run_eval("crash-test", Boom(), tmp_path, seeds=[0], cap_s=30, goals=goals, pool=pool)
-    assert s["success_rate"] == 0.0 and s["crashes"] == 1
-    rec = s["runs"][0]
-    assert rec["status"] == "crash" and not rec["success"]
-    assert "boom inside the executor" in rec["traceback"] and "Traceback" in rec["traceback"]
-    assert "crash-test" in (tmp_path / "table.md").read_text()
-
-
-def test_eval_resume_skips_finished_runs(tmp_path, pool):
-    goals = [("one", [ONE])]
-    s1 = evaluate.run_eval("resume-test", planner.RandomExecutor(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
-    assert s1["success_rate"] == 1.0 and not any(r.get("skipped") for r in s1["runs"])
-    files = sorted((tmp_path / "runs" / "resume-test" / "random").glob("g*_s*.json"))
-    mtimes = {f: f.stat().st_mtime_ns for f in files}
-    s2 = evaluate.run_eval("resume-test", Boom(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
-    assert all(r.get("skipped") for r in s2["runs"]) and s2["success_rate"] == 1.0  # Boom never ran
-    assert {f: f.stat().st_mtime_ns for f in files} == mtimes
-    tab = evaluate.table(tmp_path)
-    assert tab["resume-test"]["random"]["solved"] == 2
-    assert (tmp_path / "anytime_resume-test.png").stat().st_size > 0
-    # a failure under a shorter cap is not settled for a longer one; a crash never is
-    assert not evaluate._settled({"status": "failed", "cap_s": 10}, 60)
-    assert evaluate._settled({"status": "failed", "cap_s": 60}, 60)
-    assert not evaluate._settled({"status": "crash"}, 60)
-    assert not evaluate._settled({"status": "solved", "seconds": 90}, 60)
-    assert not evaluate._settled({"status": "solved", "seconds": 9, "policies": "other"}, 60)
-
-
-def test_paired_speedups_use_only_runs_both_columns_solved():
-    def col(times, cap=60):  # times per (goal, seed 0); None = failed
-        recs = [{"goal": g, "seed": 0, "status": "failed" if t is None else "solved", "seconds": t or cap,
-                 "curves": 10 * (t or cap)}
-                for g, t in enumerate(times)]
-        return {"manifest": {"cap_s": cap, "goals": times, "seeds": [0]}, "records": recs}
-    cols = {"random": col([10.0, 40.0, None, 30.0]), "skills-C": col([2.0, 20.0, 5.0, None])}
-    sp = evaluate.paired_speedups(cols)
-    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2}}
-    cell = evaluate._cell(cols["skills-C"])
-    assert cell["solved"] == 3 and cell["median_seconds_solved"] == 5.0 and cell["seeds"] == [0]
-    md = evaluate.table_markdown({"s": {k: evaluate._cell(v) for k, v in cols.items()}}, {"s": sp})
-    assert "| s | random / skills-C | 2 | 3.50× |" in md and "cap 1m, seeds 0" in md
-    assert cell["median_curves_solved"] == 50.0
-
-
-def test_sets_load_from_the_repo_copy():
-    goals, cap = evaluate.set_goals("3-easy")
-    assert len(goals) == 10 and cap == 1800
-    assert evaluate.set_goals("3-medium-1h")[1] == 3600
-    assert len(evaluate.set_goals("4-eval")[0]) == 10
-    (label, diagrams), = evaluate.set_goals("figure8")[0]
-    assert label == "figure8" and all(d.n == 4 for d in diagrams)
-    with pytest.raises(ValueError):
-        evaluate.set_goals("nope")
-
-
 # ---- inverse model ----
 def test_encode_pdata_is_injective_and_uncapped_at_3():
     g = topology.build_graph(3)
@@ -284,17 +221,6 @@ def test_curve_budget_is_hard_and_the_same_under_load(executor):
     a, b = runs
     assert not a.success and a.curves == b.curves == 150 and a.trajectory["max_curves"] == 150
     assert a.trajectory["steps"] == b.trajectory["steps"] and a.stats["reached"] == b.stats["reached"]
-
-
-def test_eval_records_under_a_curve_budget_sit_beside_the_wall_cap_ones(tmp_path):
-    goals = [("overhand", planner.resolve_goals("overhand")[1])]
-    ex = planner.make_executor("random")
-    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=2.0, goals=goals, workers=1)
-    s = evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=600.0, goals=goals, workers=1, max_curves=40)
-    assert s["runs"][0]["max_curves"] == 40 and s["runs"][0]["curves"] <= 40
-    names = sorted(p.name for p in (tmp_path / "runs" / "mine" / "random").glob("g*_s*.json") if ".traj" not in p.name)
-    assert names == ["g00_s0.json", "g00_s0_c40.json"]
-    assert set(evaluate.table(tmp_path)["mine"]) == {"random", "random (40 curves)"}
 
 
 # ---- the skills executor keeps every configuration its episodes pass through ----

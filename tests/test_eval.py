@@ -1,0 +1,379 @@
+"""Tests of the evaluation protocol (evaluate.py, `knot eval`): budgets in time and curves, the
+paper's curve budget, records that reruns under other budgets never replace, the older folder
+layout, the tables and plots, resume, and runs as Ray tasks (local, on a cluster, killed with
+kill -9 and resumed). Nothing is mocked: the runs are real searches on the simulator."""
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+import evaluate
+import planner
+import topology
+import util
+from rope_sim import Pool
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+EASY = evaluate.load_testsets()["sets"]["3-easy"]
+ONE = topology.parse_pdata("1: O 2 +\n2: U 1 +")  # the most common 1-crossing diagram from random curves
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with Pool(1) as p:
+        yield p
+
+
+class Boom(planner.RandomExecutor):
+    def episodes(self, *a, **k):
+        raise RuntimeError("boom inside the executor")
+
+
+def _records(folder: Path) -> dict:
+    return {p.name: json.loads(p.read_text()) for p in sorted(folder.glob("g*_s*.json")) if ".traj" not in p.name}
+
+
+# ---- the paper's curve budget ----
+def test_paper_curves_is_the_readme_derivation():
+    """18 parallel episodes of 2 curves paced by the longest (7), then 6 replays, 0.721 s a curve, 30 min."""
+    move_s, move_curves = (7 + 6) * 0.721, 18 * 2 + 6
+    assert evaluate.PAPER_CURVES == round(1800 / move_s * move_curves, -3) == 8000
+    assert evaluate.ONE_PROCESS_CURVES == round(1800 / 0.721, -2) == 2500
+    assert f"{evaluate.PAPER_CURVES:,}" in (ROOT / "README.md").read_text()
+
+
+def test_parse_max_curves():
+    assert evaluate.parse_max_curves("paper") == evaluate.parse_max_curves(" Paper ") == evaluate.PAPER_CURVES
+    assert evaluate.parse_max_curves("30") == evaluate.parse_max_curves(30) == 30
+    assert evaluate.parse_max_curves(None) is None
+    for bad in ["0", "-1", "abc", "1.5", "", "papers", "1e3", str(10**10), True]:
+        with pytest.raises(util.BadInput) as e:
+            evaluate.parse_max_curves(bad)
+        assert "\n" not in str(e.value) and (repr(bad) in str(e.value) or str(bad) in str(e.value))
+
+
+# ---- runs, records, resume ----
+def test_crash_inside_executor_counts_as_failure(tmp_path, pool):
+    goals = [("easy1", [topology.parse_pdata(EASY[0])])]
+    s = evaluate.run_eval("crash-test", Boom(), tmp_path, seeds=[0], cap_s=30, goals=goals, pool=pool)
+    assert s["success_rate"] == 0.0 and s["crashes"] == 1
+    rec = s["runs"][0]
+    assert rec["status"] == "crash" and not rec["success"]
+    assert "boom inside the executor" in rec["traceback"] and "Traceback" in rec["traceback"]
+    assert "crash-test" in (tmp_path / "table.md").read_text()
+
+
+def test_eval_resume_skips_finished_runs(tmp_path, pool):
+    goals = [("one", [ONE])]
+    s1 = evaluate.run_eval("resume-test", planner.RandomExecutor(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
+    assert s1["success_rate"] == 1.0 and not any(r.get("skipped") for r in s1["runs"])
+    files = sorted((tmp_path / "runs" / "resume-test" / "random" / "cap60s").glob("g*_s*.json"))
+    assert len(files) == 4  # two records, two trajectories
+    mtimes = {f: f.stat().st_mtime_ns for f in files}
+    s2 = evaluate.run_eval("resume-test", Boom(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
+    assert all(r.get("skipped") for r in s2["runs"]) and s2["success_rate"] == 1.0  # Boom never ran
+    assert {f: f.stat().st_mtime_ns for f in files} == mtimes
+    tab = evaluate.table(tmp_path)
+    assert tab["cap 1m"]["resume-test"]["random"]["solved"] == 2
+    assert (tmp_path / "anytime_resume-test.png").stat().st_size > 0
+
+
+def test_settled_needs_the_same_budget_and_policies():
+    ok = {"status": "failed", "cap_s": 60.0, "seconds": 60.0, "policies": None, "max_curves": None}
+    assert evaluate._settled(ok, 60)
+    assert not evaluate._settled(dict(ok, cap_s=10.0), 60)  # another cap, shorter
+    assert not evaluate._settled(dict(ok, cap_s=120.0), 60)  # or longer
+    assert not evaluate._settled(dict(ok, max_curves=40), 60)
+    assert evaluate._settled(dict(ok, max_curves=40), 60, max_curves=40)
+    assert not evaluate._settled(dict(ok, status="crash"), 60)
+    assert not evaluate._settled(dict(ok, status="solved", seconds=90.0), 60)
+    assert evaluate._settled(dict(ok, status="solved", seconds=9.0), 60)
+    assert not evaluate._settled(dict(ok, status="solved", seconds=9.0, policies="other"), 60)
+
+
+def test_reruns_under_other_budgets_add_records_beside_the_old_ones(tmp_path, pool):
+    """Another --cap or another --max-curves into the same folder: a budget folder each, none
+    replaced; the tables have one table per budget and say which budget each column is at."""
+    goals = [("one", [ONE])]
+    ex = planner.RandomExecutor()
+    col = tmp_path / "runs" / "mine" / "random"
+    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool)
+    first = _records(col / "cap3s")
+    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
+    s = evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=60.0, goals=goals, pool=pool, max_curves=20)
+    assert s["runs"][0]["max_curves"] == 20 and s["runs"][0]["curves"] <= 20 and not s["runs"][0].get("skipped")
+    assert sorted(p.name for p in col.iterdir()) == ["cap2s", "cap3s", "cap60s_c20"]
+    assert _records(col / "cap3s") == first
+    for d, cap, mc in [("cap2s", 2.0, None), ("cap3s", 3.0, None), ("cap60s_c20", 60.0, 20)]:
+        m = json.loads((col / d / "manifest.json").read_text())
+        assert (m["cap_s"], m["max_curves"]) == (cap, mc)
+        assert [(r["cap_s"], r["max_curves"]) for r in _records(col / d).values()] == [(cap, mc)]
+    tab = evaluate.table(tmp_path)
+    assert list(tab) == ["cap 2s", "cap 3s", "cap 1m, 20 curves"]
+    assert all(set(t) == {"mine"} and set(t["mine"]) == {"random"} for t in tab.values())
+    md = (tmp_path / "table.md").read_text()
+    assert "### cap 1m, 20 curves" in md and "| set | random (cap 1m, 20 curves) |" in md and "0.0333" not in md
+    assert set(json.loads((tmp_path / "table.json").read_text())["table"]) == set(tab)
+    # and the same budget again is resumed, not rerun
+    again = evaluate.run_eval("mine", Boom(), tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
+    assert all(r.get("skipped") for r in again["runs"])
+
+
+def test_the_older_layout_is_read_and_resumed(tmp_path, pool):
+    """Records written directly in <column>/ (one manifest per column) count under the budget each
+    ran with; a rerun under that budget skips them; nothing of that folder is rewritten."""
+    old = tmp_path / "runs" / "mine" / "random"
+    goals = [("one", [ONE])]
+    util.write_json(old / "manifest.json", {"set": "mine", "column": "random", "cap_s": 5.0, "seeds": [0, 7],
+                                            "goals": [["one", [str(ONE)]]]})
+    base = {"set": "mine", "column": "random", "goal": 0, "label": "one", "policies": None, "curves": 12,
+            "status": "solved", "seconds": 1.5, "success": True}
+    util.write_json(old / "g00_s0.json", dict(base, seed=0, cap_s=60.0))  # its cap, not the manifest's
+    util.write_json(old / "g00_s7.json", dict(base, seed=7, cap_s=5.0))
+    util.write_json(old / "g00_s0_c40.json", dict(base, seed=0, cap_s=60.0, max_curves=40))
+    before = {p.name: p.read_bytes() for p in old.iterdir()}
+    tab = evaluate.table(tmp_path)
+    assert {b: t["mine"]["random"]["solved"] for b, t in tab.items()} == {"cap 5s": 1, "cap 1m": 1, "cap 1m, 40 curves": 1}
+    s = evaluate.run_eval("mine", Boom(), tmp_path, seeds=[0, 7], cap_s=60.0, goals=goals, pool=pool, max_curves=40)
+    assert [r.get("skipped", False) for r in s["runs"]] == [True, False] and s["runs"][1]["status"] == "crash"
+    assert {p.name: p.read_bytes() for p in old.iterdir() if p.is_file()} == before
+    cell = evaluate.table(tmp_path)["cap 1m, 40 curves"]["mine"]["random"]
+    assert (cell["solved"], cell["done"], cell["total"], cell["crashes"]) == (1, 2, 2, 1)
+
+
+# ---- tables ----
+def _entry(runs, cap=60.0, max_curves=None):
+    """runs: [(status, seconds, curves)] for goals 0, 1, ... with seed 0."""
+    recs = [{"goal": g, "seed": 0, "status": st, "seconds": t, "curves": c} for g, (st, t, c) in enumerate(runs)]
+    return {"manifest": {"cap_s": cap, "goals": runs, "seeds": [0]}, "records": recs, "cap_s": cap,
+            "max_curves": max_curves}
+
+
+def test_success_at_the_reference_curve_budgets_comes_from_the_same_runs():
+    wall = _entry([("solved", 5.0, 100), ("solved", 20.0, 3000), ("solved", 50.0, 9000), ("failed", 60.0, 1000)])
+    at = evaluate._cell(wall)["at_curves"]
+    assert at == {"2500": {"solved": 1, "success_rate": 0.25, "lower_bound": True},
+                  "8000": {"solved": 2, "success_rate": 0.5, "lower_bound": True}}
+    curves = _entry([("solved", 5.0, 100), ("solved", 20.0, 2600), ("failed", 30.0, 3000)], cap=3600.0, max_curves=3000)
+    assert evaluate._cell(curves)["at_curves"] == {"2500": {"solved": 1, "success_rate": 1 / 3, "lower_bound": False}}
+    paper = _entry([("solved", 5.0, 100), ("failed", 30.0, 8000)], cap=3600.0, max_curves=evaluate.PAPER_CURVES)
+    md = evaluate.table_markdown({"cap 1h, 8,000 curves (paper)": {"s": {"random": evaluate._cell(paper)}}})
+    assert "50% at 2,500 curves, 50% at 8,000 curves" in md and "random (cap 1h, 8,000 curves (paper))" in md
+
+
+def test_paired_speedups_use_only_runs_both_columns_solved():
+    def col(times, cap=60.0):  # times per (goal, seed 0); None = failed
+        return _entry([("failed", cap, 10 * cap) if t is None else ("solved", t, 10 * t) for t in times], cap)
+
+    cols = {"random": col([10.0, 40.0, None, 30.0]), "skills-C": col([2.0, 20.0, 5.0, None])}
+    sp = evaluate.paired_speedups(cols)
+    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2}}
+    cell = evaluate._cell(cols["skills-C"])
+    assert cell["solved"] == 3 and cell["median_seconds_solved"] == 5.0 and cell["seeds"] == [0]
+    assert cell["median_curves_solved"] == 50.0 and cell["budget"] == "cap 1m"
+    md = evaluate.table_markdown({"cap 1m": {"s": {k: evaluate._cell(v) for k, v in cols.items()}}}, {"cap 1m": {"s": sp}})
+    assert "| cap 1m | s | random / skills-C | 2 | 3.50× |" in md and "### cap 1m" in md and "seeds 0" in md
+
+
+def test_budget_names():
+    assert evaluate.budget_dir(120.0) == "cap120s" and evaluate.budget_dir(3600, 8000) == "cap3600s_c8000"
+    assert evaluate.budget_dir(0.5) == "cap0.5s"
+    assert [evaluate.budget_label(c) for c in (90, 120, 3600, 5400, 0.5)] == ["cap 90s", "cap 2m", "cap 1h", "cap 90m",
+                                                                              "cap 0.5s"]
+    assert evaluate.budget_label(1800, evaluate.PAPER_CURVES) == "cap 30m, 8,000 curves (paper)"
+
+
+def test_sets_load_from_the_repo_copy():
+    goals, cap = evaluate.set_goals("3-easy")
+    assert len(goals) == 10 and cap == 1800
+    assert evaluate.set_goals("3-medium-1h")[1] == 3600
+    assert len(evaluate.set_goals("4-eval")[0]) == 10
+    (label, diagrams), = evaluate.set_goals("figure8")[0]
+    assert label == "figure8" and all(d.n == 4 for d in diagrams)
+    with pytest.raises(ValueError):
+        evaluate.set_goals("nope")
+
+
+# ---- the CLI ----
+def test_eval_and_tie_cli_with_a_curve_budget_in_process(tmp_path):
+    """`knot eval --parallel 1 --max-curves 30` runs in this process without Ray; `--max-curves
+    paper` is PAPER_CURVES for `knot tie` too."""
+    import knot
+
+    had_ray = "ray" in sys.modules
+    out = tmp_path / "ev"
+    r = CliRunner().invoke(knot.cli, ["eval", "--set", "overhand", "--executor", "random", "--max-curves", "30",
+                                      "--seeds", "0", "--workers", "1", "--cap", "1m", "--parallel", "1",
+                                      "--out", str(out), "--quiet", "--json"])
+    assert r.exit_code == 0, r.output[-2000:]
+    res = json.loads(r.output.strip().splitlines()[-1])
+    assert res["budget"] == "cap 1m, 30 curves" and [x["curves"] for x in res["runs"]] == [30]
+    assert (out / "runs" / "overhand" / "random" / "cap60s_c30" / "g00_s0.json").is_file()
+    assert "random (cap 1m, 30 curves)" in (out / "table.md").read_text()
+    assert had_ray or "ray" not in sys.modules
+    r = CliRunner().invoke(knot.cli, ["tie", "--target", "overhand", "--executor", "random", "--budget", "1s",
+                                      "--max-curves", "paper", "--workers", "1", "--out", str(tmp_path / "tie"),
+                                      "--quiet", "--json"])
+    assert r.exit_code == 3, r.output[-2000:]
+    assert json.loads((tmp_path / "tie" / "trajectory.json").read_text())["max_curves"] == evaluate.PAPER_CURVES
+
+
+# ---- runs as Ray tasks (slow: each starts Ray) ----
+def _env(**extra):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
+    env.pop("RAY_ADDRESS", None)
+    env.update(extra)
+    return env
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+EVAL = ["-m", "knot", "eval", "--set", "overhand", "--executor", "random", "--cap", "5m", "--workers", "1",
+        "--quiet", "--json"]
+
+
+def _same_runs(a: Path, b: Path) -> None:
+    """The records, trajectories and manifests of two eval folders agree apart from timings."""
+    def load(root):
+        out = {}
+        for p in sorted((root / "runs").rglob("*.json")):
+            d = json.loads(p.read_text().replace(str(root), "OUT"))
+            for k in ("seconds", "total_seconds"):
+                d.pop(k, None)
+            out[str(p.relative_to(root))] = d
+        return out
+    la, lb = load(a), load(b)
+    assert la == lb and la
+
+
+@pytest.fixture
+def ray_head(tmp_path):
+    """A one-node Ray cluster (`ray start --head --block`, 2 CPUs, free ports, token authentication
+    with its own token, its own temp folder), stopped by signalling that process only."""
+    from sweeps.cluster import short_temp_dir
+
+    temp = short_temp_dir()
+    port = _free_port()
+    env = _env(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32), RAY_USAGE_STATS_ENABLED="0")
+    env.pop("PYTHONPATH")  # the cluster must get the code from the driver (working_dir), not from here
+    ports = ["--node-manager-port", "--object-manager-port", "--dashboard-agent-listen-port",
+             "--dashboard-agent-grpc-port", "--runtime-env-agent-port", "--metrics-export-port"]
+    cmd = [str(Path(PY).parent / "ray"), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+           f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats",
+           f"--object-store-memory={100 * 2**20}"] + [f"{p}={_free_port()}" for p in ports]
+    log = open(tmp_path / "head.log", "w")
+    proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            assert proc.poll() is None, (tmp_path / "head.log").read_text()[-2000:]
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the Ray head did not come up"
+                time.sleep(0.2)
+        yield {"address": f"127.0.0.1:{port}", "token": env["RAY_AUTH_TOKEN"]}
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+        log.close()
+        import shutil
+
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_eval_on_a_cluster_matches_the_sequential_eval(ray_head, tmp_path):
+    """`knot eval --address ADDR`: the runs are Ray tasks on the cluster (from the code the driver
+    ships); records, trajectories and tables equal those of `--parallel 1` apart from timings."""
+    args = ["--seeds", "0,7,42", "--max-curves", "40"]
+    seq = subprocess.run([PY, *EVAL, *args, "--out", str(tmp_path / "seq")], cwd=tmp_path, env=_env(),
+                         capture_output=True, text=True, timeout=300)
+    assert seq.returncode == 0, seq.stderr[-3000:]
+    env = _env(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=ray_head["token"])
+    r = subprocess.run([PY, *EVAL, *args, "--address", ray_head["address"], "--out", str(tmp_path / "ray")],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "cluster " + ray_head["address"] in r.stderr
+    _same_runs(tmp_path / "seq", tmp_path / "ray")
+    tables = [json.loads((tmp_path / d / "table.json").read_text())["table"] for d in ("seq", "ray")]
+    for t in tables:
+        for cell in t["cap 5m, 40 curves"]["overhand"].values():
+            cell.pop("median_seconds_solved")
+    assert tables[0] == tables[1]
+
+
+def _session_pids(sid: int) -> list[int]:
+    """The processes of session `sid` (the killed eval's, with the Ray it started)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[3]) == sid:
+                pids.append(int(d.name))
+    return pids
+
+
+@pytest.mark.slow
+def test_a_killed_parallel_eval_resumes_with_the_missing_runs_only(tmp_path):
+    """kill -9 of `knot eval --parallel 2` (and of the Ray it started) after its first record: the
+    rerun keeps every record written, runs only the missing runs, and ends as a sequential eval."""
+    out = tmp_path / "par"
+    args = [*EVAL, "--seeds", "0,7,42,101", "--max-curves", "60", "--parallel", "2", "--out", str(out)]
+    temps = set(Path("/tmp").glob("knot-ray-*"))
+    proc = subprocess.Popen([PY, *args], cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    folder = out / "runs" / "overhand" / "random" / "cap300s_c60"
+    try:
+        deadline = time.monotonic() + 240
+        while not list(folder.glob("g*_s*[0-9].json")):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+    finally:
+        for pid in _session_pids(proc.pid):  # the eval and everything it started, by id
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        proc.wait(30)
+        import shutil
+
+        for t in set(Path("/tmp").glob("knot-ray-*")) - temps:  # the killed Ray's session files
+            shutil.rmtree(t, ignore_errors=True)
+    kept = _records(folder)
+    assert 1 <= len(kept) < 4, kept.keys()
+    r = subprocess.run([PY, *args], cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    after = _records(folder)
+    assert len(after) == 4 and all(after[k] == v for k, v in kept.items())
+    assert [x.get("skipped", False) for x in json.loads(r.stdout.strip().splitlines()[-1])["runs"]].count(True) == len(kept)
+    seq = subprocess.run([PY, *EVAL, "--seeds", "0,7,42,101", "--max-curves", "60", "--out", str(tmp_path / "seq")],
+                         cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=400)
+    assert seq.returncode == 0, seq.stderr[-3000:]
+    _same_runs(tmp_path / "seq", out)
