@@ -817,15 +817,18 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
 @click.option("--address", default=None,
               help="Run on an existing Ray cluster (its head's HOST:PORT, or auto) instead of a private local one.")
 @click.option("--out", default="runs/sweeps", show_default=True,
-              help="Results go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
-@click.option("--json", "as_json", is_flag=True, help="Print {out, csv, trials: [...]} as JSON on the last line.")
-def sweep_cmd(file, address, out, as_json):
+              help="Trial folders (checkpoints, buffers) go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
+@click.option("--results", default="results/sweeps", show_default=True, help="The small files to commit go to "
+              "RESULTS/NAME/: one per finished trial (a rerun skips it), learning curves, table.md, success.png.")
+@click.option("--json", "as_json", is_flag=True, help="Print {out, csv, results, table, trials: [...]} as JSON on the last line.")
+def sweep_cmd(file, address, out, results, as_json):
     """Run the Ray Tune sweep FILE.yaml: every grid point trains skills then evaluates them.
 
     FILE is a path, or the name of a shipped sweep (smoke, partitions, rewards). The schema is in
-    sweeps/runner.py. Writes OUT/NAME/results.csv and one folder per trial; rerunning the same sweep
-    skips the trials already done. Exits 3 if a trial failed (the others still run), 130 if trials
-    were interrupted (rerun to resume them), 2 on a bad file or an unreachable cluster.
+    sweeps/runner.py. Writes OUT/NAME/ and RESULTS/NAME/ (sweeps/report.py); rerunning the same
+    sweep skips the trials done in either, even after a killed driver. Exits 3 if a trial failed
+    (the others still run), 130 if trials were interrupted (rerun to resume them), 2 on a bad file
+    or an unreachable cluster.
 
     Example: knot sweep sweeps/smoke.yaml --out runs/sweeps
     """
@@ -837,15 +840,17 @@ def sweep_cmd(file, address, out, as_json):
     except (SweepError, util.BadInput) as e:
         fail(one_line(e))
     _checked(util.check_out_dir, out)
+    _checked(util.check_out_dir, results, "--results")
     try:
-        res = run_sweep(sweep, out, address=address, log=lambda msg: console.print(msg, markup=False, highlight=False))
+        res = run_sweep(sweep, out, address=address, log=lambda msg: console.print(msg, markup=False, highlight=False),
+                        results=results)
     except RuntimeError as e:  # e.g. the cluster cannot be reached
         fail(one_line(e))
     report.print(results_table(res))
     report.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
                  f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")
     if as_json:
-        emit_json({"out": res["out"], "csv": res["csv"], "trials": res["trials"]})
+        emit_json({k: res[k] for k in ("out", "csv", "results", "table", "trials")})
     if res["interrupted"]:
         interrupted(f"{res['interrupted']} trial(s) did not finish; rerun the same command to resume them")
     if res["failed"]:

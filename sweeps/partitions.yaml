@@ -1,21 +1,39 @@
-# sweeps/partitions.yaml: the paper's central comparison, partitions G / A / C / AC x 5 seeds
-# (20 trials). Sized for about 45 minutes on this 2-core machine: 2 trials at a time (1 CPU each),
-# 10 rounds of at most about 4.5 minutes (level 0, at most 110 s of training plus its closing skill
-# evaluation, then the evaluation: 5 goals x 1 seed x at most 20 s). For the paper's comparison at a
-# real budget, raise levels/steps/max_time (about 2 hours: levels [0, 1], 3500 steps, 200 s, 10 goals).
-# Run it with:   knot sweep sweeps/partitions.yaml
+# sweeps/partitions.yaml: the paper's central comparison (Table I): partitions G / A / C / AC at the
+# same number of training curves per trial, x 5 training seeds (20 trials).
+#
+# Budget per trial. PLACEHOLDER numbers, derived from rates; size them before the long run:
+#   training  24,000 curves for every partition, covering every move up to 3 crossings (sources 0..2):
+#             C and AC spread them over curriculum levels 0, 1, 2 (8,000 each, each level starting
+#             from the archive the previous one harvested); G and A train once on level 2 (sources
+#             0..2, from level 0's start) for all 24,000 (train.single_run).
+#             At ~20 curves/s on one core with one worker: 24,000 curves ~ 20 min.
+#             (The paper: 2M steps per agent, ~80x more.)
+#   skill-eval  100 episodes per trained level (C, AC: 3 levels; G, A: 1), <= 7 curves each: <= 2 min.
+#   eval      3-medium and 3-hard (10 goals each) x planner seeds 0 and 7 = 40 runs, each stopped at
+#             max_curves = 2,500 curves (evaluate.ONE_PROCESS_CURVES: one reference process for the
+#             paper's 30 minutes; `paper` = 8,000 curves, the reference loop's 30 minutes); a solved
+#             run stops early. At ~20 curves/s: <= 2 min a run, <= 83 min a trial.
+#   => at most ~1.75 h a trial; 20 trials, 2 at a time on 2 cores: <= ~18 h (less when runs solve).
+# The paper's Table I, 3-medium (30 min): G 28 %, A 28 %, C 44 %, AC 26 %; results/sweeps/partitions/
+# table.md puts it beside ours. Run it with:   knot sweep sweeps/partitions.yaml
 #
 # Schema (sweeps/runner.py has the full list):
-#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names);
-#              each one value or a non-empty list; trials = their cartesian product
-#   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
+#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names),
+#              or rewards (named reward settings); each one value or a non-empty list; trials = their
+#              cartesian product
+#   train:     steps (per level, or a list with one per level), levels, single_run (partitions that
+#              train once on the last level for the sum of the steps), workers, max_time, and any
 #              other train.TrainConfig field except the grid's
 #   sac:       overrides of sac.SACConfig's defaults (its field names)
-#   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
+#   eval:      set (one or a list), seeds, cap, max_curves (int or paper), goals (first N of each
+#              set), executor (skills or random), workers, skill_episodes (knot skill-eval, per level)
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
+# Results: the run folder (--out, default runs/sweeps/NAME/: checkpoints, never committed) and the
+# results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
+# success.png; committed). A rerun of the same command skips every trial recorded in either.
 name: partitions
-description: partitions G, A, C, AC x 5 seeds at the same training budget (the paper's Table I question)
+description: partitions G, A, C, AC x 5 seeds, 24,000 training curves per trial (the paper's Table I question)
 grid:
   partition: [G, A, C, AC]
   seed: [0, 1, 2, 3, 4]
@@ -24,15 +42,17 @@ grid:
   reward_other: -1.0
   M: 7
 train:
-  levels: [0]
-  steps: 2000           # real curves per level: ~100 s at ~20 curves/s (1 core, SAC 2x256, UTD 2)
-  max_time: 110s        # cap per level on a busy machine (the trial then has fewer steps: see the table)
-  eval_every: 1000      # training's own skill evaluation: at mid-level and at the end
-  eval_episodes: 32
+  levels: [0, 1, 2]
+  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~20 min at ~20 curves/s)
+  single_run: [G, A]          # G and A: one run on level 2 (sources 0..2) for the 24,000 curves
+  max_time: 15m               # PLACEHOLDER: wall cap per level (a single run: 45m), only against a stuck machine
+  eval_every: 2000            # the learning curve: a skill evaluation every 2,000 curves
+  eval_episodes: 64
 eval:
-  set: 3-easy
-  goals: 5
-  seeds: [0]
-  cap: 20s
+  set: [3-medium, 3-hard]
+  seeds: [0, 7]
+  max_curves: 2500            # PLACEHOLDER: curve budget per run (or `paper`: 8,000)
+  cap: 30m                    # the paper's wall cap; the curve budget binds first
+  skill_episodes: 100
 resources:
   cpu: 1

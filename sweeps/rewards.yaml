@@ -1,35 +1,50 @@
-# sweeps/rewards.yaml: the reward-design question. The penalty for any other topology change
-# (-1, -0.1, 0) x the penalty for a curve that changes nothing (0, -0.05), for partition C
-# (the paper's best) x 2 seeds: 12 trials, the same per-trial budget as partitions.yaml
-# (at most about 70 minutes on this 2-core machine). Run it with:   knot sweep sweeps/rewards.yaml
+# sweeps/rewards.yaml: the reward-design question, for partition C (the paper's best) x 3 training
+# seeds: the paper's rewards (+1 reaching the move's target / 0 for a curve that changes nothing /
+# -1 for any other change) against the shipped skills' (+1 / -0.05 / -0.25). 6 trials.
+#
+# Budget per trial: the same as partitions.yaml, and as PLACEHOLDER (size them before the long run):
+#   training  24,000 curves over curriculum levels 0, 1, 2 (8,000 each): ~20 min at ~20 curves/s on
+#             one core with one worker (the paper: 2M steps per agent).
+#   skill-eval  100 episodes per level (3 levels), <= 7 curves each: <= 2 min.
+#   eval      3-medium and 3-hard x planner seeds 0 and 7 = 40 runs of at most 2,500 curves: <= 83 min.
+#   => at most ~1.75 h a trial; 6 trials, 2 at a time on 2 cores: <= ~5.5 h.
+# Run it with:   knot sweep sweeps/rewards.yaml
 #
 # Schema (sweeps/runner.py has the full list):
-#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names);
-#              each one value or a non-empty list; trials = their cartesian product
-#   train:     steps (per level, or a list with one per level), levels, workers, max_time, and any
+#   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names),
+#              or rewards (named reward settings); each one value or a non-empty list; trials = their
+#              cartesian product
+#   train:     steps (per level, or a list with one per level), levels, single_run (partitions that
+#              train once on the last level for the sum of the steps), workers, max_time, and any
 #              other train.TrainConfig field except the grid's
 #   sac:       overrides of sac.SACConfig's defaults (its field names)
-#   eval:      set, seeds, cap, goals (first N of the set), executor (skills or random), workers
+#   eval:      set (one or a list), seeds, cap, max_curves (int or paper), goals (first N of each
+#              set), executor (skills or random), workers, skill_episodes (knot skill-eval, per level)
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
+# Results: the run folder (--out, default runs/sweeps/NAME/: checkpoints, never committed) and the
+# results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
+# success.png; committed). A rerun of the same command skips every trial recorded in either.
 name: rewards
-description: other-change penalty x no-change penalty, partition C, 2 seeds
+description: the paper's rewards (+1/0/-1) against the shipped ones (+1/-0.05/-0.25), partition C, 3 seeds
 grid:
   partition: C
-  seed: [0, 1]
-  reward_goal: 1.0
-  reward_other: [-1.0, -0.1, 0.0]
-  reward_stay: [0.0, -0.05]
+  seed: [0, 1, 2]
+  rewards:
+    paper: {reward_goal: 1.0, reward_stay: 0.0, reward_other: -1.0}
+    shipped: {reward_goal: 1.0, reward_stay: -0.05, reward_other: -0.25}
   M: 7
 train:
-  levels: [0, 1]
-  steps: 3500
-  max_time: 200s
-  eval_every: 1750
-  eval_episodes: 32
+  levels: [0, 1, 2]
+  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~20 min at ~20 curves/s)
+  max_time: 15m               # PLACEHOLDER: wall cap per level, only against a stuck machine
+  eval_every: 2000
+  eval_episodes: 64
 eval:
-  set: 3-easy
-  seeds: [0]
-  cap: 20s
+  set: [3-medium, 3-hard]
+  seeds: [0, 7]
+  max_curves: 2500            # PLACEHOLDER: curve budget per run (or `paper`: 8,000)
+  cap: 30m
+  skill_episodes: 100
 resources:
   cpu: 1

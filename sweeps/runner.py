@@ -1,6 +1,6 @@
 """Sweeps: a YAML grid of `knot train` + `knot eval` trials, run on Ray Tune.
 
-    knot sweep sweeps/partitions.yaml [--address ADDR] [--out DIR] [--json]
+    knot sweep sweeps/partitions.yaml [--address ADDR] [--out DIR] [--results DIR] [--json]
 
 The YAML schema (every key is checked before Ray starts; an unknown key, a wrong type or an empty
 grid is a one-line error naming the key, e.g. `grid.seed: empty list`):
@@ -15,54 +15,69 @@ grid is a one-line error naming the key, e.g. `grid.seed: empty list`):
       reward_other: -1.0        #   reward for any other topology change (float)
       M: 7                      #   curves per episode at most (int >= 1)
                                 #   (the last four are train.TrainConfig fields, under their names)
+      rewards:                  #   or named reward settings, one axis (instead of the reward_* axes):
+        paper: {reward_goal: 1.0, reward_stay: 0.0, reward_other: -1.0}
     train:                      # required: fixed settings of every trial's `knot train`
       steps: 4000               #   real curves per level (int >= 1), or one per level as a list
       levels: [0, 1]            #   curriculum levels trained in order (default [0])
+      single_run: [G, A]        #   optional: these partitions train once, on the last level (its
+                                #   sources 0..K, from level 0's start), for the sum of the steps
       workers: 1                #   simulator processes inside the trial (default: resources.cpu)
-      max_time: 20m             #   optional wall-time cap per level (90s, 10m, 1h)
+      max_time: 20m             #   optional wall-time cap per level (a single run: times the levels)
       n_envs: 8                 #   ... and any other field of train.TrainConfig (her, random_steps,
                                 #   eval_every, eval_episodes, ...) except the grid's
     sac:                        # optional: overrides of sac.SACConfig's defaults
       hidden: [256, 256]        #   (any field of sac.SACConfig)
-    eval:                       # optional: the `knot eval` run after training (omit: train only)
-      set: 3-easy               #   a set of evaluate.set_names()
-      seeds: [0]                #   planner seeds (int or list of ints, default [0])
-      cap: 2m                   #   wall-time cap per goal and seed (default: the set's own cap)
-      goals: 3                  #   optional: only the first N goals of the set
+    eval:                       # optional: the evaluations after training (omit: train only)
+      set: [3-medium, 3-hard]   #   one or several sets of evaluate.set_names() for `knot eval`
+      seeds: [0, 7]             #   planner seeds (int or list of ints, default [0])
+      cap: 2m                   #   wall-time cap per goal and seed (default: each set's own cap)
+      max_curves: 2500          #   optional curve budget per run (int, or a word evaluate.parse_max_curves knows)
+      goals: 3                  #   optional: only the first N goals of each set
       executor: skills          #   skills (the trial's trained policies, default) or random
       workers: 1                #   simulator processes (default: resources.cpu)
+      skill_episodes: 100       #   `knot skill-eval` episodes per trained level (default 100, 0: none)
     resources:                  # optional
       cpu: 1                    #   CPUs per trial (default 1); Tune runs as many trials at once as fit
 
 Numbers: YAML 1.1 reads `1e-3` as a string; write `1.0e-3`. Integers are accepted for floats.
 
-Run folder (`OUT/NAME/`, OUT defaults to runs/sweeps):
+Run folder (`OUT/NAME/`, OUT defaults to runs/sweeps; large, never committed):
     sweep.json              the validated sweep
     results.csv             one row per trial, sorted by eval success rate (then train success)
     results.json            the same rows
     trials/<key>/           per trial: trial.json (its settings), trial.log (its output),
                             train/ (the `knot train` folder: level*/...), eval/ (the `knot eval`
                             folder), and result.json (done) or error.json (failed, with traceback)
-    tune/<stamp>/           Ray Tune's own experiment folder for each invocation
+    tune/<stamp>/           Ray Tune's own experiment folder for each invocation (progress.csv and
+                            result.json per trial hold every report: each skill evaluation of
+                            training as it happens (phase train_eval), each level, each eval run)
+Results folder (`RESULTS/NAME/`, RESULTS defaults to results/sweeps; small, committed): one JSON
+file and one learning curve per finished trial, written as each trial ends, and table.md,
+table.json, success.png (mean and 95 % bootstrap interval over seeds): see sweeps/report.py.
 A trial's key names its grid values and ends with a hash of all its settings, so editing the YAML
 makes new trials instead of reusing stale ones.
 
-Resume: rerunning the same sweep skips every trial whose result.json exists (it is reported from
-disk), and reruns the others; a trial interrupted in training continues from its last checkpoint
-(`train.train(resume=True)`), and its evaluation skips the runs already recorded.
+Resume: rerunning the same sweep skips every trial whose result.json exists in the run folder or
+whose record exists in the results folder (so a fresh clone finishes a sweep that another machine
+began), and reruns the others; a trial interrupted in training (Ctrl-C, or the driver killed with
+kill -9) continues from its last checkpoint (`train.train(resume=True)`), and its evaluation skips
+the runs already recorded.
 
 Failures: a trial that raises is recorded in error.json and reported in the table with its error;
 the other trials go on. Failed trials are run again on the next invocation.
 
-Ray: imported only inside `run_sweep` (and `sweeps.cluster`). Locally a private instance starts
+Modules: this one validates the file and drives Tune; each trial runs `sweeps.trial` in its Tune
+worker; `sweeps.report` writes the results folder (the driver does, as each trial ends).
+
+Ray: imported only inside `run_sweep` (and `sweeps.cluster`, `sweeps.trial`). Locally a private instance starts
 with this machine's CPUs, quiet, with its session files in a short folder of the system temp
-directory that is removed afterwards; `address` joins an existing cluster instead (see
-sweeps/cluster.py: the code is shipped to it; with several nodes, OUT must be on storage that all
-of them share).
+directory that is removed afterwards (or, after a killed driver, by the next sweep); `address`
+joins an existing cluster instead (see sweeps/cluster.py: the code is shipped to it; with several
+nodes, OUT must be on storage that all of them share; the driver writes the results folder).
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -74,7 +89,6 @@ import os
 import re
 import shutil
 import time
-import traceback
 import types
 import typing
 from dataclasses import dataclass
@@ -92,6 +106,7 @@ TOP_KEYS = ("name", "description", "grid", "train", "sac", "eval", "resources")
 GRID_AXES = {
     "partition": str,
     "seed": int,
+    "rewards": str,  # the name of a reward setting of grid.rewards (which then sets the reward_* fields)
     "reward_goal": float,
     "reward_stay": float,
     "reward_other": float,
@@ -100,14 +115,16 @@ GRID_AXES = {
 # the grid axes that are train.TrainConfig fields, under the same names (partition and seed are
 # train.train arguments)
 GRID_TRAIN_FIELDS = ("reward_goal", "reward_stay", "reward_other", "M")
+REWARD_FIELDS = ("reward_goal", "reward_stay", "reward_other")
 # the axes' column headers in the rich table, and their tags in trial keys (C_s0_o-0.1_...)
-AXIS_HEADER = {"partition": "part", "seed": "seed", "reward_goal": "goal", "reward_stay": "stay",
+AXIS_HEADER = {"partition": "part", "seed": "seed", "rewards": "rewards", "reward_goal": "goal", "reward_stay": "stay",
                "reward_other": "other", "M": "M"}
-AXIS_TAG = {"partition": "", "seed": "s", "reward_goal": "g", "reward_stay": "st", "reward_other": "o", "M": "m"}
-TRAIN_OWN_KEYS = ("steps", "levels", "workers", "max_time")
+AXIS_TAG = {"partition": "", "seed": "s", "rewards": "r", "reward_goal": "g", "reward_stay": "st", "reward_other": "o", "M": "m"}
+TRAIN_OWN_KEYS = ("steps", "levels", "single_run", "workers", "max_time")
 # train.TrainConfig fields that must be >= 1 (0 would hang or divide by zero); the others >= 0
 TRAIN_AT_LEAST_ONE = ("n_envs", "eval_episodes", "archive_cap", "buffer_capacity", "checkpoint_every", "rolling")
-EVAL_KEYS = ("set", "seeds", "cap", "goals", "executor", "workers")
+EVAL_KEYS = ("set", "seeds", "cap", "max_curves", "goals", "executor", "workers", "skill_episodes")
+SKILL_EPISODES = 100  # `knot skill-eval`'s default: the size of a shipped level's goal set
 EVAL_EXECUTORS = ("skills", "random")
 RESOURCE_KEYS = ("cpu",)
 MAX_WORKERS = 64  # simulator processes inside one trial
@@ -132,7 +149,8 @@ class Trial:
     def config(self, root: Path) -> dict:
         """The JSON-able dict a Tune trial receives."""
         return {"key": self.key, "dir": str(root / "trials" / self.key), "params": self.params,
-                "train": self.train, "sac": self.sac, "eval": self.eval, "cpu": self.cpu}
+                "train": self.train, "sac": self.sac, "eval": self.eval, "cpu": self.cpu,
+                "train_config": {**self.train["config"], **{k: self.params[k] for k in GRID_TRAIN_FIELDS if k in self.params}}}
 
 
 @dataclass(frozen=True)
@@ -147,21 +165,24 @@ class Sweep:
     resources: dict
     description: str = ""
     source: str = ""
+    rewards: dict = dataclasses.field(default_factory=dict)  # grid.rewards: name -> {reward_*: value}
 
     def trials(self) -> list[Trial]:
         axes = list(self.grid)
         out = []
         for values in itertools.product(*(self.grid[a] for a in axes)):
             params = dict(zip(axes, values))
+            params.update(self.rewards.get(params.get("rewards"), {}))
             settings = {"params": params, "train": self.train, "sac": self.sac, "eval": self.eval}
             digest = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:6]
-            label = "_".join(f"{AXIS_TAG[a]}{_tag(v)}" for a, v in params.items())
+            label = "_".join(f"{AXIS_TAG[a]}{_tag(params[a])}" for a in axes)
             out.append(Trial(f"{label}_{digest}", params, self.train, self.sac, self.eval,
                              self.resources["cpu"]))
         return out
 
     def to_dict(self) -> dict:
         return {"name": self.name, "description": self.description, "source": self.source, "grid": self.grid,
+                **({"rewards": self.rewards} if self.rewards else {}),
                 "train": self.train, "sac": self.sac, "eval": self.eval, "resources": self.resources}
 
 
@@ -254,7 +275,8 @@ def _duration(key: str, value) -> float:
     return seconds
 
 
-def _check_grid(raw) -> dict:
+def _check_grid(raw) -> tuple[dict, dict]:
+    """(axis -> values, the named reward settings of grid.rewards)."""
     import mdp
 
     grid = _mapping("grid", raw)
@@ -264,10 +286,16 @@ def _check_grid(raw) -> dict:
     for axis in ("partition", "seed"):
         if axis not in grid:
             raise SweepError(f"grid.{axis}: missing (every trial needs one)")
+    named = _check_reward_sets(grid["rewards"]) if "rewards" in grid else {}
     out = {}
     for axis, kind in GRID_AXES.items():
         if axis not in grid:
             continue
+        if axis == "rewards":
+            out[axis] = list(named)
+            continue
+        if named and axis in REWARD_FIELDS:
+            raise SweepError(f"grid.{axis}: set it inside each setting of grid.rewards, not beside it")
         values = _list_or_scalar(f"grid.{axis}", grid[axis])
         lo = {"seed": 0, "M": 1}.get(axis)
         choices = mdp.PARTITIONS if axis == "partition" else None
@@ -275,6 +303,24 @@ def _check_grid(raw) -> dict:
         if len(set(values)) != len(values):
             raise SweepError(f"grid.{axis}: repeated values {values}")
         out[axis] = values
+    return out, named
+
+
+def _check_reward_sets(raw) -> dict:
+    """grid.rewards: a mapping name -> {reward_goal, reward_stay, reward_other} (all three)."""
+    sets = _mapping("grid.rewards", raw)
+    if not sets:
+        raise SweepError("grid.rewards: empty (name each setting, e.g. paper: {reward_goal: 1.0, ...})")
+    out = {}
+    for name, vals in sets.items():
+        if not NAME_RE.match(name):
+            raise SweepError(f"grid.rewards.{name}: the name must be letters, digits, '_', '.', '-'")
+        vals = _mapping(f"grid.rewards.{name}", vals)
+        _unknown(f"grid.rewards.{name}", vals, REWARD_FIELDS)
+        for f in REWARD_FIELDS:
+            if f not in vals:
+                raise SweepError(f"grid.rewards.{name}.{f}: missing (each setting gives all three rewards)")
+        out[name] = {f: _check(f"grid.rewards.{name}.{f}", vals[f], float) for f in REWARD_FIELDS}
     return out
 
 
@@ -309,6 +355,14 @@ def _check_train(raw, cpu) -> dict:
              for i, v in enumerate(steps)]
     out = {"steps": steps, "levels": levels,
            "workers": _check("train.workers", train.get("workers", max(1, int(cpu))), int, lo=1, hi=MAX_WORKERS)}
+    if train.get("single_run") not in (None, []):  # absent: every partition follows the levels
+        import mdp
+
+        single = _list_or_scalar("train.single_run", train["single_run"])
+        single = [_check(f"train.single_run[{i}]", v, str, choices=mdp.PARTITIONS) for i, v in enumerate(single)]
+        if len(set(single)) != len(single):
+            raise SweepError(f"train.single_run: repeated values {single}")
+        out["single_run"] = single
     if "max_time" in train:
         out["max_seconds"] = _duration("train.max_time", train["max_time"])
     config = {}
@@ -357,20 +411,47 @@ def _check_eval(raw, cpu) -> dict:
     _unknown("eval", ev, EVAL_KEYS)
     if "set" not in ev:
         raise SweepError("eval.set: missing (e.g. 3-easy)")
-    out = {"set": _check("eval.set", ev["set"], str, choices=evaluate.set_names())}
+    names = evaluate.set_names()
+    if isinstance(ev["set"], list):
+        sets = [_check(f"eval.set[{i}]", v, str, choices=names) for i, v in enumerate(_list_or_scalar("eval.set", ev["set"]))]
+    else:
+        sets = [_check("eval.set", ev["set"], str, choices=names)]
+    if len(set(sets)) != len(sets):
+        raise SweepError(f"eval.set: repeated values {sets}")
+    out = {"sets": sets}
     seeds = _list_or_scalar("eval.seeds", ev.get("seeds", [0]))
     out["seeds"] = [_check(f"eval.seeds[{i}]", v, int, lo=0) for i, v in enumerate(seeds)]
     if len(set(out["seeds"])) != len(out["seeds"]):
         raise SweepError(f"eval.seeds: repeated values {out['seeds']}")
-    goals, default_cap = evaluate.set_goals(out["set"])
-    out["cap_s"] = _duration("eval.cap", ev["cap"]) if "cap" in ev else default_cap
+    cap = _duration("eval.cap", ev["cap"]) if "cap" in ev else None
+    out["cap_s"] = {s: cap if cap is not None else evaluate.set_goals(s)[1] for s in sets}
+    if "max_curves" in ev:
+        out["max_curves"] = _max_curves(ev["max_curves"])
     if "goals" in ev:
         out["goals"] = _check("eval.goals", ev["goals"], int, lo=1)
-        if out["goals"] > len(goals):
-            raise SweepError(f"eval.goals: {out['goals']} but set {out['set']} has {len(goals)} goals")
+        for s in sets:
+            if out["goals"] > len(evaluate.set_goals(s)[0]):
+                raise SweepError(f"eval.goals: {out['goals']} but set {s} has {len(evaluate.set_goals(s)[0])} goals")
     out["executor"] = _check("eval.executor", ev.get("executor", "skills"), str, choices=EVAL_EXECUTORS)
     out["workers"] = _check("eval.workers", ev.get("workers", max(1, int(cpu))), int, lo=1, hi=MAX_WORKERS)
+    out["skill_episodes"] = _check("eval.skill_episodes", ev.get("skill_episodes", SKILL_EPISODES), int, lo=0, hi=10**5)
     return out
+
+
+def _max_curves(value) -> int:
+    """eval.max_curves: an int >= 1, or a word that evaluate.parse_max_curves resolves (e.g. paper)."""
+    if isinstance(value, str):
+        import evaluate
+
+        parse = getattr(evaluate, "parse_max_curves", None)
+        if parse is None:
+            raise SweepError(f"eval.max_curves: {value!r} needs evaluate.parse_max_curves, which this version "
+                             "lacks; give a number of curves")
+        try:
+            value = parse(value)
+        except (ValueError, TypeError, util.BadInput) as e:
+            raise SweepError(f"eval.max_curves: {util.one_line(e, 200)}") from None
+    return _check("eval.max_curves", value, int, lo=1, hi=10**9)
 
 
 def parse_sweep(raw, default_name: str = "sweep", source: str = "") -> Sweep:
@@ -392,11 +473,11 @@ def parse_sweep(raw, default_name: str = "sweep", source: str = "") -> Sweep:
         raise SweepError("grid: missing (the axes of the sweep)")
     if "train" not in doc:
         raise SweepError("train: missing (at least train.steps)")
-    grid = _check_grid(doc["grid"])
+    grid, named = _check_grid(doc["grid"])
     train = _check_train(doc["train"], cpu)
     sac_over = _check_sac(doc.get("sac", {}))
     ev = _check_eval(doc["eval"], cpu) if doc.get("eval") is not None else None
-    return Sweep(name, grid, train, sac_over, ev, {"cpu": cpu}, description, source)
+    return Sweep(name, grid, train, sac_over, ev, {"cpu": cpu}, description, source, named)
 
 
 def load_sweep(path) -> Sweep:
@@ -432,150 +513,37 @@ MAX_SWEEP_NESTING = 16  # the schema nests 3 levels
 
 
 # ---------------------------------------------------------------------------------------------
-# one trial: knot train (each level) then knot eval
-# ---------------------------------------------------------------------------------------------
-
-
-def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> dict:
-    """Train the trial's skills level by level, then evaluate them; returns the final metrics.
-
-    `report(metrics)` is called after each level, after each evaluation run and at the end (Tune's
-    progress; `phase` says which)."""
-    import sac
-    import train
-
-    trial_dir = Path(trial_dir)
-    params, tr = config["params"], config["train"]
-    cfg = train.TrainConfig(**tr["config"], **{k: params[k] for k in GRID_TRAIN_FIELDS if k in params})
-    sac_cfg = sac.SACConfig(**_sac_kwargs(config["sac"])).validate()
-    train_dir = trial_dir / "train"
-    metrics: dict = {"train_steps": 0, "train_seconds": 0.0}
-    t0 = time.time()
-    for level, steps in zip(tr["levels"], tr["steps"]):
-        resume = (train.level_dir(train_dir, level) / "checkpoint.pt").exists()
-        r = train.train(params["partition"], level, steps, tr["workers"], params["seed"], out=train_dir,
-                         resume=resume, cfg=cfg, sac_cfg=sac_cfg, progress=False,
-                         max_seconds=tr.get("max_seconds"))
-        if r.get("interrupted"):
-            raise RuntimeError(f"training of level {level} was interrupted (checkpoint saved)")
-        metrics.update(level=level, train_steps=metrics["train_steps"] + r["steps"],
-                       train_seconds=metrics["train_seconds"] + r["seconds"],
-                       train_success_rate=r["success_rate"], curves_per_s=r["curves_per_s"],
-                       archive_states=r["archive"].get("states", 0))
-        report(dict(metrics, phase="train", seconds=time.time() - t0))
-    ev = config.get("eval")
-    if ev is not None:
-        import evaluate
-        import planner
-
-        goals, _ = evaluate.set_goals(ev["set"])
-        goals = goals[: ev["goals"]] if ev.get("goals") else goals
-        policies = str(train_dir) if ev["executor"] == "skills" else None
-        executor = planner.make_executor(ev["executor"], policies)
-        te = time.time()
-        runs_done = []
-
-        def eval_log(msg: str) -> None:  # one call per finished (goal, seed) run
-            runs_done.append(msg)
-            report(dict(metrics, phase="eval", eval_runs_done=len(runs_done), eval_runs=len(goals) * len(ev["seeds"]),
-                        eval_last=msg, seconds=time.time() - t0))
-
-        summary = evaluate.run_eval(ev["set"], executor, trial_dir / "eval", seeds=ev["seeds"], cap_s=ev["cap_s"],
-                                    workers=ev["workers"], goals=goals, policies=policies, log=eval_log)
-        metrics.update(eval_success_rate=summary["success_rate"], eval_solved=summary["solved"],
-                       eval_runs=summary["total"], eval_crashes=summary["crashes"],
-                       eval_median_seconds=summary["median_seconds_solved"], eval_seconds=time.time() - te)
-    metrics["seconds"] = time.time() - t0
-    report(dict(metrics, phase="done"))
-    return metrics
-
-
-def _write_json(path: Path, obj) -> None:
-    util.write_json(path, obj)
-
-
-def _error_line(e: BaseException) -> str:
-    text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0]}" if text else type(e).__name__
-
-
-def execute_trial(config: dict, report: Callable[[dict], None]) -> dict:
-    """`run_trial` with its bookkeeping: trial.json, output into trial.log, and result.json on
-    success or error.json (then re-raised) on failure. Tune's trainable calls this."""
-    trial_dir = Path(config["dir"])
-    trial_dir.mkdir(parents=True, exist_ok=True)
-    for stale in ("result.json", "error.json"):
-        (trial_dir / stale).unlink(missing_ok=True)
-    _write_json(trial_dir / "trial.json", config)
-    # Every path of a trial is absolute; running in its own folder keeps stray files (MuJoCo's
-    # MUJOCO_LOG.TXT) there. Each trial is a fresh worker process (Tune's reuse_actors=False).
-    os.chdir(trial_dir)
-    try:
-        import torch
-
-        torch.set_num_threads(max(1, int(config["cpu"])))
-    except ImportError:
-        pass
-    t0 = time.time()
-    with open(trial_dir / "trial.log", "a", buffering=1) as log, \
-            contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} trial {config['key']} (pid {os.getpid()})")
-        try:
-            metrics = run_trial(config, trial_dir, report)
-        except BaseException as e:
-            tb = traceback.format_exc()
-            print(tb)
-            # Tune stops a trial (Ctrl-C on the sweep) by raising SystemExit in it
-            stopped = isinstance(e, (SystemExit, KeyboardInterrupt))
-            _write_json(trial_dir / "error.json", {
-                "key": config["key"], "status": "interrupted" if stopped else "error",
-                "error": "interrupted: rerun the sweep to resume it" if stopped else _error_line(e),
-                "traceback": tb, "seconds": time.time() - t0})
-            raise
-    result = {"key": config["key"], "status": "ok", "params": config["params"], "metrics": metrics,
-              "seconds": time.time() - t0}
-    _write_json(trial_dir / "result.json", result)
-    return result
-
-
-def tune_trainable(config: dict) -> None:
-    """The Ray Tune function trainable: one trial, reporting its metrics to Tune."""
-    from ray import tune
-
-    def report(metrics: dict) -> None:
-        tune.report({k: v for k, v in metrics.items() if isinstance(v, (int, float, str))})
-
-    execute_trial(config["trial"], report)
-
-
-# ---------------------------------------------------------------------------------------------
 # the sweep
 # ---------------------------------------------------------------------------------------------
 
-METRIC_COLUMNS = ("train_steps", "train_success_rate", "eval_success_rate", "eval_solved", "eval_runs",
-                  "archive_states", "curves_per_s", "seconds")
+METRIC_COLUMNS = ("train_steps", "train_success_rate", "skill_eval_success_rate", "eval_success_rate", "eval_solved",
+                  "eval_runs", "archive_states", "curves_per_s", "seconds")
 
 
 def _dirname(trial) -> str:
     return trial.config["trial"]["key"]
 
 
-def _progress_callback(log: Callable[[str], None]):
+def _progress_callback(log: Callable[[str], None], on_done: Callable[[str], None]):
     from ray import tune
 
     class Progress(tune.Callback):
-        """One line per trial event (start, report, end) through `log`."""
+        """One line per trial event (start, report, end) through `log`; `on_done(key)` as each
+        trial finishes (its result then lands in the results folder)."""
 
-        def __init__(self, log):
-            self.log = log
+        def __init__(self, log, on_done):
+            self.log, self.on_done = log, on_done
 
         def __getstate__(self):  # Tune pickles its callbacks (tuner.pkl): drop the console
-            return {"log": lambda msg: None}
+            return {"log": lambda msg: None, "on_done": lambda key: None}
 
         def on_trial_start(self, iteration, trials, trial, **info):
             self.log(f"{_dirname(trial)}: started")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
+            if result.get("phase") == "train_eval":
+                self.log(f"{_dirname(trial)}: level {result.get('level')}, {result.get('step')} curves: "
+                         f"skill success {result.get('skill_success', 0):.2f}")
             if result.get("phase") == "train":
                 self.log(f"{_dirname(trial)}: level {result.get('level')} trained, {result.get('train_steps')} steps, "
                     f"skill success {result.get('train_success_rate', 0):.2f}, {result.get('seconds', 0):.0f}s")
@@ -584,19 +552,51 @@ def _progress_callback(log: Callable[[str], None]):
             r = trial.last_result or {}
             ev = r.get("eval_success_rate")
             self.log(f"{_dirname(trial)}: done in {r.get('seconds', 0):.0f}s"
-                + (f", eval success {ev:.2f}" if ev is not None else ""))
+                + (f", eval success {ev:.2f}" if isinstance(ev, float) and not math.isnan(ev) else ""))
+            self.on_done(_dirname(trial))
 
         def on_trial_error(self, iteration, trials, trial, **info):
             err = Path(trial.config["trial"]["dir"]) / "error.json"
             msg = json.loads(err.read_text())["error"] if err.is_file() else "the trial's worker died"
             self.log(f"{_dirname(trial)}: FAILED: {msg}")
 
-    return Progress(log)
+    return Progress(log, on_done)
 
 
-def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[[str], None]) -> None:
+def _remove_stale_ray_dirs() -> None:
+    """Remove the private Ray folders (knot-ray-*) of sweeps whose driver was killed (kill -9):
+    ours, with sessions, all of whose driver processes (the session name ends in its pid) are gone."""
+    import tempfile
+
+    for base in {Path(tempfile.gettempdir()), Path("/tmp")}:
+        for d in base.glob("knot-ray-*"):
+            try:
+                pids = [int(x.name.rsplit("_", 1)[1]) for x in d.glob("session_*_*") if x.name.rsplit("_", 1)[1].isdigit()]
+                if d.stat().st_uid != os.getuid() or not pids:
+                    continue
+            except OSError:
+                continue
+            if not any(_alive(pid) for pid in pids):
+                shutil.rmtree(d, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, not ours
+        return True
+    return True
+
+
+def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[[str], None],
+              on_done: Callable[[str], None]) -> None:
     from sweeps.cluster import connect, short_temp_dir
+    from sweeps.trial import error_line, tune_trainable
 
+    if not address:
+        _remove_stale_ray_dirs()
     temp_dir = None if address else short_temp_dir()
     owns = False
     try:
@@ -618,7 +618,7 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
             tune_config=tune.TuneConfig(trial_dirname_creator=_dirname, trial_name_creator=_dirname,
                                         reuse_actors=False),  # a fresh process per trial (execute_trial chdirs)
             run_config=tune.RunConfig(name=stamp, storage_path=str(root / "tune"), verbose=0,
-                                      callbacks=[JsonLoggerCallback(), CSVLoggerCallback(), _progress_callback(log)],
+                                      callbacks=[JsonLoggerCallback(), CSVLoggerCallback(), _progress_callback(log, on_done)],
                                       failure_config=tune.FailureConfig(max_failures=0, fail_fast=False)),
         )
         grid = tuner.fit()
@@ -627,8 +627,8 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
                 continue
             d = Path(res.config["trial"]["dir"])
             if not (d / "error.json").is_file() and not (d / "result.json").is_file():
-                _write_json(d / "error.json", {"key": res.config["trial"]["key"], "status": "error",
-                                               "error": _error_line(res.error), "traceback": str(res.error)})
+                util.write_json(d / "error.json", {"key": res.config["trial"]["key"], "status": "error",
+                                                   "error": error_line(res.error), "traceback": str(res.error)})
     finally:
         if owns:
             import ray
@@ -638,18 +638,22 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
             shutil.rmtree(temp_dir, ignore_errors=True)
 
 
-def _row(trial: Trial, root: Path, resumed: bool) -> dict:
+def _row(trial: Trial, root: Path, record: dict | None, resumed: bool) -> dict:
+    """A trial's row: from its result.json in the run folder, or else its record in the results folder."""
     d = root / "trials" / trial.key
+    sets = (trial.eval or {}).get("sets", [])
     row = {"trial": trial.key, **trial.params}
-    if (d / "result.json").is_file():
-        res = json.loads((d / "result.json").read_text())
+    res = json.loads((d / "result.json").read_text()) if (d / "result.json").is_file() else record
+    if res is not None:
         row.update(status="ok", error="")
         row.update({k: res["metrics"].get(k) for k in METRIC_COLUMNS})
+        by_set = res["metrics"].get("eval_by_set") or {}
+        row.update({f"eval_success_rate_{s}": (by_set.get(s) or {}).get("success_rate") for s in sets})
     else:
         err = json.loads((d / "error.json").read_text()) if (d / "error.json").is_file() else {}
         row.update(status=err.get("status", "interrupted"),
                    error=err.get("error", "interrupted: rerun the sweep to resume it"))
-        row.update({k: None for k in METRIC_COLUMNS})
+        row.update({k: None for k in METRIC_COLUMNS}, **{f"eval_success_rate_{s}": None for s in sets})
     row.update(resumed=resumed, dir=str(d))
     return row
 
@@ -661,34 +665,80 @@ def _sort_key(row: dict):
     return (row["status"] != "ok", neg(row.get("eval_success_rate")), neg(row.get("train_success_rate")), row["trial"])
 
 
+class _Results:
+    """The results folder of one sweep (sweeps/report.py), or nothing when `results` is None."""
+
+    def __init__(self, sweep: Sweep, root: Path, results):
+        from sweeps import report
+
+        self.report, self.sweep, self.root = report, sweep, root
+        self.dir = None if results is None else Path(results).resolve() / sweep.name
+        self.trials = sweep.trials()
+        if self.dir is not None:
+            util.write_json(self.dir / "sweep.json", dict(sweep.to_dict(), source=Path(sweep.source).name))
+
+    def record(self, key: str) -> dict | None:
+        return None if self.dir is None else self.report.read_record(self.dir, key)
+
+    def finished(self) -> set:
+        """The keys of the finished trials; those finished in the run folder are published first."""
+        done = set()
+        for t in self.trials:
+            in_runs = (self.root / "trials" / t.key / "result.json").is_file()
+            if in_runs and self.dir is not None and self.record(t.key) is None:
+                self.report.publish(self.dir, self.root / "trials" / t.key)
+            if in_runs or self.record(t.key) is not None:
+                done.add(t.key)
+        return done
+
+    def on_done(self, key: str) -> None:
+        """A trial finished: its files, and a fresh table and chart (a killed sweep keeps them)."""
+        if self.dir is not None and self.report.publish(self.dir, self.root / "trials" / key) is not None:
+            self.write()
+
+    def write(self) -> dict | None:
+        if self.dir is None:
+            return None
+        sets = (self.sweep.eval or {}).get("sets", [])
+        caption = (f"{self.sweep.description}. eval: `knot eval` success (planner with the trial's skills); "
+                   f"skill-eval: `knot skill-eval` success on the fixed goals of every trained level, pooled.")
+        return self.report.write_report(self.dir, self.sweep.name, self.sweep.grid,
+                                        [(t.key, t.params) for t in self.trials], sets, caption)
+
+
 def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
-              log: Callable[[str], None] = print) -> dict:
-    """Run every trial of `sweep` not already done under OUT/NAME; returns
-    {'out', 'csv', 'trials': [row, ...] sorted by eval success rate, 'ran', 'resumed', 'failed',
-    'interrupted', 'seconds'}. A row's status is ok, error or interrupted."""
+              log: Callable[[str], None] = print, results: str | os.PathLike | None = "results/sweeps") -> dict:
+    """Run every trial of `sweep` not already done (in OUT/NAME or in RESULTS/NAME); returns
+    {'out', 'csv', 'results', 'table', 'summary' (the markdown table), 'trials': [row, ...] sorted
+    by eval success rate, 'ran', 'resumed', 'failed', 'interrupted', 'seconds'}. A row's status is
+    ok, error or interrupted. results=None: no results folder."""
     root = Path(out).resolve() / sweep.name
     root.mkdir(parents=True, exist_ok=True)
-    _write_json(root / "sweep.json", sweep.to_dict())
-    trials = sweep.trials()
-    done = {t.key for t in trials if (root / "trials" / t.key / "result.json").is_file()}
+    util.write_json(root / "sweep.json", sweep.to_dict())
+    res = _Results(sweep, root, results)
+    trials = res.trials
+    done = res.finished()
     todo = [t for t in trials if t.key not in done]
     if done:
-        log(f"{len(done)} of {len(trials)} trials already done in {root}: reusing their results")
+        where = f"{root}" + (f" or {res.dir}" if res.dir is not None else "")
+        log(f"{len(done)} of {len(trials)} trials already done in {where}: reusing their results")
     t0 = time.time()
     if todo:
         log(f"running {len(todo)} trials on Ray Tune ({'cluster ' + address if address else 'this machine'}), "
             f"{todo[0].cpu:g} CPU each")
-        _run_tune(todo, root, address, log)
-    rows = sorted((_row(t, root, t.key in done) for t in trials), key=_sort_key)
-    columns = list(rows[0])
+        _run_tune(todo, root, address, log, res.on_done)
+        res.finished()  # any trial whose end the driver did not see
+    rows = sorted((_row(t, root, res.record(t.key), t.key in done) for t in trials), key=_sort_key)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=columns)
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
     w.writeheader()
     w.writerows(rows)
     util.write_text(root / "results.csv", buf.getvalue())
-    _write_json(root / "results.json", rows)
+    util.write_json(root / "results.json", rows)
+    rep = res.write()
     return {"out": str(root), "csv": str(root / "results.csv"), "trials": rows, "ran": len(todo),
-            "resumed": len(done), "failed": sum(r["status"] == "error" for r in rows),
+            "results": None if res.dir is None else str(res.dir), "table": rep and rep["table"],
+            "summary": rep and rep["markdown"], "resumed": len(done), "failed": sum(r["status"] == "error" for r in rows),
             "interrupted": sum(r["status"] == "interrupted" for r in rows), "seconds": time.time() - t0}
 
 
@@ -704,8 +754,9 @@ def results_table(result: dict):
     fixed = ", ".join(f"{a}={_tag(rows[0][a])}" for a in GRID_AXES if a in rows[0] and a not in axes)
     tab = Table(title=f"sweep {Path(result['out']).name}: {len(rows)} trials, sorted by eval success",
                 caption=(f"{fixed}; " if fixed else "") + "id: the end of the trial folder's name; skill: "
-                "training's own success rate (last level); eval: knot eval's; reused: done by an earlier run")
-    for c in ["id"] + [AXIS_HEADER[a] for a in axes] + ["steps", "skill", "eval", "time", "status"]:
+                "training's own success rate (last level); skill-eval: knot skill-eval's (every level); eval: "
+                "knot eval's; reused: done by an earlier run")
+    for c in ["id"] + [AXIS_HEADER[a] for a in axes] + ["steps", "skill", "skill-eval", "eval", "time", "status"]:
         tab.add_column(c, justify="left" if c in ("id", "status", "part") else "right", no_wrap=True)
 
     def f(x, fmt):
@@ -720,6 +771,7 @@ def results_table(result: dict):
             status = "[red]failed[/]" if r["status"] == "error" else "[yellow]interrupted[/]"
             errors.append(Text(f"{r['trial']}: {r['error']}", style="red" if r["status"] == "error" else "yellow"))
         tab.add_row(r["trial"].rsplit("_", 1)[-1], *[_tag(r[a]) for a in axes], f(r["train_steps"], "d"),
-                    f(r["train_success_rate"], ".2f"), ev,
+                    f(r["train_success_rate"], ".2f"), f(r.get("skill_eval_success_rate"), ".2f"), ev,
                     f(r["seconds"], ".0f") + ("s" if r["seconds"] is not None else ""), status)
-    return Group(tab, *errors)
+    summary = [Text(""), Text(result["summary"].rstrip()), Text(f"written to {result['table']}")] if result.get("summary") else []
+    return Group(tab, *errors, *summary)

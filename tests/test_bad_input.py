@@ -497,6 +497,19 @@ for kind, (content, why) in SWEEPS.items():
     files = {} if content is None else {"s.yaml": content}
     case(f"sweep-{kind}", ["sweep", "{d}/s.yaml", "--out", "{d}/out"], why if kind != "missing" else ("{d}/s.yaml", why),
          files, payload=kind == "tag")
+# the sweep schema's named rewards, single runs, several eval sets and curve budgets; --results
+for kind, (content, why) in {
+    "rewards-incomplete": (sweep(**{"grid.rewards": {"paper": {"reward_goal": 1.0}}}), "grid.rewards.paper.reward_stay"),
+    "rewards-beside": (sweep(**{"grid.rewards": {"p": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1}},
+                                "grid.reward_other": -1.0}), "grid.reward_other"),
+    "single-run": (sweep(**{"train.single_run": ["Z"]}), "train.single_run[0]"),
+    "eval-sets": (sweep(**{"eval.set": ["3-easy", "nope"]}), "eval.set[1]"),
+    "max-curves": (sweep(**{"eval.set": "overhand", "eval.max_curves": "many"}), "eval.max_curves"),
+    "skill-episodes": (sweep(**{"eval.set": "overhand", "eval.skill_episodes": -3}), "eval.skill_episodes"),
+}.items():
+    case(f"sweep-{kind}", ["sweep", "{d}/s.yaml", "--out", "{d}/out"], why, {"s.yaml": content})
+case("sweep-results-file", ["sweep", "{d}/s.yaml", "--out", "{d}/out", "--results", "{d}/s.yaml"],
+     ("--results", "is a file"), {"s.yaml": sweep()})
 for v in ["nohost", "host:0", "host:99999", ":6379", "host:port"]:
     case(f"sweep-address[{v}]", ["sweep", "{d}/s.yaml", "--address", v, "--out", "{d}/out"], ("--address", v),
          {"s.yaml": sweep()})

@@ -19,7 +19,8 @@ LAYERS = [
     ["pictures", "skills", "prior"],
     ["train", "inverse"],
     ["rope_env", "planner"],
-    ["evaluate", "bench", "display"],
+    ["evaluate", "bench", "display", "sweeps.report"],
+    ["sweeps.trial"],
     ["sweeps.runner"],
     ["knot"],
 ]

@@ -1,7 +1,10 @@
-"""Tests of sweeps/: the YAML schema (rejections name the key), the shipped sweep files, a real
-end-to-end `knot sweep sweeps/smoke.yaml` on Ray Tune (CSV, trial folders, resume), a trial that
+"""Tests of sweeps/: the YAML schema (rejections name the key), the shipped sweep files, the
+results folder (bootstrap intervals, table, chart, learning curves, resume from it without the run
+folder), a real end-to-end `knot sweep sweeps/smoke.yaml` on Ray Tune (CSV, trial folders, the
+learning curve in Tune's logs, resume), a sweep whose driver is killed with SIGKILL, a trial that
 fails while the other finishes, and RayPool against a Ray head started here (same results as
-serial execution). Nothing is mocked: the trials run the real skills.train and evaluate.run_eval."""
+serial execution). Nothing is mocked in the end-to-end tests: the trials run the real train.train,
+evaluate.skill_eval and evaluate.run_eval."""
 from __future__ import annotations
 
 import csv
@@ -18,7 +21,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sweeps.runner import GRID_AXES, SweepError, load_sweep, parse_sweep
+import util
+from sweeps import report
+from sweeps.runner import GRID_AXES, SweepError, load_sweep, parse_sweep, run_sweep
+from sweeps.trial import _EvalTail, train_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -94,6 +100,25 @@ REJECTIONS = [
     (_doc(eval={"set": "3-easy", "seeds": []}), "eval.seeds: empty list"),
     (_doc(eval={"set": "3-easy", "executor": "inverse"}), "eval.executor: 'inverse' is not one of"),
     (_doc(eval={"set": "3-easy", "budget": "5m"}), "eval.budget: unknown key"),
+    (_doc(eval={"set": ["3-easy", "nope"]}), "eval.set[1]: 'nope' is not one of"),
+    (_doc(eval={"set": []}), "eval.set: empty list"),
+    (_doc(eval={"set": ["3-easy", "3-easy"]}), "eval.set: repeated"),
+    (_doc(eval={"set": "3-easy", "max_curves": 0}), "eval.max_curves: 0 must be >= 1"),
+    (_doc(eval={"set": "3-easy", "max_curves": "lots"}), "eval.max_curves: 'lots' is not a positive integer"),
+    (_doc(eval={"set": "3-easy", "max_curves": 2.5}), "eval.max_curves: expected int"),
+    (_doc(eval={"set": "3-easy", "skill_episodes": -1}), "eval.skill_episodes: -1 must be >= 0"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": []}), "grid.rewards: expected a mapping"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": {}}), "grid.rewards: empty"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": {"a": {"reward_goal": 1.0, "reward_stay": 0.0}}}),
+     "grid.rewards.a.reward_other: missing"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": {"a": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1,
+                                                                 "M": 3}}}), "grid.rewards.a.M: unknown key"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": {"a": {"reward_goal": "x", "reward_stay": 0, "reward_other": -1}}}),
+     "grid.rewards.a.reward_goal: expected float"),
+    (_doc(grid={"partition": "C", "seed": 0, "reward_stay": 0.0,
+                "rewards": {"a": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1}}}), "grid.reward_stay: set it inside"),
+    (_doc(train={"steps": 10, "single_run": ["X"]}), "train.single_run[0]: 'X' is not one of"),
+    (_doc(train={"steps": 10, "single_run": ["G", "G"]}), "train.single_run: repeated"),
     (_doc(resources={"gpu": 1}), "resources.gpu: unknown key"),
     (_doc(resources={"cpu": 0}), "resources.cpu: 0.0 must be > 0"),
     (_doc(name="a/b"), "name: 'a/b' must be letters"),
@@ -122,7 +147,8 @@ def test_schema_accepts_and_expands_the_grid():
     assert sw.name == "mine"
     assert sw.grid["reward_other"] == [-1.0, -0.1] and all(isinstance(v, float) for v in sw.grid["reward_other"])
     assert sw.train["steps"] == [30, 40] and sw.train["max_seconds"] == 120.0 and sw.train["config"] == {"her": False}
-    assert sw.eval == {"set": "3-easy", "seeds": [7], "cap_s": 90.0, "goals": 2, "executor": "skills", "workers": 1}
+    assert sw.eval == {"sets": ["3-easy"], "seeds": [7], "cap_s": {"3-easy": 90.0}, "goals": 2, "executor": "skills",
+                       "workers": 1, "skill_episodes": 100}
     trials = sw.trials()
     assert len(trials) == 3 * 2 * 2
     keys = [t.key for t in trials]
@@ -143,15 +169,213 @@ def test_shipped_sweep_files():
     parts = load_sweep(ROOT / "sweeps" / "partitions.yaml")
     assert sorted(parts.grid["partition"]) == ["A", "AC", "C", "G"] and len(parts.grid["seed"]) == 5
     assert len(parts.trials()) == 20
+    # every partition trains the same curves on moves up to 3 crossings: C and AC over levels 0, 1,
+    # 2 (level k on sources with k crossings), G and A once on level 2 (sources 0..2)
+    import train
+
+    plans = {t.params["partition"]: train_plan(t.params["partition"], t.train) for t in parts.trials()}
+    assert len({sum(steps for _, steps, _ in plan) for plan in plans.values()}) == 1
+    assert [lv for lv, _, _ in plans["C"]] == [lv for lv, _, _ in plans["AC"]] == [0, 1, 2]
+    assert [lv for lv, _, _ in plans["G"]] == [lv for lv, _, _ in plans["A"]] == [2]
+    assert train.level_sources("G", 2) == (0, 2) and train.level_sources("C", 2) == (2, 2)
+    for sw in (parts, load_sweep(ROOT / "sweeps" / "rewards.yaml")):
+        assert sw.eval["sets"] == ["3-medium", "3-hard"] and sw.eval["seeds"] == [0, 7]
+        assert isinstance(sw.eval["max_curves"], int) and sw.eval["skill_episodes"] > 0
     rewards = load_sweep(ROOT / "sweeps" / "rewards.yaml")
-    assert set(rewards.grid["reward_other"]) == {-1.0, -0.1, 0.0} and set(rewards.grid["reward_stay"]) == {0.0, -0.05}
-    # every shipped file documents the schema in its header
+    assert rewards.grid["partition"] == ["C"] and len(rewards.grid["seed"]) >= 3
+    settings = {t.params["rewards"]: tuple(t.params[k] for k in ("reward_goal", "reward_stay", "reward_other"))
+                for t in rewards.trials()}
+    assert settings == {"paper": (1.0, 0.0, -1.0), "shipped": (1.0, -0.05, -0.25)}
+    assert len(rewards.trials()) == 2 * len(rewards.grid["seed"])
+    # every shipped file documents the schema and its budget per trial in its header
     for name in ("smoke", "partitions", "rewards"):
         lines = (ROOT / "sweeps" / f"{name}.yaml").read_text().splitlines()
         head = "\n".join(lines[: next(i for i, ln in enumerate(lines) if not ln.startswith("#"))])
         assert all(f"#   {k}:" in head for k in ("grid", "train", "sac", "eval", "resources")), name
+        assert "Budget per trial" in head or "budget per trial" in head.lower(), name
+        assert name == "smoke" or "PLACEHOLDER" in head
     # a bare name finds the shipped file
     assert load_sweep("smoke").source == smoke.source
+
+
+def test_schema_named_rewards_single_run_sets_and_budget():
+    doc = _doc(grid={"partition": ["G", "C"], "seed": [0, 1],
+                     "rewards": {"paper": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1},
+                                 "shipped": {"reward_goal": 1, "reward_stay": -0.05, "reward_other": -0.25}}},
+               train={"steps": [10, 20, 30], "levels": [0, 1, 2], "single_run": "G", "max_time": "1m"},
+               eval={"set": ["3-medium", "3-hard"], "max_curves": "paper", "seeds": [0, 7], "cap": "10m"})
+    sw = parse_sweep(doc)
+    import evaluate
+
+    assert sw.eval["sets"] == ["3-medium", "3-hard"] and sw.eval["max_curves"] == evaluate.parse_max_curves("paper")
+    assert sw.eval["cap_s"] == {"3-medium": 600.0, "3-hard": 600.0}
+    assert parse_sweep(_doc(eval={"set": "3-hard", "max_curves": 300})).eval["max_curves"] == 300
+    trials = sw.trials()
+    assert len(trials) == 8 and trials[0].key.startswith("G_s0_rpaper_")
+    assert {t.params["rewards"] for t in trials} == {"paper", "shipped"}
+    assert all(t.params["reward_stay"] == (0.0 if t.params["rewards"] == "paper" else -0.05) for t in trials)
+    g = next(t for t in trials if t.params["partition"] == "G")
+    c = next(t for t in trials if t.params["partition"] == "C")
+    assert train_plan("G", g.train) == [(2, 60, 180.0)]
+    assert train_plan("C", c.train) == [(0, 10, 60.0), (1, 20, 60.0), (2, 30, 60.0)]
+    # the trial gets its TrainConfig fields, the named rewards resolved
+    conf = c.config(Path("/r"))
+    assert conf["train_config"]["reward_other"] == c.params["reward_other"]
+    # an unchanged file keeps its trial keys; the reward values are in the hash
+    assert [t.key for t in parse_sweep(doc).trials()] == [t.key for t in trials]
+    other = json.loads(json.dumps(doc))
+    other["grid"]["rewards"]["paper"]["reward_other"] = -0.5
+    assert {t.key for t in parse_sweep(other).trials()} & {t.key for t in trials} == {
+        t.key for t in trials if t.params["rewards"] == "shipped"}
+
+
+# ---- the results folder: bootstrap, table, chart, learning curves, resume ----------------------
+
+
+def test_bootstrap_ci_known_values():
+    """Deterministic under its fixed seed; degenerate cases exact; the percentile interval agrees
+    with the exact bootstrap distribution (all n^n resamples) to one grid step."""
+    assert report.bootstrap_ci([]) == {"n": 0, "mean": None, "lo": None, "hi": None}
+    assert report.bootstrap_ci([0.3]) == {"n": 1, "mean": 0.3, "lo": 0.3, "hi": 0.3}
+    assert report.bootstrap_ci([0.5] * 4) == {"n": 4, "mean": 0.5, "lo": 0.5, "hi": 0.5}
+    # two seeds, 0 and 1: resampled means 0, 0.5, 1 with chances 1/4, 1/2, 1/4 -> [0, 1]
+    assert report.bootstrap_ci([0.0, 1.0]) == {"n": 2, "mean": 0.5, "lo": 0.0, "hi": 1.0}
+    # RESULTS.md section 4, partition C: 0.2 / 0.4 / 0.4 / 0.2 / 0.0
+    vals = [0.2, 0.4, 0.4, 0.2, 0.0]
+    ci = report.bootstrap_ci(vals)
+    assert ci == report.bootstrap_ci(vals)  # the same every time
+    assert ci["n"] == 5 and ci["mean"] == pytest.approx(0.24)
+    assert ci["lo"] == pytest.approx(0.12) and ci["hi"] == pytest.approx(0.36)
+    import itertools
+
+    import numpy as np
+
+    exact = np.sort([np.mean(c) for c in itertools.product(vals, repeat=len(vals))])
+    lo, hi = np.percentile(exact, [2.5, 97.5])
+    assert abs(ci["lo"] - lo) <= 0.04 + 1e-9 and abs(ci["hi"] - hi) <= 0.04 + 1e-9
+    assert report.BOOT_RESAMPLES == 10_000 and report.BOOT_LEVEL == 0.95
+
+
+def _record(key, params, medium, hard, skill):
+    return {"key": key, "status": "ok", "params": params, "seconds": 1.0, "finished": "2026-12-16T00:00:00Z",
+            "metrics": {"skill_eval_success_rate": skill, "eval_success_rate": (medium + hard) / 2,
+                        "eval_by_set": {"3-medium": {"success_rate": medium}, "3-hard": {"success_rate": hard}}}}
+
+
+def test_report_table_and_chart(tmp_path):
+    """table.md / table.json / success.png from trial records: per partition the mean and bootstrap
+    interval over seeds of each eval set and of skill-eval, the paper's 3-medium beside them, and
+    a partition with a missing seed counted as such."""
+    grid = {"partition": ["G", "A", "C", "AC"], "seed": [0, 1]}
+    values = {("G", 0): (0.2, 0.1, 0.3), ("G", 1): (0.4, 0.1, 0.5), ("A", 0): (0.0, 0.0, 0.1),
+              ("A", 1): (0.2, 0.0, 0.1), ("C", 0): (0.5, 0.3, 0.6), ("C", 1): (0.3, 0.1, 0.4), ("AC", 0): (0.1, 0.0, 0.2)}
+    trials = [(f"{p}_s{s}_x", {"partition": p, "seed": s}) for p in grid["partition"] for s in grid["seed"]]
+    for key, params in trials:
+        if (params["partition"], params["seed"]) in values:
+            util.write_json(report.trial_path(tmp_path, key), _record(key, params, *values[params["partition"], params["seed"]]))
+    out = report.write_report(tmp_path, "parts", grid, trials, ["3-medium", "3-hard"], caption="a caption")
+    md = (tmp_path / "table.md").read_text()
+    assert md == out["markdown"] and "a caption" in md
+    lines = [ln for ln in md.splitlines() if ln.startswith("| ")]
+    assert lines[0] == "| setting | trials done | eval 3-medium | eval 3-hard | skill-eval | paper 3-medium (30 min) |"
+    rows = {ln.split(" | ")[0][2:]: ln for ln in lines[1:]}
+    assert list(rows) == ["G", "A", "C", "AC"]
+    assert rows["C"] == "| C | 2 of 2 | 40 % [30, 50] | 20 % [10, 30] | 50 % [40, 60] | 44 % |"
+    assert rows["AC"].startswith("| AC | 1 of 2 | 10 % [10, 10] |") and rows["AC"].endswith("| 26 % |")
+    assert rows["G"].endswith("| 28 % |") and rows["A"].endswith("| 28 % |")
+    tab = json.loads((tmp_path / "table.json").read_text())
+    g = next(x for x in tab["groups"] if x["setting"] == {"partition": "G"})
+    assert g["stats"]["3-medium"] == report.bootstrap_ci([0.2, 0.4]) and g["paper_3_medium"] == 0.28
+    assert tab["bootstrap"] == {"resamples": 10_000, "seed": 0, "level": 0.95, "interval": "percentile"}
+    assert len(tab["trials"]) == 8 and "values" not in tab["trials"][-1]
+    png = (tmp_path / "success.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    # another setting than partitions (named rewards): no paper column, labelled by the setting
+    grid2 = {"partition": ["C"], "seed": [0, 1], "rewards": ["paper", "shipped"]}
+    trials2 = [(f"r{r}{s}", {"partition": "C", "seed": s, "rewards": r}) for s in (0, 1) for r in ("paper", "shipped")]
+    for key, params in trials2:
+        util.write_json(report.trial_path(tmp_path / "r", key), _record(key, params, 0.1 * params["seed"], 0.0, 0.2))
+    md2 = report.write_report(tmp_path / "r", "rewards", grid2, trials2, ["3-medium", "3-hard"])["markdown"]
+    assert "paper 3-medium" not in md2 and "| paper | 2 of 2 | 5 % [0, 10] |" in md2
+
+
+def _fake_trial(d: Path, key: str, params: dict) -> None:
+    """A finished trial's folder in the run folder: two levels' metrics.jsonl and result.json."""
+    for level, evals, end in ((0, [(50, 0.1), (100, 0.2)], 104), (1, [(60, 0.3), (60, 0.35), (96, 0.4)], 96)):
+        lines = [{"kind": "train", "step": 10}] + [{"kind": "eval", "step": st, "success_rate": r, "seconds": st / 10,
+                                                    "episodes": 8} for st, r in evals]
+        lines.append({"kind": "end", "steps": end, "seconds": end / 10})
+        util.write_text(d / "train" / f"level{level}" / "metrics.jsonl", "".join(json.dumps(x) + "\n" for x in lines))
+    util.write_json(d / "result.json", {"key": key, "status": "ok", "params": params, "seconds": 5.0,
+                                        "finished": "2026-12-16T10:00:00Z",
+                                        "metrics": {"train_steps": 200, "skill_eval_success_rate": 0.25}})
+
+
+def test_publish_writes_the_record_and_the_learning_curve(tmp_path):
+    _fake_trial(tmp_path / "t", "C_s0_abc", {"partition": "C", "seed": 0})
+    rec = report.publish(tmp_path / "res", tmp_path / "t")
+    assert rec == report.read_record(tmp_path / "res", "C_s0_abc") and rec["finished"] == "2026-12-16T10:00:00Z"
+    curve = json.loads(report.curve_path(tmp_path / "res", "C_s0_abc").read_text())
+    assert [(p["level"], p["step"], p["curves"], p["success_rate"]) for p in curve] == [
+        (0, 50, 50, 0.1), (0, 100, 100, 0.2), (1, 60, 164, 0.35), (1, 96, 200, 0.4)]
+    assert curve[-1]["seconds"] == pytest.approx(10.4 + 9.6)
+    # not finished: nothing published
+    (tmp_path / "u").mkdir()
+    assert report.publish(tmp_path / "res", tmp_path / "u") is None
+    assert report.read_record(tmp_path / "res", "missing") is None
+
+
+def test_a_sweep_resumes_from_the_results_folder_without_the_run_folder(tmp_path):
+    """A trial recorded in results/sweeps/NAME/ is finished even when runs/ is gone (a fresh
+    clone): rerunning reuses it, and with every trial recorded Ray does not even start."""
+    sw = load_sweep("smoke")
+    keys = [t.key for t in sw.trials()]
+    runs, results = tmp_path / "runs", tmp_path / "results"
+    # the first trial finished on another machine: its run folder is not here
+    _fake_trial(tmp_path / "elsewhere", keys[0], sw.trials()[0].params)
+    report.publish(results / "smoke", tmp_path / "elsewhere")
+    from sweeps.runner import _Results
+
+    res = _Results(sw, runs.resolve() / "smoke", results)
+    assert res.finished() == {keys[0]}  # the second is still to run
+    # both recorded (the second finished in a run folder that is gone too): nothing runs
+    _fake_trial(tmp_path / "gone", keys[1], sw.trials()[1].params)
+    report.publish(results / "smoke", tmp_path / "gone")
+    logs = []
+    out = run_sweep(sw, runs, log=logs.append, results=results)
+    assert out["ran"] == 0 and out["resumed"] == 2 and not any("running" in m for m in logs)
+    assert "2 of 2 trials already done" in logs[0]
+    assert [r["status"] for r in out["trials"]] == ["ok", "ok"] and all(r["resumed"] for r in out["trials"])
+    assert {r["skill_eval_success_rate"] for r in out["trials"]} == {0.25}
+    assert out["table"] == str(results / "smoke" / "table.md") and (results / "smoke" / "success.png").is_file()
+    assert "| G | 1 of 1 |" in out["summary"] and json.loads((results / "smoke" / "sweep.json").read_text())["source"] == "smoke.yaml"
+    # a record of other settings (an edited sweep file) does not count
+    assert report.read_record(results / "smoke", keys[0].rsplit("_", 1)[0] + "_000000") is None
+
+
+def test_eval_tail_reports_each_new_eval_line_once(tmp_path):
+    """The learning curve reaches Tune while a level trains: each `eval` line once, also when the
+    file is rewritten (a resumed run drops the lines after its checkpoint)."""
+    path = tmp_path / "metrics.jsonl"
+    got = []
+    tail = _EvalTail(path, lambda rec: got.append(rec["step"]))
+    tail.poll()  # no file yet
+    with open(path, "w") as f:
+        f.write(json.dumps({"kind": "train", "step": 5}) + "\n" + json.dumps({"kind": "eval", "step": 10}) + "\n")
+        f.write('{"kind": "eval", "st')  # a line being written
+    tail.poll()
+    assert got == [10]
+    with open(path, "a") as f:
+        f.write('ep": 20}\n')
+    tail.poll()
+    assert got == [10, 20]
+    util.write_text(path, json.dumps({"kind": "eval", "step": 10}) + "\n" + json.dumps({"kind": "eval", "step": 30}) + "\n")
+    tail.poll()
+    assert got == [10, 20, 30]
+    with tail:  # the thread, and the last poll on the way out
+        with open(path, "a") as f:
+            f.write(json.dumps({"kind": "eval", "step": 40}) + "\n")
+    assert got == [10, 20, 30, 40]
 
 
 def test_yaml_errors_are_one_line(tmp_path):
@@ -202,11 +426,12 @@ def _ray_temp_dirs() -> set:
 
 
 def test_smoke_sweep_end_to_end(tmp_path):
-    """`knot sweep sweeps/smoke.yaml`: 2 real trials (train + eval) on Ray Tune -> a table, a CSV
-    with 2 rows and the trial folders; nothing of Ray left behind; a rerun resumes (reuses both)."""
-    out = tmp_path / "out"
+    """`knot sweep sweeps/smoke.yaml`: 2 real trials (train + skill-eval + eval) on Ray Tune -> a
+    table, a CSV with 2 rows, the trial folders, the learning curves in Tune's logs and the results
+    folder; nothing of Ray left behind; a rerun resumes (reuses both)."""
+    out, results = tmp_path / "out", tmp_path / "results"
     before = _ray_temp_dirs()
-    r, wall = _sweep([str(ROOT / "sweeps" / "smoke.yaml"), "--out", str(out)], cwd=tmp_path)
+    r, wall = _sweep([str(ROOT / "sweeps" / "smoke.yaml"), "--out", str(out), "--results", str(results)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])
     root = out / "smoke"
@@ -221,11 +446,24 @@ def test_smoke_sweep_end_to_end(tmp_path):
         assert (d / "result.json").is_file() and (d / "train" / "level0" / "config.json").is_file()
         assert (d / "eval" / "table.json").is_file()
         assert t["train_steps"] >= 120 and 0.0 <= t["eval_success_rate"] <= 1.0 and t["eval_runs"] == 1
-    # Tune saw the intermediate reports (train level, eval run, done) of each trial
+        assert 0.0 <= t["skill_eval_success_rate"] <= 1.0 and t["eval_success_rate_3-easy"] == t["eval_success_rate"]
+        # the results folder: the record and the learning curve (training's evaluations at 60 and 120+)
+        rec = report.read_record(results / "smoke", t["trial"])
+        assert rec["metrics"]["skill_eval_episodes"] == 4 and rec["metrics"]["eval_by_set"]["3-easy"]["total"] == 1
+        curve = json.loads(report.curve_path(results / "smoke", t["trial"]).read_text())
+        assert len(curve) == 2 and curve[0]["step"] >= 60 and curve[-1]["step"] >= 120
+    # Tune saw every report of each trial: the learning curve as it grew (one row per evaluation
+    # of training), the level, the skill evaluation, the eval run and the end
     progress = list((root / "tune").glob("*/*/progress.csv"))
     assert len(progress) == 2
     for p in progress:
-        assert len(p.read_text().strip().splitlines()) == 1 + 3  # header + level 0 + 1 eval run + done
+        with open(p) as f:
+            tune_rows = list(csv.DictReader(f))
+        assert [x["phase"] for x in tune_rows] == ["train_eval", "train_eval", "train", "skill_eval", "eval", "done"]
+        assert float(tune_rows[0]["step"]) >= 60 and 0.0 <= float(tune_rows[1]["skill_success"]) <= 1.0
+        assert tune_rows[-1]["eval_success_rate_3-easy"] != "nan"
+    assert {"table.md", "table.json", "success.png", "sweep.json", "trials"} == {x.name for x in (results / "smoke").iterdir()}
+    assert res["table"] == str(results / "smoke" / "table.md") and "| G | 1 of 1 |" in r.stdout
     # the table on stdout, progress lines on stderr; Ray itself quiet (no banner, no status tables)
     assert "sweep smoke: 2 trials" in r.stdout and "level 0 trained" in r.stderr
     for noise in ("Started a local Ray instance", "Trial status", "View detailed results", "== Status =="):
@@ -234,7 +472,7 @@ def test_smoke_sweep_end_to_end(tmp_path):
     print(f"smoke sweep: {wall:.1f}s wall")
 
     # rerun: both trials are reused from disk, Ray does not start
-    r2, wall2 = _sweep(["smoke", "--out", str(out)], cwd=tmp_path)
+    r2, wall2 = _sweep(["smoke", "--out", str(out), "--results", str(results)], cwd=tmp_path)
     assert r2.returncode == 0, r2.stderr[-3000:]
     res2 = json.loads(r2.stdout.strip().splitlines()[-1])
     assert [t["resumed"] for t in res2["trials"]] == [True, True]
@@ -280,6 +518,74 @@ def test_failing_trial_is_reported_and_the_other_finishes(tmp_path):
     res2 = json.loads(r2.stdout.strip().splitlines()[-1])
     assert {t["partition"]: t["resumed"] for t in res2["trials"]} == {"G": True, "C": False}
     print(f"failing sweep: {wall:.1f}s wall")
+
+
+KILLED = {
+    # 3 tiny trials, 2 at a time on this 2-core machine (1 CPU each): G and A train once on level
+    # 1 (sources 0..1) for 100 curves, C trains level 0 then level 1 (60 + 40), then each is
+    # evaluated (skill-eval, 1 goal of 3-easy)
+    "name": "killed",
+    "grid": {"partition": ["G", "A", "C"], "seed": 0},
+    "train": {"steps": [60, 40], "levels": [0, 1], "single_run": ["G", "A"], "workers": 1, "n_envs": 4,
+              "random_steps": 40, "level0_variants": 8, "eval_every": 0, "eval_episodes": 4, "checkpoint_every": 20,
+              "save_buffers": False},
+    "sac": {"hidden": [16, 16], "batch_size": 16, "learning_starts": 40},
+    "eval": {"set": "3-easy", "goals": 1, "seeds": [0], "cap": "3s", "workers": 1, "skill_episodes": 2},
+    "resources": {"cpu": 1},
+}
+
+
+@pytest.mark.slow
+def test_a_killed_sweep_resumes_and_reruns_only_the_missing_trials(tmp_path):
+    """The driver is killed with SIGKILL after a trial finished: the rerun of the same command
+    reuses the finished trials (their records untouched), runs only the others, and removes the
+    private Ray folder the killed driver left."""
+    p = tmp_path / "killed.yaml"
+    p.write_text(yaml.safe_dump(KILLED))
+    out, results = tmp_path / "out", tmp_path / "results"
+    cmd = [PY, "-m", "knot", "sweep", str(p), "--out", str(out), "--results", str(results), "--json"]
+    keys = [t.key for t in load_sweep(p).trials()]
+    before = _ray_temp_dirs()
+    with open(tmp_path / "run1.err", "w") as err:
+        proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+    t0 = time.monotonic()
+    try:
+        while not any(report.read_record(results / "killed", k) for k in keys):
+            assert proc.poll() is None, (tmp_path / "run1.err").read_text()[-3000:]
+            assert time.monotonic() - t0 < 400, "no trial finished"
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic() - t0
+        proc.wait(30)
+        time.sleep(3)  # the trials' workers die with the killed driver's Ray
+        left = _ray_temp_dirs() - before
+        done = {k for k in keys if report.read_record(results / "killed", k)
+                or (out / "killed" / "trials" / k / "result.json").is_file()}
+        assert 1 <= len(done) < len(keys), done
+        stamps = {k: report.trial_path(results / "killed", k).stat().st_mtime_ns for k in done
+                  if report.read_record(results / "killed", k)}
+        r2, wall2 = _sweep([str(p), "--out", str(out), "--results", str(results)], cwd=tmp_path, timeout=600)
+        assert r2.returncode == 0, r2.stderr[-3000:]
+        res = json.loads(r2.stdout.strip().splitlines()[-1])
+        started = {ln.split(":")[0] for ln in r2.stderr.splitlines() if ln.endswith(": started")}
+        assert started == set(keys) - done, (started, done)
+        assert f"{len(done)} of 3 trials already done" in r2.stderr
+        assert {t["trial"]: t["resumed"] for t in res["trials"]} == {k: k in done for k in keys}
+        assert all(t["status"] == "ok" for t in res["trials"])
+        for k, ns in stamps.items():  # a finished trial's record is not written again
+            assert report.trial_path(results / "killed", k).stat().st_mtime_ns == ns
+        assert all(report.read_record(results / "killed", k) for k in keys)
+        assert "| C | 1 of 1 |" in (results / "killed" / "table.md").read_text()
+        assert not (left & _ray_temp_dirs()), "the killed driver's Ray folder was not removed"
+        print(f"killed sweep: {len(done)} of 3 done at the kill after {t_kill:.1f}s; rerun {wall2:.1f}s")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        try:  # Ray helpers of the killed driver (its process group) that have not exited yet
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
 
 # ---- RayPool on a Ray head started here ------------------------------------------------------------
@@ -385,6 +691,9 @@ def test_smoke_sweep_on_a_cluster(ray_head, tmp_path):
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert len(res["trials"]) == 2 and all(t["status"] == "ok" for t in res["trials"])
     assert "cluster " + ray_head["address"] in r.stderr
+    # the driver wrote the results folder as the trials ended (the default: results/sweeps/NAME)
+    assert all(report.read_record(tmp_path / "results" / "sweeps" / "smoke", t["trial"]) for t in res["trials"])
+    assert (tmp_path / "results" / "sweeps" / "smoke" / "table.md").is_file()
 
 
 def test_cli_reports_an_unreachable_cluster(tmp_path):
