@@ -193,6 +193,21 @@ def _existing(out: Path, job: dict) -> dict | None:
     return None
 
 
+def check_policies(out, set_name: str, column: str, cap_s: float | None, max_curves: int | None,
+                   policies: str | None) -> None:
+    """The budget's folder holds no records of other policies (they would be replaced): ValueError."""
+    cap_s = set_goals(set_name)[1] if cap_s is None else cap_s
+    _check_same_policies(Path(out) / "runs" / set_name / column / budget_dir(float(cap_s), max_curves), policies)
+
+
+def _check_same_policies(folder: Path, policies: str | None) -> None:
+    for p in sorted(folder.glob("g*_s*.json")) if folder.is_dir() else []:
+        rec = None if p.name.endswith(".traj.json") else _read_record(p)
+        if rec is not None and rec.get("policies") != policies:
+            raise util.BadInput(f"{folder} holds records of other policies ({rec.get('policies') or 'the shipped ones'}): "
+                             "give this evaluation another --out")
+
+
 # ---- running the runs ----
 def _run_one(job: dict, executor: Executor, pool, progress=None) -> tuple[dict, dict | None]:
     """One (goal, seed) run on `pool`: (its record, its trajectory or None after a crash). Writes nothing."""
@@ -331,6 +346,7 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
         raise ValueError("a pool is for the in-process path (parallel=1, no address)")
     cap_s, seeds, column = float(cap_s), [int(s) for s in seeds], executor.describe()
     folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
+    _check_same_policies(folder, policies)
     util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s,
                                                "max_curves": max_curves, "seeds": seeds,
                                                "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})

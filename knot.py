@@ -752,6 +752,7 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
         fail(one_line(e))
     _checked(evaluate.check_parallel, parallel, workers, address)
     ex = _planner_executor(executor, policies)
+    _checked(evaluate.check_policies, out, set_name, ex.describe(), cap, max_curves, policies)
     if address is not None:
         console.log(f"eval on the Ray cluster {address}")
     try:

@@ -102,6 +102,18 @@ def test_settled_needs_the_same_budget_and_policies():
     assert not evaluate._settled(dict(ok, status="solved", seconds=9.0, policies="other"), 60)
 
 
+def test_a_rerun_with_other_policies_never_replaces_records(tmp_path, pool):
+    goals = [("one", [ONE])]
+    ex = planner.RandomExecutor()
+    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    folder = tmp_path / "runs" / "mine" / "random" / "cap3s_c5"
+    first = _records(folder)
+    with pytest.raises(ValueError, match="other policies"):
+        evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5,
+                          policies="runs/other")
+    assert _records(folder) == first
+
+
 def test_reruns_under_other_budgets_add_records_beside_the_old_ones(tmp_path, pool):
     """Another --cap or another --max-curves into the same folder: a budget folder each, none
     replaced; the tables have one table per budget and say which budget each column is at."""
