@@ -8,7 +8,6 @@ import json
 import os
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -22,6 +21,7 @@ import planner
 import topology
 import util
 from rope_sim import Pool
+from ray_head import ray_head as ray_head_cluster
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -250,12 +250,6 @@ def _env(**extra):
     return env
 
 
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 EVAL = ["-m", "knot", "eval", "--set", "overhand", "--executor", "random", "--cap", "5m", "--workers", "1",
@@ -278,43 +272,11 @@ def _same_runs(a: Path, b: Path) -> None:
 
 @pytest.fixture
 def ray_head(tmp_path):
-    """A one-node Ray cluster (`ray start --head --block`, 2 CPUs, free ports, token authentication
-    with its own token, its own temp folder), stopped by signalling that process only."""
-    from sweeps.cluster import short_temp_dir
-
-    temp = short_temp_dir()
-    port = _free_port()
+    """A one-node Ray cluster with token authentication and its own token (tests/ray_head.py)."""
     env = _env(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32), RAY_USAGE_STATS_ENABLED="0")
     env.pop("PYTHONPATH")  # the cluster must get the code from the driver (working_dir), not from here
-    ports = ["--node-manager-port", "--object-manager-port", "--dashboard-agent-listen-port",
-             "--dashboard-agent-grpc-port", "--runtime-env-agent-port", "--metrics-export-port"]
-    cmd = [str(Path(PY).parent / "ray"), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
-           f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats",
-           f"--object-store-memory={100 * 2**20}"] + [f"{p}={_free_port()}" for p in ports]
-    log = open(tmp_path / "head.log", "w")
-    proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert proc.poll() is None, (tmp_path / "head.log").read_text()[-2000:]
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline, "the Ray head did not come up"
-                time.sleep(0.2)
-        yield {"address": f"127.0.0.1:{port}", "token": env["RAY_AUTH_TOKEN"]}
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
-        log.close()
-        import shutil
-
-        shutil.rmtree(temp, ignore_errors=True)
+    with ray_head_cluster(tmp_path, env) as head:
+        yield head
 
 
 @pytest.mark.slow

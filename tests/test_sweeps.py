@@ -12,7 +12,6 @@ import json
 import os
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ import util
 from sweeps import report
 from sweeps.runner import GRID_AXES, SweepError, load_sweep, parse_sweep, run_sweep
 from sweeps.trial import _EvalTail, train_plan
+from ray_head import free_port, ray_head as ray_head_cluster
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -591,54 +591,16 @@ def test_a_killed_sweep_resumes_and_reruns_only_the_missing_trials(tmp_path):
 # ---- RayPool on a Ray head started here ------------------------------------------------------------
 
 
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.fixture
 def ray_head(tmp_path):
-    """A one-node Ray cluster (`ray start --head --block`, 2 CPUs, free ports, its own token and
-    temp folder), stopped by signalling that process only."""
-    from sweeps.cluster import short_temp_dir
-
-    temp = short_temp_dir()
-    port = _free_port()
+    """A one-node Ray cluster with its own token (tests/ray_head.py)."""
     env = _env()
     env.pop("PYTHONPATH")  # the cluster must get the code from the driver (working_dir), not from here
     env.update(RAY_AUTH_TOKEN=secrets.token_hex(32), RAY_USAGE_STATS_ENABLED="0")
-    ports = ["--node-manager-port", "--object-manager-port", "--dashboard-agent-listen-port",
-             "--dashboard-agent-grpc-port", "--runtime-env-agent-port", "--metrics-export-port"]
-    cmd = [str(Path(PY).parent / "ray"), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
-           f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats",
-           f"--object-store-memory={100 * 2**20}"] + [f"{p}={_free_port()}" for p in ports]
-    log = open(tmp_path / "head.log", "w")
-    proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert proc.poll() is None, (tmp_path / "head.log").read_text()[-2000:]
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline, "the Ray head did not come up"
-                time.sleep(0.2)
-        yield {"address": f"127.0.0.1:{port}", "token": env["RAY_AUTH_TOKEN"]}
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
-        log.close()
-        import shutil
-
-        shutil.rmtree(temp, ignore_errors=True)
+    with ray_head_cluster(tmp_path, env) as head:
+        yield head
 
 
 POOL_CLIENT = r"""
@@ -698,7 +660,7 @@ def test_smoke_sweep_on_a_cluster(ray_head, tmp_path):
 
 def test_cli_reports_an_unreachable_cluster(tmp_path):
     """A bad --address is a one-line error (exit 2), not a traceback or a hang."""
-    port = _free_port()
+    port = free_port()
     r = subprocess.run([PY, "-m", "knot", "sweep", "smoke", "--address", f"127.0.0.1:{port}", "--out",
                         str(tmp_path)], cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr[-2000:]
