@@ -710,7 +710,7 @@ def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
     env["RAY_AUTH_TOKEN"] = ray_head["token"]
     r = subprocess.run([PY, "-m", "knot", "train", "--level", "0", "--steps", "40", "--workers", "2",
                         "--address", ray_head["address"], "--n-envs", "4", "--random-steps", "20",
-                        "--eval-every", "0", "--eval-episodes", "4", "--hidden", "32,32", "--batch", "16",
+                        "--eval-every", "0", "--eval-episodes", "4", "--hidden", "32,32", "--batch-size", "16",
                         "--quiet", "--out", str(tmp_path / "skills"), "--json"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -718,7 +718,7 @@ def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
     r = subprocess.run([PY, "-m", "knot", "tie", "--target", "overhand", "--executor", "random", "--budget", "5s",
                         "--workers", "2", "--address", ray_head["address"], "--out", str(tmp_path / "tie"), "--json"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=400)
-    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.returncode == 3, r.stderr[-3000:]  # 5 s is far too short to tie it: ran, goal not reached
     traj = json.loads((tmp_path / "tie" / "trajectory.json").read_text())
     assert traj["workers"] == 2 and json.loads(r.stdout.strip().splitlines()[-1])["curves"] > 0
 
