@@ -244,7 +244,7 @@ def _store(job: dict, rec: dict, traj: dict | None) -> None:
     util.write_json(job["path"], rec)
 
 
-def _run_sequential(jobs, executor, workers, pool, report, done) -> None:
+def _run_sequential(jobs, executors, workers, pool, report, done) -> None:
     from rope_sim import Pool
 
     own_pool = pool is None
@@ -253,7 +253,8 @@ def _run_sequential(jobs, executor, workers, pool, report, done) -> None:
             report(job)
             if pool is None:
                 pool = Pool(workers)
-            rec, traj = _run_one(job, executor, pool, progress=lambda search, job=job: report(job, search))
+            rec, traj = _run_one(job, executors[job["executor"]], pool,
+                                 progress=lambda search, job=job: report(job, search))
             if rec["status"] == "crash" and own_pool:  # the pool may be broken: start a fresh one
                 pool.close()
                 pool = None
@@ -278,7 +279,7 @@ def check_parallel(parallel: int | None, workers: int | None, address: str | Non
             raise util.BadInput(util.one_line(e)) from None
 
 
-def _run_ray(jobs, executor, workers: int, parallel: int | None, address: str | None, report, done) -> None:
+def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str | None, report, done) -> None:
     """The runs as Ray tasks (`workers` CPUs each), at most `parallel` at a time (None: all), on a
     private local Ray of parallel × workers CPUs, or on the cluster at `address`."""
     from sweeps.cluster import connect, short_temp_dir
@@ -290,13 +291,13 @@ def _run_ray(jobs, executor, workers: int, parallel: int | None, address: str | 
         import ray
 
         task = ray.remote(num_cpus=workers, max_retries=0)(_task_run)
-        ex_ref = ray.put(executor)
+        ex_refs = [ray.put(ex) for ex in executors]
         todo, pending = iter(jobs), {}
 
         def submit() -> None:
             job = next(todo, None)
             if job is not None:
-                pending[task.remote(job, ex_ref, workers)] = job
+                pending[task.remote(job, ex_refs[job["executor"]], workers)] = job
                 report(job)
 
         for _ in range(parallel or len(jobs)):
@@ -322,17 +323,20 @@ def _run_ray(jobs, executor, workers: int, parallel: int | None, address: str | 
             shutil.rmtree(temp_dir, ignore_errors=True)
 
 
-def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
+def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
              workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None,
              progress=None, max_curves: int | None = None, parallel: int | None = 1,
-             address: str | None = None) -> dict:
+             address: str | None = None):
     """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name)
     under one budget (`cap_s`, `max_curves`). Writes the per-run records, the success tables and the
-    anytime plots; returns the summary. `parallel=1` without `address` runs in this process (on
-    `pool`, or a `Pool(workers)` of its own); otherwise each run is a Ray task with a rope pool of
-    `workers` (default 1) processes, at most `parallel` at a time (None: as many as the cluster
-    fits). `progress(state)` is called as runs settle and while one runs in this process: state has
-    'done', 'total', 'solved', 'label', 'seed' and maybe 'run' (`planner.progress_info` of its search)."""
+    anytime plots; returns the summary. `executor` may be a list: then every (goal, seed) runs with
+    each executor in turn, side by side in one queue, and the result is the list of their summaries.
+    `parallel=1` without `address` runs in this process (on `pool`, or a `Pool(workers)` of its own);
+    otherwise each run is a Ray task with a rope pool of `workers` (default 1) processes, at most
+    `parallel` at a time (None: as many as the cluster fits). `progress(state)` is called as runs
+    settle and while one runs in this process: state has 'done', 'total', 'solved', 'label', 'seed'
+    and maybe 'run' (`planner.progress_info` of its search)."""
+    executors = list(executor) if isinstance(executor, (list, tuple)) else [executor]
     out = Path(out)
     if goals is None:
         goals, default_cap = set_goals(set_name)
@@ -344,17 +348,20 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
     in_process = parallel == 1 and address is None
     if pool is not None and not in_process:
         raise ValueError("a pool is for the in-process path (parallel=1, no address)")
-    cap_s, seeds, column = float(cap_s), [int(s) for s in seeds], executor.describe()
-    folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
-    _check_same_policies(folder, policies)
-    util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s,
-                                               "max_curves": max_curves, "seeds": seeds,
-                                               "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
-    jobs = [{"set": set_name, "column": column, "goal": i, "label": label, "seed": seed, "cap_s": cap_s,
-             "max_curves": max_curves, "policies": policies, "diagrams": list(diagrams),
+    cap_s, seeds = float(cap_s), [int(s) for s in seeds]
+    columns = [ex.describe() for ex in executors]
+    for column in columns:
+        folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
+        _check_same_policies(folder, policies)
+        util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s,
+                                                   "max_curves": max_curves, "seeds": seeds,
+                                                   "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
+    jobs = [{"set": set_name, "column": column, "executor": e, "goal": i, "label": label, "seed": seed,
+             "cap_s": cap_s, "max_curves": max_curves, "policies": policies, "diagrams": list(diagrams),
              "path": str(_record_path(out, set_name, column, i, seed, cap_s, max_curves))}
-            for i, (label, diagrams) in enumerate(goals) for seed in seeds]
+            for i, (label, diagrams) in enumerate(goals) for seed in seeds for e, column in enumerate(columns)]
     runs: dict = {}
+    key = (lambda job: (job["executor"], job["goal"], job["seed"]))  # noqa: E731
 
     def report(job, search=None):
         if progress is not None:
@@ -364,10 +371,10 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
 
     def done(job, rec, traj):
         _store(job, rec, traj)
-        runs[job["goal"], job["seed"]] = rec
+        runs[key(job)] = rec
         report(job)
         if log:
-            log(f"{job['label']} seed {job['seed']}: {rec['status']} in {rec['seconds']:.1f}s"
+            log(f"{job['label']} seed {job['seed']}{_who(job, columns)}: {rec['status']} in {rec['seconds']:.1f}s"
                 + (f", {rec.get('curves')} curves" if "curves" in rec else f" ({rec.get('error')})"))
 
     todo = []
@@ -376,15 +383,22 @@ def run_eval(set_name: str, executor: Executor, out, seeds=DEFAULT_SEEDS, cap_s:
         if rec is None:
             todo.append(job)
             continue
-        runs[job["goal"], job["seed"]] = dict(rec, skipped=True)
+        runs[key(job)] = dict(rec, skipped=True)
         if log:
-            log(f"{job['label']} seed {job['seed']}: {rec['status']} (recorded, skipped)")
+            log(f"{job['label']} seed {job['seed']}{_who(job, columns)}: {rec['status']} (recorded, skipped)")
     if todo and in_process:
-        _run_sequential(todo, executor, workers, pool, report, done)
+        _run_sequential(todo, executors, workers, pool, report, done)
     elif todo:
-        _run_ray(todo, executor, workers or 1, parallel, address, report, done)
+        _run_ray(todo, executors, workers or 1, parallel, address, report, done)
     write_reports(out)
-    return _summary(set_name, column, cap_s, max_curves, seeds, goals, [runs[j["goal"], j["seed"]] for j in jobs])
+    summaries = [_summary(set_name, column, cap_s, max_curves, seeds, goals,
+                          [runs[job_key] for job_key in map(key, jobs) if job_key[0] == e])
+                 for e, column in enumerate(columns)]
+    return summaries if isinstance(executor, (list, tuple)) else summaries[0]
+
+
+def _who(job: dict, columns: list) -> str:
+    return f" ({job['column']})" if len(columns) > 1 else ""
 
 
 def _summary(set_name, column, cap_s, max_curves, seeds, goals, runs) -> dict:

@@ -718,8 +718,10 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--set", "set_name", required=True, help="3-easy, 3-medium, 3-medium-1h, 3-hard, 3-eval, 4-eval, knots, overhand, figure8, ...")
 @click.option("--seeds", default="0,7,42,101,324", show_default=True, type=SEEDS)
 @click.option("--cap", default=None, type=DURATION, help="wall-time cap per run (default: the set's, 30m or 60m)")
-@click.option("--executor", type=click.Choice(["skills", "random", "inverse"]), default="skills", show_default=True)
-@click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
+@click.option("--executor", type=click.Choice(["all", "skills", "random", "inverse"]), default="all", show_default=True,
+              help="all: skills, random and inverse, each (goal, seed) with the three side by side")
+@click.option("--policies", type=click.Path(), default=None,
+              help="trained policies, for skills and inverse (default: shipped ones)")
 @click.option("--out", default="runs/eval", show_default=True)
 @click.option("--workers", default=None, type=WORKERS,
               help="simulator processes (default: all cores, or 1 per run with --parallel/--address; at most 4 per core)")
@@ -734,12 +736,12 @@ def replay_cmd(traj, points_out, as_json):
 def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves, parallel, address, quiet, as_json):
     """The evaluation protocol: every goal of a set × seeds, a budget per run; resumes where it stopped.
 
-    Writes per-run JSON (one folder per budget: reruns under another --cap or --max-curves add
-    records beside the old ones), table.md (Table I layout, one table per budget) and
-    anytime_<set>.png under --out. Exits 0 when every run finished (solved or not: the table is
-    the result), 3 when a run crashed (a rerun runs it again).
+    Writes per-run JSON (one folder per budget and executor: reruns under another --cap or
+    --max-curves add records beside the old ones), table.md (Table I layout, one table per budget)
+    and anytime_<set>.png under --out. Exits 0 when every run finished (solved or not), 3 when a
+    run crashed (a rerun runs it again).
 
-    Example: knot eval --set 3-easy --executor random --cap 5m --seeds 0,7 --parallel 2 --max-curves paper
+    Example: knot eval --set 3-eval --seeds 0,7 --parallel 2 --max-curves paper
     """
     import evaluate
 
@@ -751,24 +753,27 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     except ValueError as e:
         fail(one_line(e))
     _checked(evaluate.check_parallel, parallel, workers, address)
-    ex = _planner_executor(executor, policies)
-    _checked(evaluate.check_policies, out, set_name, ex.describe(), cap, max_curves, policies)
+    exs = [_planner_executor(x, policies) for x in (("skills", "random", "inverse") if executor == "all" else (executor,))]
+    for ex in exs:
+        _checked(evaluate.check_policies, out, set_name, ex.describe(), cap, max_curves, policies)
     if address is not None:
         console.log(f"eval on the Ray cluster {address}")
     try:
-        with display.eval_progress(set_name, ex.describe(), quiet) as progress:
-            summary = evaluate.run_eval(set_name, ex, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
-                                        policies=policies, progress=progress, max_curves=max_curves,
-                                        parallel=parallel if parallel or address else 1, address=address)
+        with display.eval_progress(set_name, ", ".join(ex.describe() for ex in exs), quiet) as progress:
+            summaries = evaluate.run_eval(set_name, exs, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
+                                          policies=policies, progress=progress, max_curves=max_curves,
+                                          parallel=parallel if parallel or address else 1, address=address)
     except (ConnectionError, RuntimeError) as e:  # the cluster cannot be reached
         if address is None:
             raise
         fail(one_line(e) if address in str(e) else f"--address {address}: {one_line(e)}")
     report.print(display.eval_table(evaluate.table(out), out))
-    report.print(display.eval_summary(summary))
-    if as_json:
-        emit_json({k: summary[k] for k in ("set", "success_rate", "column", "budget", "median_seconds_solved", "runs")})
-    if summary["crashes"]:
+    keys = ("set", "success_rate", "column", "budget", "median_seconds_solved", "runs")
+    report.print("\n".join(map(display.eval_summary, summaries)))
+    if as_json:  # one executor: its summary; all: {"set", "executors": [summary, ...]}
+        emit_json({k: summaries[0][k] for k in keys} if len(summaries) == 1 else
+                  {"set": set_name, "executors": [{k: x[k] for k in keys} for x in summaries]})
+    if any(x["crashes"] for x in summaries):
         sys.exit(NOT_REACHED)
 
 

@@ -241,6 +241,35 @@ def test_eval_and_tie_cli_with_a_curve_budget_in_process(tmp_path):
     assert json.loads((tmp_path / "tie" / "trajectory.json").read_text())["max_curves"] == evaluate.PAPER_CURVES
 
 
+def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
+    """Without --executor, `knot eval` runs skills, random and inverse on every (goal, seed): one
+    record folder per executor, one table column each, and a JSON object per executor; each
+    executor's records are what it gives alone."""
+    import knot
+
+    out, alone = tmp_path / "all", tmp_path / "alone"
+    common = ["--set", "overhand", "--max-curves", "20", "--seeds", "0", "--workers", "1", "--cap", "1m",
+              "--parallel", "1", "--quiet", "--json"]
+    r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])
+    assert r.exit_code == 0, r.output[-2000:]
+    res = json.loads(r.output.strip().splitlines()[-1])
+    assert res["set"] == "overhand" and [x["column"] for x in res["executors"]] == ["skills-C", "random", "inverse"]
+    assert all([y["curves"] for y in x["runs"]] == [20] for x in res["executors"])
+    table_md = (out / "table.md").read_text()
+    for column in ("skills-C", "random", "inverse"):
+        assert (out / "runs" / "overhand" / column / "cap60s_c20" / "g00_s0.json").is_file()
+        assert f"{column} (cap 1m, 20 curves)" in table_md
+    r = CliRunner().invoke(knot.cli, ["eval", *common, "--executor", "inverse", "--out", str(alone)])
+    assert r.exit_code == 0, r.output[-2000:]
+    one = json.loads(r.output.strip().splitlines()[-1])
+    assert one["column"] == "inverse" and "executors" not in one
+    traj = [json.loads((d / "runs" / "overhand" / "inverse" / "cap60s_c20" / "g00_s0.traj.json").read_text())["steps"]
+            for d in (out, alone)]
+    assert traj[0] == traj[1]
+    r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])  # everything recorded: all skipped
+    assert r.exit_code == 0 and len(json.loads(r.output.strip().splitlines()[-1])["executors"]) == 3
+
+
 # ---- runs as Ray tasks (slow: each starts Ray) ----
 def _env(**extra):
     env = dict(os.environ)
