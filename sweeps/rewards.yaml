@@ -1,13 +1,15 @@
 # sweeps/rewards.yaml: the reward-design question, for partition C (the paper's best) x 3 training
 # seeds: the paper's rewards (+1 reaching the move's target / 0 for a curve that changes nothing /
-# -1 for any other change) against the shipped skills' (+1 / -0.05 / -0.25). 6 trials.
+# -1 for any other change) against the shipped skills' (+1 / -0.05 / -0.25), and the shipped ones
+# with a distinct -1 for a change that loses crossings of the start (reward_lost: under the shipped
+# rewards, undoing the start costs -0.25, less than seven curves that change nothing). 9 trials.
 #
 # Budget per trial: the same as partitions.yaml, and as PLACEHOLDER (size them before the long run):
 #   training  24,000 curves over curriculum levels 0, 1, 2 (8,000 each): ~20 min at ~20 curves/s on
 #             one core with one worker (the paper: 2M steps per agent).
 #   skill-eval  100 episodes per level (3 levels), <= 7 curves each: <= 2 min.
 #   eval      3-medium and 3-hard x planner seeds 0 and 7 = 40 runs of at most 2,500 curves: <= 83 min.
-#   => at most ~1.75 h a trial; 6 trials, 2 at a time on 2 cores: <= ~5.5 h.
+#   => at most ~1.75 h a trial; 9 trials, 2 at a time on 2 cores: <= ~8 h.
 # Run it with:   knot sweep sweeps/rewards.yaml
 #
 # Schema (sweeps/runner.py has the full list):
@@ -26,13 +28,14 @@
 # results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
 # success.png; committed). A rerun of the same command skips every trial recorded in either.
 name: rewards
-description: the paper's rewards (+1/0/-1) against the shipped ones (+1/-0.05/-0.25), partition C, 3 seeds
+description: the paper's rewards (+1/0/-1), the shipped ones (+1/-0.05/-0.25), and the shipped ones with -1 for losing a start crossing; partition C, 3 seeds
 grid:
   partition: C
   seed: [0, 1, 2]
   rewards:
     paper: {reward_goal: 1.0, reward_stay: 0.0, reward_other: -1.0}
     shipped: {reward_goal: 1.0, reward_stay: -0.05, reward_other: -0.25}
+    lost: {reward_goal: 1.0, reward_stay: -0.05, reward_other: -0.25, reward_lost: -1.0}
   M: 7
 train:
   levels: [0, 1, 2]

@@ -116,6 +116,9 @@ GRID_AXES = {
 # train.train arguments)
 GRID_TRAIN_FIELDS = ("reward_goal", "reward_stay", "reward_other", "M")
 REWARD_FIELDS = ("reward_goal", "reward_stay", "reward_other")
+# a named reward setting may also give this one (TrainConfig.reward_lost: a change that loses
+# crossings of the start); without it the trial keeps the train section's (default: reward_other)
+REWARD_OPTIONAL = ("reward_lost",)
 # the axes' column headers in the rich table, and their tags in trial keys (C_s0_o-0.1_...)
 AXIS_HEADER = {"partition": "part", "seed": "seed", "rewards": "rewards", "reward_goal": "goal", "reward_stay": "stay",
                "reward_other": "other", "M": "M"}
@@ -150,7 +153,8 @@ class Trial:
         """The JSON-able dict a Tune trial receives."""
         return {"key": self.key, "dir": str(root / "trials" / self.key), "params": self.params,
                 "train": self.train, "sac": self.sac, "eval": self.eval, "cpu": self.cpu,
-                "train_config": {**self.train["config"], **{k: self.params[k] for k in GRID_TRAIN_FIELDS if k in self.params}}}
+                "train_config": {**self.train["config"],
+                                 **{k: self.params[k] for k in GRID_TRAIN_FIELDS + REWARD_OPTIONAL if k in self.params}}}
 
 
 @dataclass(frozen=True)
@@ -307,7 +311,8 @@ def _check_grid(raw) -> tuple[dict, dict]:
 
 
 def _check_reward_sets(raw) -> dict:
-    """grid.rewards: a mapping name -> {reward_goal, reward_stay, reward_other} (all three)."""
+    """grid.rewards: a mapping name -> {reward_goal, reward_stay, reward_other} (all three), and
+    maybe reward_lost."""
     sets = _mapping("grid.rewards", raw)
     if not sets:
         raise SweepError("grid.rewards: empty (name each setting, e.g. paper: {reward_goal: 1.0, ...})")
@@ -316,11 +321,12 @@ def _check_reward_sets(raw) -> dict:
         if not NAME_RE.match(name):
             raise SweepError(f"grid.rewards.{name}: the name must be letters, digits, '_', '.', '-'")
         vals = _mapping(f"grid.rewards.{name}", vals)
-        _unknown(f"grid.rewards.{name}", vals, REWARD_FIELDS)
+        _unknown(f"grid.rewards.{name}", vals, REWARD_FIELDS + REWARD_OPTIONAL)
         for f in REWARD_FIELDS:
             if f not in vals:
                 raise SweepError(f"grid.rewards.{name}.{f}: missing (each setting gives all three rewards)")
-        out[name] = {f: _check(f"grid.rewards.{name}.{f}", vals[f], float) for f in REWARD_FIELDS}
+        out[name] = {f: _check(f"grid.rewards.{name}.{f}", vals[f], float) for f in REWARD_FIELDS + REWARD_OPTIONAL
+                     if f in vals}
     return out
 
 
@@ -475,6 +481,9 @@ def parse_sweep(raw, default_name: str = "sweep", source: str = "") -> Sweep:
         raise SweepError("train: missing (at least train.steps)")
     grid, named = _check_grid(doc["grid"])
     train = _check_train(doc["train"], cpu)
+    for f in REWARD_OPTIONAL:
+        if f in train["config"] and any(f in v for v in named.values()):
+            raise SweepError(f"train.{f}: also set by a setting of grid.rewards (set it in one place)")
     sac_over = _check_sac(doc.get("sac", {}))
     ev = _check_eval(doc["eval"], cpu) if doc.get("eval") is not None else None
     return Sweep(name, grid, train, sac_over, ev, {"cpu": cpu}, description, source, named)

@@ -115,6 +115,11 @@ REJECTIONS = [
                                                                  "M": 3}}}), "grid.rewards.a.M: unknown key"),
     (_doc(grid={"partition": "C", "seed": 0, "rewards": {"a": {"reward_goal": "x", "reward_stay": 0, "reward_other": -1}}}),
      "grid.rewards.a.reward_goal: expected float"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": {"a": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1,
+                                                                 "reward_lots": -1}}}), "grid.rewards.a.reward_lots: unknown key"),
+    (_doc(grid={"partition": "C", "seed": 0, "rewards": {"a": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1,
+                                                                 "reward_lost": -1}}},
+          train={"steps": 10, "reward_lost": -2.0}), "train.reward_lost: also set by a setting of grid.rewards"),
     (_doc(grid={"partition": "C", "seed": 0, "reward_stay": 0.0,
                 "rewards": {"a": {"reward_goal": 1, "reward_stay": 0, "reward_other": -1}}}), "grid.reward_stay: set it inside"),
     (_doc(train={"steps": 10, "single_run": ["X"]}), "train.single_run[0]: 'X' is not one of"),
@@ -185,8 +190,10 @@ def test_shipped_sweep_files():
     assert rewards.grid["partition"] == ["C"] and len(rewards.grid["seed"]) >= 3
     settings = {t.params["rewards"]: tuple(t.params[k] for k in ("reward_goal", "reward_stay", "reward_other"))
                 for t in rewards.trials()}
-    assert settings == {"paper": (1.0, 0.0, -1.0), "shipped": (1.0, -0.05, -0.25)}
-    assert len(rewards.trials()) == 2 * len(rewards.grid["seed"])
+    assert settings == {"paper": (1.0, 0.0, -1.0), "shipped": (1.0, -0.05, -0.25), "lost": (1.0, -0.05, -0.25)}
+    assert len(rewards.trials()) == 3 * len(rewards.grid["seed"])
+    lost = {t.params["rewards"]: t.config(Path("/r"))["train_config"].get("reward_lost") for t in rewards.trials()}
+    assert lost == {"paper": None, "shipped": None, "lost": -1.0}  # only `lost` punishes losing a crossing apart
     # every shipped file documents the schema and its budget per trial in its header
     for name in ("smoke", "partitions", "rewards"):
         lines = (ROOT / "sweeps" / f"{name}.yaml").read_text().splitlines()
