@@ -770,9 +770,9 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     report.print(display.eval_table(evaluate.table(out), out))
     keys = ("set", "success_rate", "column", "budget", "median_seconds_solved", "runs")
     report.print("\n".join(map(display.eval_summary, summaries)))
-    if as_json:  # one executor: its summary; all: {"set", "executors": [summary, ...]}
-        emit_json({k: summaries[0][k] for k in keys} if len(summaries) == 1 else
-                  {"set": set_name, "executors": [{k: x[k] for k in keys} for x in summaries]})
+    if as_json:  # the first executor's summary (all: the skills'), and with all one per executor
+        picked = [{k: x[k] for k in keys} for x in summaries]
+        emit_json(picked[0] if len(picked) == 1 else {**picked[0], "executors": picked})
     if any(x["crashes"] for x in summaries):
         sys.exit(NOT_REACHED)
 

@@ -243,8 +243,9 @@ def test_eval_and_tie_cli_with_a_curve_budget_in_process(tmp_path):
 
 def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     """Without --executor, `knot eval` runs skills, random and inverse on every (goal, seed): one
-    record folder per executor, one table column each, and a JSON object per executor; each
-    executor's records are what it gives alone."""
+    record folder per executor, one table column each, and a JSON object per executor beside the
+    skills' summary at the top level (the keys `knot eval --json` always has); each executor's
+    records are what it gives alone."""
     import knot
 
     out, alone = tmp_path / "all", tmp_path / "alone"
@@ -254,6 +255,8 @@ def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     assert r.exit_code == 0, r.output[-2000:]
     res = json.loads(r.output.strip().splitlines()[-1])
     assert res["set"] == "overhand" and [x["column"] for x in res["executors"]] == ["skills-C", "random", "inverse"]
+    assert {k: res[k] for k in ("column", "success_rate", "runs")} == {k: res["executors"][0][k]
+                                                                       for k in ("column", "success_rate", "runs")}
     assert all([y["curves"] for y in x["runs"]] == [20] for x in res["executors"])
     table_md = (out / "table.md").read_text()
     for column in ("skills-C", "random", "inverse"):
