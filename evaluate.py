@@ -519,15 +519,26 @@ def _cell(entry) -> dict:
 def paired_speedups(cols: dict) -> dict:
     """For every two columns of a set (at one budget): over the (goal, seed) runs both solved within
     their caps, the median of (time of the first / time of the second): how many times faster the
-    second solved. {"a/b": {"pairs": n, "median_speedup": x}}."""
-    solved = {c: {(r["goal"], r["seed"]): r["seconds"] for r in _solved(e)} for c, e in cols.items()}
+    second solved, and the same ratio of the curves they simulated (the measure that does not depend
+    on the machine's load). {"a/b": {"pairs": n, "median_speedup": x, "median_curve_speedup": y}}."""
+    solved = {c: {(r["goal"], r["seed"]): r for r in _solved(e)} for c, e in cols.items()}
     out = {}
     for a, b in itertools.combinations(sorted(solved), 2):
         both = sorted(set(solved[a]) & set(solved[b]))
         if both:
-            out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": float(np.median(
-                [solved[a][k] / max(solved[b][k], 1e-9) for k in both]))}
+            ratio = (lambda k: float(np.median([solved[a][g][k] / max(solved[b][g][k], 1e-9)  # noqa: E731
+                                                for g in both])))
+            out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": ratio("seconds"),
+                               "median_curve_speedup": ratio("curves")}
     return out
+
+
+def paper_success() -> dict:
+    """The paper's Table I (30 minutes a goal), from the shipped test sets: {set: {column: percent}}
+    with columns G, A, C, AC (TWISTED-RL's partitions) and TWISTED."""
+    paper = load_testsets().get("paper_success_percent", {})
+    cols = paper.get("columns", [])
+    return {s: dict(zip(cols, v)) for s, v in paper.items() if s != "columns"}
 
 
 def table(out, collected: dict | None = None) -> dict:
@@ -554,13 +565,15 @@ def _cell_text(x: dict) -> str:
 def table_markdown(tab: dict, speedups: dict | None = None) -> str:
     """table.md: one table per budget (its heading and each column header name it), then the
     paired speedups per budget."""
-    lines = []
+    lines, paper = [], paper_success()
     for budget, rows in tab.items():
         cols = sorted({c for row in rows.values() for c in row})
-        lines += [f"### {budget}", "", "| set | " + " | ".join(f"{c} ({budget})" for c in cols) + " |",
-                  "|---" * (len(cols) + 1) + "|"]
+        lines += [f"### {budget}", "", "| set | " + " | ".join(f"{c} ({budget})" for c in cols)
+                  + " | paper, Table I (30 min): C / TWISTED |", "|---" * (len(cols) + 2) + "|"]
         for s in sorted(rows):
-            lines.append(f"| {s} | " + " | ".join(_cell_text(rows[s][c]) if c in rows[s] else "–" for c in cols) + " |")
+            ref = f"{paper[s]['C']} % / {paper[s]['TWISTED']} %" if {"C", "TWISTED"} <= set(paper.get(s, {})) else "–"
+            lines.append(f"| {s} | " + " | ".join(_cell_text(rows[s][c]) if c in rows[s] else "–" for c in cols)
+                         + f" | {ref} |")
         lines.append("")
     lines.append("Success = solved within the budget / (goals × seeds); crashes and runs past the budget are failures; "
                  "medians are over the solved runs (wall time, and curves simulated by the whole search). "
@@ -569,9 +582,11 @@ def table_markdown(tab: dict, speedups: dict | None = None) -> str:
     pairs = [(b, s, k, v) for b, sets in (speedups or {}).items() for s in sorted(sets) for k, v in sets[s].items()]
     if pairs:
         lines += ["", "Paired: over the (goal, seed) runs both columns solved at one budget, the median of "
-                  "(time of A / time of B),", "i.e. how many times faster B solved.",
-                  "", "| budget | set | A / B | pairs | B's median speedup over A |", "|---|---|---|---|---|"]
-        lines += [f"| {b} | {s} | {k.replace('/', ' / ')} | {v['pairs']} | {v['median_speedup']:.2f}× |"
+                  "(time of A / time of B),", "i.e. how many times faster B solved, and the same for the curves simulated.",
+                  "", "| budget | set | A / B | pairs | B's median speedup over A (time) | (curves) |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {b} | {s} | {k.replace('/', ' / ')} | {v['pairs']} | {v['median_speedup']:.2f}× | "
+                  + (f"{v['median_curve_speedup']:.2f}× |" if "median_curve_speedup" in v else "– |")
                   for b, s, k, v in pairs]
     return "\n".join(lines) + "\n"
 

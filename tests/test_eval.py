@@ -190,12 +190,20 @@ def test_paired_speedups_use_only_runs_both_columns_solved():
 
     cols = {"random": col([10.0, 40.0, None, 30.0]), "skills-C": col([2.0, 20.0, 5.0, None])}
     sp = evaluate.paired_speedups(cols)
-    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2}}
+    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2, "median_curve_speedup": 3.5}}
     cell = evaluate._cell(cols["skills-C"])
     assert cell["solved"] == 3 and cell["median_seconds_solved"] == 5.0 and cell["seeds"] == [0]
     assert cell["median_curves_solved"] == 50.0 and cell["budget"] == "cap 1m"
     md = evaluate.table_markdown({"cap 1m": {"s": {k: evaluate._cell(v) for k, v in cols.items()}}}, {"cap 1m": {"s": sp}})
-    assert "| cap 1m | s | random / skills-C | 2 | 3.50× |" in md and "### cap 1m" in md and "seeds 0" in md
+    assert "| cap 1m | s | random / skills-C | 2 | 3.50× | 3.50× |" in md and "### cap 1m" in md and "seeds 0" in md
+    # curves and seconds can disagree: the curve ratio is its own
+    cols["random"]["records"][0]["curves"] = 400  # 10 s, 400 curves against 2 s, 20 curves
+    assert evaluate.paired_speedups(cols)["random/skills-C"]["median_curve_speedup"] == (20.0 + 2.0) / 2
+    # the paper's Table I beside ours, for the sets it reports
+    md = evaluate.table_markdown({"cap 1m": {"3-hard": {"random": evaluate._cell(cols["random"])},
+                                              "s": {"random": evaluate._cell(cols["random"])}}})
+    assert "| paper, Table I (30 min): C / TWISTED |" in md and md.count(" | 46 % / 0 % |") == 1
+    assert evaluate.paper_success()["3-medium"] == {"G": 28, "A": 28, "C": 44, "AC": 26, "TWISTED": 0}
 
 
 def test_budget_names():
