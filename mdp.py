@@ -569,3 +569,7 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
 # goal selection, level starts, fixed evaluation set
 # ---------------------------------------------------------------------------------------------
 
+
+def with_images(e: Episode) -> list[Episode]:
+    """The episode, then its images under SYMMETRIES (those that exist): what augmentation stores."""
+    return [e] + [f for f in (transform_episode(e, sym) for sym in SYMMETRIES) if f is not None]

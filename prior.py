@@ -31,7 +31,7 @@ import numpy as np
 
 import mdp
 import sac
-from mdp import ACT_DIM, OBS_DIM, SYMMETRIES, Rewards, agent_key, episode_transitions, her_copies, transform_episode
+from mdp import ACT_DIM, OBS_DIM, Rewards, agent_key, episode_transitions, her_copies
 
 
 @dataclass
@@ -63,10 +63,7 @@ def labelled_episodes(e: mdp.Episode, augment: bool = True) -> list:
     """A one-curve episode and (augment) its symmetric images; invalid ones dropped."""
     if e.outcome == "invalid" or not e.actions:
         return []
-    out = [e]
-    if augment:
-        out += [f for f in (transform_episode(e, s) for s in SYMMETRIES) if f is not None]
-    return out
+    return mdp.with_images(e) if augment else [e]
 
 
 def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed, *, augment: bool = True,

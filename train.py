@@ -35,9 +35,8 @@ import rope_sim
 import sac
 import topology
 import util
-from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, SYMMETRIES, Episode, Policy, Rewards, Start, agent_key, crossings,
-                 episode_transitions, her_copies, moves_of, partition_key, run_episodes,
-                 transform_episode)
+from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
+                 episode_transitions, her_copies, moves_of, partition_key, run_episodes)
 from rope_sim import N_POINTS
 from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, read_config)
 
@@ -669,12 +668,8 @@ def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
         tr.agent(key)
         if not is_random:
             tr.rolling[key].append(e.success)
-        _store(tr, e, rewards)
-        if cfg.augment:
-            for sym in SYMMETRIES:
-                f = transform_episode(e, sym)
-                if f is not None:
-                    _store(tr, f, rewards)
+        for f in mdp.with_images(e) if cfg.augment else [e]:
+            _store(tr, f, rewards)
     return new
 
 

@@ -22,7 +22,7 @@ import yaml
 
 import util
 from sweeps import report
-from sweeps.runner import GRID_AXES, SweepError, load_sweep, parse_sweep, run_sweep
+from sweeps.runner import SweepError, load_sweep, parse_sweep, run_sweep
 from sweeps.trial import _EvalTail, train_plan
 from ray_head import free_port, ray_head as ray_head_cluster
 
