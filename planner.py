@@ -240,6 +240,16 @@ def single_curve_episodes(pool: Pool, snapshot: np.ndarray, curves) -> list[Epis
     return out
 
 
+def one_torch_thread() -> None:
+    """Network inference in the search runs on one torch thread: torch's float reductions depend on
+    the thread count (outputs differ by ~1e-7, and the rope turns that into another curve), so a
+    seeded search gives the same result in this process, in a Ray task or beside other work."""
+    import torch
+
+    if torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
 class Executor:
     """The low level: proposes and runs a batch of episodes for one planned transition src -> dst."""
 
@@ -300,6 +310,7 @@ class SkillsExecutor(Executor):
         moves = self._servable(node.pdata, moves)
         if not moves:
             return []
+        one_torch_thread()
         self.skills.reseed(int(rng.integers(2**62)))  # each agent samples with its own generator
         start = mdp.Start(node.snapshot, node.points, node.pdata)
         mv = [moves[int(rng.integers(len(moves)))] for _ in range(self.batch)]
@@ -336,6 +347,7 @@ class InverseExecutor(Executor):
         return dst.n == src.n + 1
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
+        one_torch_thread()
         curves = inverse.sample_curves(self.net, node.points, node.pdata, dst, self.batch, rng)
         return single_curve_episodes(pool, node.snapshot, curves)
 

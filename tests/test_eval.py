@@ -354,19 +354,26 @@ def _session_pids(sid: int) -> list[int]:
     return pids
 
 
+def _all_records(out: Path) -> dict:
+    """The records of every executor's folder under OUT/runs/overhand/, by column and file name."""
+    return {f"{d.parent.name}/{k}": v for d in sorted((out / "runs" / "overhand").glob("*/cap300s_c60"))
+            for k, v in _records(d).items()}
+
+
 @pytest.mark.slow
 def test_a_killed_parallel_eval_resumes_with_the_missing_runs_only(tmp_path):
-    """kill -9 of `knot eval --parallel 2` (and of the Ray it started) after its first record: the
-    rerun keeps every record written, runs only the missing runs, and ends as a sequential eval."""
+    """kill -9 of `knot eval --parallel 2` with all three executors (the default; and of the Ray it
+    started) after its first record: the rerun keeps every record written, runs only the missing
+    runs, and ends as sequential evals of each executor alone."""
     out = tmp_path / "par"
-    args = [*EVAL, "--seeds", "0,7,42,101", "--max-curves", "60", "--parallel", "2", "--out", str(out)]
+    eval_all = [a for a in EVAL if a not in ("--executor", "random")]
+    args = [*eval_all, "--seeds", "0,7,42,101", "--max-curves", "60", "--parallel", "2", "--out", str(out)]
     temps = set(Path("/tmp").glob("knot-ray-*"))
     proc = subprocess.Popen([PY, *args], cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    folder = out / "runs" / "overhand" / "random" / "cap300s_c60"
     try:
         deadline = time.monotonic() + 240
-        while not list(folder.glob("g*_s*[0-9].json")):
+        while not _all_records(out):
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
     finally:
@@ -380,14 +387,18 @@ def test_a_killed_parallel_eval_resumes_with_the_missing_runs_only(tmp_path):
 
         for t in set(Path("/tmp").glob("knot-ray-*")) - temps:  # the killed Ray's session files
             shutil.rmtree(t, ignore_errors=True)
-    kept = _records(folder)
-    assert 1 <= len(kept) < 4, kept.keys()
-    r = subprocess.run([PY, *args], cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=400)
+    kept = _all_records(out)
+    assert 1 <= len(kept) < 12, kept.keys()
+    r = subprocess.run([PY, *args], cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    after = _records(folder)
-    assert len(after) == 4 and all(after[k] == v for k, v in kept.items())
-    assert [x.get("skipped", False) for x in json.loads(r.stdout.strip().splitlines()[-1])["runs"]].count(True) == len(kept)
-    seq = subprocess.run([PY, *EVAL, "--seeds", "0,7,42,101", "--max-curves", "60", "--out", str(tmp_path / "seq")],
-                         cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=400)
-    assert seq.returncode == 0, seq.stderr[-3000:]
+    after = _all_records(out)
+    assert len(after) == 12 and all(after[k] == v for k, v in kept.items())
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert [x["column"] for x in res["executors"]] == ["skills-C", "random", "inverse"]
+    assert sum(x.get("skipped", False) for e in res["executors"] for x in e["runs"]) == len(kept)
+    for x in ("skills", "random", "inverse"):
+        seq = subprocess.run([PY, *eval_all, "--executor", x, "--seeds", "0,7,42,101", "--max-curves", "60",
+                              "--out", str(tmp_path / "seq")], cwd=tmp_path, env=_env(), capture_output=True,
+                             text=True, timeout=400)
+        assert seq.returncode == 0, seq.stderr[-3000:]
     _same_runs(tmp_path / "seq", out)

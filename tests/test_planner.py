@@ -223,6 +223,27 @@ def test_curve_budget_is_hard_and_the_same_under_load(executor):
     assert a.trajectory["steps"] == b.trajectory["steps"] and a.stats["reached"] == b.stats["reached"]
 
 
+@pytest.mark.parametrize("executor", ["inverse", "skills"])
+def test_a_seeded_search_does_not_depend_on_the_torch_thread_count(executor, pool):
+    """The networks' outputs differ in the last bits with torch's thread count (a Ray task has one, a
+    plain process one per core); the executors infer on one thread, so the same seed gives the same
+    curves, bit for bit, whatever the process was set to."""
+    import torch
+
+    goals = planner.resolve_goals("overhand")[1]
+    ex = planner.make_executor(executor)
+    before = torch.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            runs.append(planner.tie(goals, ex, budget_s=600.0, seed=42, pool=pool, max_curves=60))
+    finally:
+        torch.set_num_threads(before)
+    a, b = runs
+    assert a.curves == b.curves == 60 and a.trajectory["steps"] == b.trajectory["steps"]
+
+
 # ---- the skills executor keeps every configuration its episodes pass through ----
 @pytest.fixture(scope="module")
 def shipped():
