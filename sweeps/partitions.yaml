@@ -1,19 +1,24 @@
 # sweeps/partitions.yaml: the paper's central comparison (Table I): partitions G / A / C / AC at the
-# same number of training curves per trial, x 5 training seeds (20 trials).
+# same number of training curves per trial, x 3 training seeds (12 trials; adding seeds 3 and 4 to the
+# grid later keeps every finished trial, whose key does not depend on the grid's other values).
 #
 # Budget per trial. PLACEHOLDER numbers, derived from rates; size them before the long run:
 #   training  24,000 curves for every partition, covering every move up to 3 crossings (sources 0..2):
 #             C and AC spread them over curriculum levels 0, 1, 2 (8,000 each, each level starting
 #             from the archive the previous one harvested); G and A train once on level 2 (sources
 #             0..2, from level 0's start) for all 24,000 (train.single_run).
-#             At ~20 curves/s on one core with one worker: 24,000 curves ~ 20 min.
+#             Measured 2026-12-17 (one worker, one core, beside another job): 7.2-8.2 curves/s of SAC
+#             training (level 1), 17.6 curves/s of prior-data collection: 24,000 curves ~ 50 min.
+#             The recipe is the default one (no prior data): issue 13's prior recipe is not the default.
 #             (The paper: 2M steps per agent, ~80x more.)
 #   skill-eval  100 episodes per trained level (C, AC: 3 levels; G, A: 1), <= 7 curves each: <= 2 min.
 #   eval      3-medium and 3-hard (10 goals each) x planner seeds 0 and 7 = 40 runs, each stopped at
 #             max_curves = 2,500 curves (evaluate.ONE_PROCESS_CURVES: one reference process for the
 #             paper's 30 minutes; `paper` = 8,000 curves, the reference loop's 30 minutes); a solved
-#             run stops early. At ~20 curves/s: <= 2 min a run, <= 83 min a trial.
-#   => at most ~1.75 h a trial; 20 trials, 2 at a time on 2 cores: <= ~18 h (less when runs solve).
+#             run stops early. Measured 2026-12-17: a search simulates 12-20 curves/s on one core beside
+#             another job (8,000-curve failures took 390-650 s), so <= 2.5 min a run, <= 100 min a trial.
+#   => at most ~2.6 h a trial; 12 trials, 2 at a time on 2 cores: <= ~16 h (less when runs solve);
+#      5 seeds would be <= ~26 h.
 # The paper's Table I, 3-medium (30 min): G 28 %, A 28 %, C 44 %, AC 26 %; results/sweeps/partitions/
 # table.md puts it beside ours. Run it with:   knot sweep sweeps/partitions.yaml
 #
@@ -33,19 +38,20 @@
 # results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
 # success.png; committed). A rerun of the same command skips every trial recorded in either.
 name: partitions
-description: partitions G, A, C, AC x 5 seeds, 24,000 training curves per trial (the paper's Table I question)
+description: partitions G, A, C, AC x 3 seeds, 24,000 training curves per trial (the paper's Table I question)
 grid:
   partition: [G, A, C, AC]
-  seed: [0, 1, 2, 3, 4]
+  seed: [0, 1, 2]
   reward_goal: 1.0
   reward_stay: 0.0
   reward_other: -1.0
   M: 7
 train:
   levels: [0, 1, 2]
-  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~20 min at ~20 curves/s)
+  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~50 min at the 8 curves/s measured 2026-12-17)
   single_run: [G, A]          # G and A: one run on level 2 (sources 0..2) for the 24,000 curves
-  max_time: 15m               # PLACEHOLDER: wall cap per level (a single run: 45m), only against a stuck machine
+  max_time: 45m               # wall cap per level (a single run: 2h15m), only against a stuck machine: at the
+                              # measured 8 curves/s a level's 8,000 curves take ~17 min
   eval_every: 2000            # the learning curve: a skill evaluation every 2,000 curves
   eval_episodes: 64
 eval:

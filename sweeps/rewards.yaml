@@ -5,11 +5,12 @@
 # rewards, undoing the start costs -0.25, less than seven curves that change nothing). 9 trials.
 #
 # Budget per trial: the same as partitions.yaml, and as PLACEHOLDER (size them before the long run):
-#   training  24,000 curves over curriculum levels 0, 1, 2 (8,000 each): ~20 min at ~20 curves/s on
-#             one core with one worker (the paper: 2M steps per agent).
+#   training  24,000 curves over curriculum levels 0, 1, 2 (8,000 each): ~50 min at the 8 curves/s
+#             measured 2026-12-17 on one core with one worker (the paper: 2M steps per agent).
 #   skill-eval  100 episodes per level (3 levels), <= 7 curves each: <= 2 min.
-#   eval      3-medium and 3-hard x planner seeds 0 and 7 = 40 runs of at most 2,500 curves: <= 83 min.
-#   => at most ~1.75 h a trial; 9 trials, 2 at a time on 2 cores: <= ~8 h.
+#   eval      3-medium and 3-hard x planner seeds 0 and 7 = 40 runs of at most 2,500 curves: <= 100 min
+#             (12-20 curves/s a search, measured 2026-12-17).
+#   => at most ~2.6 h a trial; 9 trials, 2 at a time on 2 cores: <= ~12 h.
 # Run it with:   knot sweep sweeps/rewards.yaml
 #
 # Schema (sweeps/runner.py has the full list):
@@ -39,8 +40,8 @@ grid:
   M: 7
 train:
   levels: [0, 1, 2]
-  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~20 min at ~20 curves/s)
-  max_time: 15m               # PLACEHOLDER: wall cap per level, only against a stuck machine
+  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~50 min at the 8 curves/s measured 2026-12-17)
+  max_time: 45m               # wall cap per level, only against a stuck machine (a level: ~17 min measured)
   eval_every: 2000
   eval_episodes: 64
 eval:

@@ -172,8 +172,14 @@ def test_shipped_sweep_files():
     smoke = load_sweep(ROOT / "sweeps" / "smoke.yaml")
     assert len(smoke.trials()) == 2 and smoke.eval is not None
     parts = load_sweep(ROOT / "sweeps" / "partitions.yaml")
-    assert sorted(parts.grid["partition"]) == ["A", "AC", "C", "G"] and len(parts.grid["seed"]) == 5
-    assert len(parts.trials()) == 20
+    assert sorted(parts.grid["partition"]) == ["A", "AC", "C", "G"] and len(parts.grid["seed"]) >= 3
+    assert len(parts.trials()) == 4 * len(parts.grid["seed"])
+    # more seeds later: every trial already run keeps its key (so its recorded result counts)
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "sweeps" / "partitions.yaml").read_text())
+    doc["grid"]["seed"] = list(doc["grid"]["seed"]) + [97, 98]
+    assert {t.key for t in parts.trials()} < {t.key for t in parse_sweep(doc).trials()}
     # every partition trains the same curves on moves up to 3 crossings: C and AC over levels 0, 1,
     # 2 (level k on sources with k crossings), G and A once on level 2 (sources 0..2)
     import train
