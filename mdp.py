@@ -497,12 +497,28 @@ def her_copies(e: Episode, rewards: Rewards) -> list:
 #   reverse: link i -> 20 - i   P-data: topology.reverse               action: a0 -> -a0 (link -> 20-link)
 # An episode seen through either map (or both) is another valid episode of the same MDP; its goal
 # is every move from the mapped source that yields the mapped target.
+# Quarter turns about z (about the world origin, where the workspace square is centred) are
+# symmetries too (TrainConfig.augment_rotations, off by default): the table is a plane, and a turned
+# curve from the turned configuration gave the same P-data in 60 of 60 pairs, with points within
+# 6 microns in the median pair (bench.rotation_pairs). P-data is unchanged (a rotation keeps
+# over/under and signs):
+#   rotK:    (x, y) -> K quarter turns   P-data: unchanged    action: (a1, a2) -> (-a2, a1) per turn
+# The turn is applied first, then the mirror, then the reversal.
 
 SYMMETRIES = ("mirror", "reverse", "mirror+reverse")
+ROTATIONS = ("rot90", "rot180", "rot270")
+SYMMETRIES_WITH_ROTATIONS = SYMMETRIES + tuple(
+    "+".join([r] + ([s] if s else [])) for r in ROTATIONS for s in ("",) + SYMMETRIES)
+
+
+def _quarter_turns(sym: str) -> int:
+    return next((int(part[3:]) // 90 for part in sym.split("+") if part.startswith("rot")), 0)
 
 
 def _sym_points(points, sym):
     q = np.asarray(points, dtype=np.float64).reshape(N_POINTS, 3).copy()
+    for _ in range(_quarter_turns(sym)):
+        q[:, 0], q[:, 1] = -q[:, 1].copy(), q[:, 0].copy()
     if "mirror" in sym:
         q[:, 1] = -q[:, 1]
     if "reverse" in sym:
@@ -525,6 +541,8 @@ def _sym_pdata(p, sym):
 
 def _sym_action(a, sym):
     a = np.array(a, dtype=np.float32)
+    for _ in range(_quarter_turns(sym)):
+        a[1], a[2] = -a[2], a[1]
     if "mirror" in sym:
         a[2] = -a[2]
     if "reverse" in sym:
@@ -533,11 +551,12 @@ def _sym_action(a, sym):
 
 
 def transform_episode(e: Episode, sym: str) -> "Episode | None":
-    """The episode under a symmetry ('mirror', 'reverse' or 'mirror+reverse'): points, passage
-    positions, actions and states mapped; the goal is the first move from the mapped source that
-    yields the mapped target (None if there is none, or for invalid episodes). Snapshots are not
-    mapped (the copy is for learning, not for restarting the simulator)."""
-    if sym not in SYMMETRIES:
+    """The episode under a symmetry (one of SYMMETRIES_WITH_ROTATIONS: 'mirror', 'reverse',
+    'mirror+reverse', 'rot90', 'rot90+mirror', ...): points, passage positions, actions and states
+    mapped; the goal is the first move from the mapped source that yields the mapped target (None if
+    there is none, or for invalid episodes). Snapshots are not mapped (the copy is for learning, not
+    for restarting the simulator; `rope_sim.rotate_snapshot` turns one)."""
+    if sym not in SYMMETRIES_WITH_ROTATIONS:
         raise ValueError(f"unknown symmetry {sym!r}")
     if e.outcome == "invalid" or not e.actions:
         return None
@@ -565,11 +584,13 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     return f
 
 
+def with_images(e: Episode, rotations: bool = False) -> list[Episode]:
+    """The episode, then its images under SYMMETRIES (and the quarter turns, with `rotations`) that
+    exist: what augmentation stores."""
+    syms = SYMMETRIES_WITH_ROTATIONS if rotations else SYMMETRIES
+    return [e] + [f for f in (transform_episode(e, sym) for sym in syms) if f is not None]
+
+
 # ---------------------------------------------------------------------------------------------
 # goal selection, level starts, fixed evaluation set
 # ---------------------------------------------------------------------------------------------
-
-
-def with_images(e: Episode) -> list[Episode]:
-    """The episode, then its images under SYMMETRIES (those that exist): what augmentation stores."""
-    return [e] + [f for f in (transform_episode(e, sym) for sym in SYMMETRIES) if f is not None]

@@ -59,15 +59,16 @@ class PriorData:
         return out
 
 
-def labelled_episodes(e: mdp.Episode, augment: bool = True) -> list:
-    """A one-curve episode and (augment) its symmetric images; invalid ones dropped."""
+def labelled_episodes(e: mdp.Episode, augment: bool = True, rotations: bool = False) -> list:
+    """A one-curve episode and (augment) its symmetric images (`rotations`: with the quarter turns);
+    invalid ones dropped."""
     if e.outcome == "invalid" or not e.actions:
         return []
-    return mdp.with_images(e) if augment else [e]
+    return mdp.with_images(e, rotations) if augment else [e]
 
 
 def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed, *, augment: bool = True,
-            her: bool = True, batch: int = 64) -> PriorData:
+            her: bool = True, batch: int = 64, rotations: bool = False) -> PriorData:
     """`n_curves` random curves, one per start drawn by `sample(n, rng)`, labelled (see the module
     docstring). `seed` (an int or a list of ints) fixes the starts, the moves and the curves."""
     if n_curves < 0:
@@ -91,7 +92,7 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
                 data.reached.append((e.pdatas[0], e.snapshots[0], e.points[0]))
             if mdp.successor_moves(e.src).get(e.achieved):
                 data.success_curves += 1
-            for f in labelled_episodes(e, augment):
+            for f in labelled_episodes(e, augment, rotations):
                 lab = [(f.move, episode_transitions(f, rewards))]
                 if her:
                     lab += her_copies(f, rewards)
@@ -220,7 +221,7 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
         raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
     t0 = time.time()
     data = collect(pool, sample, cfg.prior_curves, cfg.rewards, tr.partition, [tr.seed, tr.level],
-                   augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64))
+                   augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
     info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
             "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
             "collect_seconds": time.time() - t0, "fresh": bool(fresh), "bc": {}}

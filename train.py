@@ -68,6 +68,10 @@ class TrainConfig:
     augment: bool = True
     """Also store every episode (and its hindsight copies) under the rope's mirror and reversal
     symmetries (4x the data per curve)."""
+    augment_rotations: bool = False
+    """With augment: also under the quarter turns about z (16x the data per curve; mdp.ROTATIONS).
+    The rope on the table keeps its P-data under them (`bench.rotation_pairs`: 60 of 60 turned
+    pairs agreed). Off: not yet measured against the 4x recipe."""
     random_steps: int = 1000
     """Uniform random actions for the first this many real steps (curves) of a run."""
     random_frac: float = 0.2
@@ -668,7 +672,7 @@ def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
         tr.agent(key)
         if not is_random:
             tr.rolling[key].append(e.success)
-        for f in mdp.with_images(e) if cfg.augment else [e]:
+        for f in mdp.with_images(e, cfg.augment_rotations) if cfg.augment else [e]:
             _store(tr, f, rewards)
     return new
 

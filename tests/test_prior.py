@@ -78,6 +78,17 @@ def test_collection_is_deterministic_under_a_seed(pool, arch, data):
     assert not np.array_equal(other.transitions["G0"][1][:16], data.transitions["G0"][1][:16])
 
 
+def test_quarter_turns_add_their_images_to_the_prior_data(pool, arch, data):
+    """With rotations the same curves give four times the transitions and the labels (each image is
+    also turned 3 ways), and the same set of labels (a turn keeps every state and move)."""
+    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
+    turned = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], rotations=True)
+    assert turned.success_curves == data.success_curves and len(turned.labels) == 4 * len(data.labels)
+    assert set(map(str, turned.labels)) == set(map(str, data.labels))
+    assert len(turned.transitions["G0"][0]) == 4 * len(data.transitions["G0"][0])
+    np.testing.assert_array_equal(turned.transitions["G0"][1][0], data.transitions["G0"][1][0])
+
+
 def test_bc_raises_the_log_likelihood_of_the_successes(data):
     obs, act = data.successes["G0"]
     agent = sac.SAC(mdp.OBS_DIM, mdp.ACT_DIM, sac.SACConfig(hidden=(32, 32)), seed=0)

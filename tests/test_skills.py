@@ -241,7 +241,8 @@ def test_symmetry_augmentation_is_consistent(straight):
     e.curves = [action_to_curve(e.actions[0])]
     e.rewards, e.pdatas, e.params, e.points = [1.0], [pd], [params], [loop]
     e.snapshots, e.ok, e.outcome = [snap], [True], "goal"
-    for sym in mdp.SYMMETRIES:
+    assert len(mdp.SYMMETRIES_WITH_ROTATIONS) == 15 and len(set(mdp.SYMMETRIES_WITH_ROTATIONS)) == 15
+    for sym in mdp.SYMMETRIES_WITH_ROTATIONS:
         f = mdp.transform_episode(e, sym)
         assert f is not None and f.outcome == "goal" and f.rewards == [1.0]
         # the mapped states are what the P-data routine says of the mapped points
@@ -251,11 +252,26 @@ def test_symmetry_augmentation_is_consistent(straight):
         assert mdp.crossings(f.start.points)[0] == f.src == S0
         c0, c1 = e.curves[0], f.curves[0]
         assert c1.link == (20 - c0.link if "reverse" in sym else c0.link)
-        assert c1.dy == pytest.approx(-c0.dy if "mirror" in sym else c0.dy) and c1.dx == pytest.approx(c0.dx)
+        turned = rope_sim.turned_curve(c0, mdp._quarter_turns(sym))  # the turn first, then the mirror
+        assert c1.dy == pytest.approx(-turned.dy if "mirror" in sym else turned.dy) and c1.dx == pytest.approx(turned.dx)
         o, a, r, n2, t = episode_transitions(f, RW)
         np.testing.assert_array_equal(o[0][-RHO_DIM:], encode_move(f.move, f.start.params))
     mirrored = mdp.transform_episode(e, "mirror")
     assert mirrored.target == topology.mirror(pd) and mirrored.target != pd
+    # a quarter turn keeps the P-data; four are the identity; the turned points are what the
+    # simulator shows for the turned snapshot
+    turned = mdp.transform_episode(e, "rot90")
+    assert turned.target == pd and turned.move == e.move
+    back = e
+    for _ in range(4):
+        back = mdp.transform_episode(back, "rot90")
+    np.testing.assert_allclose(back.points[0], e.points[0], atol=1e-12)
+    np.testing.assert_allclose(back.actions[0], e.actions[0], atol=1e-7)
+    np.testing.assert_allclose(back.obs[0], e.obs[0], atol=1e-5)
+    sim = rope_sim.RopeSim()
+    sim.restore(rope_sim.turned_snapshot(snap, 1))
+    np.testing.assert_allclose(sim.points(), turned.start.points, atol=1e-12)
+    assert len(mdp.with_images(e)) == 4 and len(mdp.with_images(e, rotations=True)) == 16
 
 
 # ---- partitions -----------------------------------------------------------------------------
