@@ -46,10 +46,11 @@ def _doc(**changes):
     return doc
 
 
-def _env():
+def _env(**extra):
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
     env.pop("RAY_ADDRESS", None)
+    env.update(extra)
     return env
 
 
@@ -424,9 +425,9 @@ def test_no_ray_without_address():
 # ---- end to end on Ray Tune ---------------------------------------------------------------------
 
 
-def _sweep(args, cwd, timeout=300):
+def _sweep(args, cwd, timeout=300, **env):
     t = time.monotonic()
-    r = subprocess.run([PY, "-m", "knot", "sweep", *args, "--json"], cwd=cwd, env=_env(), capture_output=True,
+    r = subprocess.run([PY, "-m", "knot", "sweep", *args, "--json"], cwd=cwd, env=_env(**env), capture_output=True,
                        text=True, timeout=timeout)
     return r, time.monotonic() - t
 
@@ -443,8 +444,12 @@ def test_smoke_sweep_end_to_end(tmp_path):
     table, a CSV with 2 rows, the trial folders, the learning curves in Tune's logs and the results
     folder; nothing of Ray left behind; a rerun resumes (reuses both)."""
     out, results = tmp_path / "out", tmp_path / "results"
-    before = _ray_temp_dirs()
-    r, wall = _sweep([str(ROOT / "sweeps" / "smoke.yaml"), "--out", str(out), "--results", str(results)], cwd=tmp_path)
+    import shutil
+    import tempfile
+
+    own_tmp = tempfile.mkdtemp(prefix="kt", dir="/tmp")  # short (Ray's socket paths), and only this sweep's
+    r, wall = _sweep([str(ROOT / "sweeps" / "smoke.yaml"), "--out", str(out), "--results", str(results)], cwd=tmp_path,
+                     TMPDIR=own_tmp)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])
     root = out / "smoke"
@@ -481,7 +486,8 @@ def test_smoke_sweep_end_to_end(tmp_path):
     assert "sweep smoke: 2 trials" in r.stdout and "level 0 trained" in r.stderr
     for noise in ("Started a local Ray instance", "Trial status", "View detailed results", "== Status =="):
         assert noise not in r.stderr
-    assert _ray_temp_dirs() <= before, "Ray's temp folder was left behind"
+    assert not list(Path(own_tmp).glob("knot-ray-*")), "Ray's temp folder was left behind"
+    shutil.rmtree(own_tmp, ignore_errors=True)
     print(f"smoke sweep: {wall:.1f}s wall")
 
     # rerun: both trials are reused from disk, Ray does not start
