@@ -242,7 +242,7 @@ def rotation_pairs(n: int, seed: int, pool: "Pool | None" = None, cfg: PhysicsCo
     """The quarter-turn test behind TrainConfig.augment_rotations: from n configurations (each
     reached by two random curves), a random curve and the same curve turned by 90 degrees from the
     turned configuration should give the same P-data, and points turned by 90 degrees."""
-    from rope_sim import turned_curve, turned_snapshot
+    from rope_sim import turned_curve, turned_points, turned_snapshot
 
     rng = np.random.default_rng(seed)
     sim = RopeSim(cfg)
@@ -262,8 +262,7 @@ def rotation_pairs(n: int, seed: int, pool: "Pool | None" = None, cfg: PhysicsCo
             continue
         valid += 1
         agree += topology.pdata_from_points(ra.points) == topology.pdata_from_points(rb.points)
-        pa = np.asarray(ra.points)
-        devs.append(float(np.abs(np.stack([-pa[:, 1], pa[:, 0], pa[:, 2]], 1) - np.asarray(rb.points)).max()))
+        devs.append(float(np.abs(turned_points(ra.points, 1) - np.asarray(rb.points)).max()))
     return {"rotation_agreement": agree / valid if valid else float("nan"), "pairs": n, "valid_pairs": valid,
             "median_max_deviation_m": float(np.median(devs)) if devs else float("nan")}
 

@@ -336,7 +336,8 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     `parallel` at a time (None: as many as the cluster fits). `progress(state)` is called as runs
     settle and while one runs in this process: state has 'done', 'total', 'solved', 'label', 'seed'
     and maybe 'run' (`planner.progress_info` of its search)."""
-    executors = list(executor) if isinstance(executor, (list, tuple)) else [executor]
+    many = isinstance(executor, (list, tuple))
+    executors = list(executor) if many else [executor]
     out = Path(out)
     if goals is None:
         goals, default_cap = set_goals(set_name)
@@ -394,7 +395,7 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     summaries = [_summary(set_name, column, cap_s, max_curves, seeds, goals,
                           [runs[job_key] for job_key in map(key, jobs) if job_key[0] == e])
                  for e, column in enumerate(columns)]
-    return summaries if isinstance(executor, (list, tuple)) else summaries[0]
+    return summaries if many else summaries[0]
 
 
 def _who(job: dict, columns: list) -> str:

@@ -516,9 +516,7 @@ def _quarter_turns(sym: str) -> int:
 
 
 def _sym_points(points, sym):
-    q = np.asarray(points, dtype=np.float64).reshape(N_POINTS, 3).copy()
-    for _ in range(_quarter_turns(sym)):
-        q[:, 0], q[:, 1] = -q[:, 1].copy(), q[:, 0].copy()
+    q = rope_sim.turned_points(np.asarray(points, dtype=np.float64).reshape(N_POINTS, 3), _quarter_turns(sym))
     if "mirror" in sym:
         q[:, 1] = -q[:, 1]
     if "reverse" in sym:
@@ -555,7 +553,7 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     'mirror+reverse', 'rot90', 'rot90+mirror', ...): points, passage positions, actions and states
     mapped; the goal is the first move from the mapped source that yields the mapped target (None if
     there is none, or for invalid episodes). Snapshots are not mapped (the copy is for learning, not
-    for restarting the simulator; `rope_sim.rotate_snapshot` turns one)."""
+    for restarting the simulator; `rope_sim.turned_snapshot` turns one)."""
     if sym not in SYMMETRIES_WITH_ROTATIONS:
         raise ValueError(f"unknown symmetry {sym!r}")
     if e.outcome == "invalid" or not e.actions:
@@ -589,8 +587,3 @@ def with_images(e: Episode, rotations: bool = False) -> list[Episode]:
     exist: what augmentation stores."""
     syms = SYMMETRIES_WITH_ROTATIONS if rotations else SYMMETRIES
     return [e] + [f for f in (transform_episode(e, sym) for sym in syms) if f is not None]
-
-
-# ---------------------------------------------------------------------------------------------
-# goal selection, level starts, fixed evaluation set
-# ---------------------------------------------------------------------------------------------
