@@ -38,7 +38,11 @@ OBS_POINTS_DIM = N_POINTS * 3  # 66
 # rho layout: [one-hot type (3) | over mask (21) | under mask (21) | sign, left, over_before_under, under_left (4)]
 N_PARAMS = 4
 RHO_DIM = len(MOVE_TYPES) + 2 * N_LINKS + N_PARAMS  # 49
-OBS_DIM = OBS_POINTS_DIM + RHO_DIM  # 115
+OBS_BASE_DIM = OBS_POINTS_DIM + RHO_DIM  # 115: eta ++ rho, what the agents shipped before the move frame see
+# move frame: per segment to act on (over, then under), its middle in action units (a0) and its
+# centroid and direction in the network's xy units; then under minus over centroid
+FRAME_DIM = 12
+OBS_DIM = OBS_BASE_DIM + FRAME_DIM  # 127
 ACT_DIM = 4
 MID_LINK = N_LINKS // 2
 
@@ -147,9 +151,45 @@ def unscale_eta(scaled: np.ndarray) -> np.ndarray:
     return q
 
 
+def move_frame(eta_scaled: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Where the move's segments lie (FRAME_DIM float32), from the scaled points and rho's link masks:
+    for the over and then the under segment, [middle link coordinate as an action a0, centroid x, y,
+    unit direction x, y (rope order)], then the under centroid minus the over centroid. rho only says
+    *which* links; a mask-weighted mean of positions is a product an MLP learns badly, so it is given.
+    An R1's two segments are the same one."""
+    p = np.asarray(eta_scaled, dtype=np.float64).reshape(N_POINTS, 3)[:, :2]
+    centres = 0.5 * (p[:-1] + p[1:])  # link i's centre
+    o = len(MOVE_TYPES)
+    out, cents = [], []
+    for mask in (rho[o:o + N_LINKS], rho[o + N_LINKS:o + 2 * N_LINKS]):
+        w = np.asarray(mask, dtype=np.float64)
+        w = w / w.sum()
+        c = w @ centres
+        links = np.flatnonzero(w > 0)
+        lo, hi = int(links[0]), int(links[-1]) + 1  # the segment's first and last point
+        d = p[hi] - p[lo]
+        d = d / max(float(np.hypot(*d)), 1e-9)
+        a0 = (w @ (np.arange(N_LINKS) + 0.5)) / N_LINKS * 2.0 - 1.0
+        out += [a0, c[0], c[1], d[0], d[1]]
+        cents.append(c)
+    out += list(cents[1] - cents[0])
+    return np.asarray(out, dtype=np.float32)
+
+
 def make_obs(points: np.ndarray, move, params: Sequence[float]) -> np.ndarray:
-    """The policy input (OBS_DIM float32): scale_eta(observe(points)) ++ encode_move(move, params)."""
-    return np.concatenate([scale_eta(observe(points)), encode_move(move, params)])
+    """The policy input (OBS_DIM float32): scale_eta(observe(points)) ++ encode_move(move, params)
+    ++ move_frame. An agent of OBS_BASE_DIM inputs reads the first OBS_BASE_DIM numbers only."""
+    eta, rho = scale_eta(observe(points)), encode_move(move, params)
+    return np.concatenate([eta, rho, move_frame(eta, rho)])
+
+
+def cut_obs(transitions, obs_dim: int):
+    """(obs, act, rew, next_obs, terminal) with only the first `obs_dim` numbers of each observation
+    (what an agent of that input size stores); None stays None."""
+    if transitions is None:
+        return None
+    obs, act, rew, nxt, term = transitions
+    return obs[:, :obs_dim], act, rew, nxt[:, :obs_dim], term
 
 
 def action_to_curve(a: np.ndarray) -> Curve:

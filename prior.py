@@ -49,12 +49,13 @@ class PriorData:
     by_type: dict = field(default_factory=dict)  # move type -> success labels (symmetric copies included)
     labels: list = field(default_factory=list)  # (src, move, achieved) of every success label, in order
 
-    def buffers(self, seed: int = 0) -> dict:
-        """One sac.ReplayBuffer per agent key, holding exactly its prior transitions."""
+    def buffers(self, seed: int = 0, obs_dim: int = OBS_DIM) -> dict:
+        """One sac.ReplayBuffer per agent key, holding exactly its prior transitions (the first
+        `obs_dim` numbers of each observation: mdp.OBS_BASE_DIM for agents without the move frame)."""
         out = {}
         for i, (k, tr) in enumerate(sorted(self.transitions.items())):
-            b = sac.ReplayBuffer(OBS_DIM, ACT_DIM, max(len(tr[0]), 1), seed=seed * 1000 + 97 + i)
-            b.add(*tr)
+            b = sac.ReplayBuffer(obs_dim, ACT_DIM, max(len(tr[0]), 1), seed=seed * 1000 + 97 + i)
+            b.add(*mdp.cut_obs(tr, obs_dim))
             out[k] = b
         return out
 
@@ -225,7 +226,7 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
     info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
             "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
             "collect_seconds": time.time() - t0, "fresh": bool(fresh), "bc": {}}
-    for key, buf in data.buffers(tr.seed).items():
+    for key, buf in data.buffers(tr.seed, tr.obs_dim).items():
         tr.agent(key)
         tr.learn_from[key] = MixedBuffer(tr.buffers[key], buf, cfg.prior_ratio)
     if fresh:
@@ -235,7 +236,7 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
                 tr.archive.add(p, snap, pts)
         if cfg.bc_steps > 0:
             for i, (key, (o, a)) in enumerate(sorted(data.successes.items())):
-                info["bc"][key] = bc_warm_start(tr.agent(key), o, a, cfg.bc_steps, tr.sac_cfg.batch_size,
+                info["bc"][key] = bc_warm_start(tr.agent(key), o[:, :tr.obs_dim], a, cfg.bc_steps, tr.sac_cfg.batch_size,
                                                 tr.sac_cfg.actor_lr, seed=tr.seed * 1000 + 31 + i)
             tr.save_agents("bc", sorted(data.successes))
     info["step"] = tr.step

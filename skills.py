@@ -21,7 +21,7 @@ import numpy as np
 import mdp
 import sac
 import util
-from mdp import (ACT_DIM, OBS_DIM, Episode, Policy, Rewards, agent_key, move_type, partition_key, random_policy,
+from mdp import (ACT_DIM, OBS_BASE_DIM, OBS_DIM, Episode, Policy, Rewards, agent_key, move_type, partition_key, random_policy,
                  run_episodes, successor_moves)
 
 
@@ -109,9 +109,9 @@ class Skills:
             files.update({f.stem: f for f in sorted((d / which).glob("*.pt"))})
             for k, f in files.items():
                 agents[k] = sac.SAC.load(f)
-                if (agents[k].obs_dim, agents[k].act_dim) != (OBS_DIM, ACT_DIM):
+                if agents[k].obs_dim not in (OBS_BASE_DIM, OBS_DIM) or agents[k].act_dim != ACT_DIM:
                     raise ValueError(f"{f}: an agent for observations of {agents[k].obs_dim} and actions of "
-                                     f"{agents[k].act_dim}, not a rope skill ({OBS_DIM}, {ACT_DIM})")
+                                     f"{agents[k].act_dim}, not a rope skill ({OBS_BASE_DIM} or {OBS_DIM}, {ACT_DIM})")
         if not agents:
             raise ValueError(f"{path}: no agent files in best/ or last/")
         return cls(agents, partition, M, rewards, source=str(path))
@@ -140,13 +140,15 @@ class Skills:
 
     def act(self, obs: np.ndarray, srcs: Sequence, moves: Sequence, deterministic: bool = False) -> np.ndarray:
         """Batched actions: obs (B, OBS_DIM) with each row's source P-data and move; rows are grouped
-        by agent so each agent runs one forward pass."""
+        by agent so each agent runs one forward pass. An agent without the move frame reads the first
+        OBS_BASE_DIM numbers of each row."""
         obs = np.asarray(obs, np.float32).reshape(-1, OBS_DIM)
         keys = [self.key_for(s, m) for s, m in zip(srcs, moves)]
         out = np.empty((len(obs), ACT_DIM), np.float32)
         for k in set(keys):
             rows = [i for i, kk in enumerate(keys) if kk == k]
-            out[rows] = self.agents[k].act(obs[rows], deterministic=deterministic).reshape(len(rows), ACT_DIM)
+            a = self.agents[k]
+            out[rows] = a.act(obs[rows, :a.obs_dim], deterministic=deterministic).reshape(len(rows), ACT_DIM)
         return out
 
     def policy(self, deterministic: bool = False) -> Policy:

@@ -35,7 +35,7 @@ import rope_sim
 import sac
 import topology
 import util
-from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
+from mdp import (ACT_DIM, OBS_BASE_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
                  episode_transitions, her_copies, moves_of, partition_key, run_episodes)
 from rope_sim import N_POINTS
 from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, read_config)
@@ -72,6 +72,10 @@ class TrainConfig:
     """With augment: also under the quarter turns about z (16x the data per curve; mdp.ROTATIONS).
     The rope on the table keeps its P-data under them (`bench.rotation_pairs`: 60 of 60 turned
     pairs agreed). Off: not yet measured against the 4x recipe."""
+    move_frame: bool = False
+    """The agents also see where the move's segments lie: their middle links and centroids and the
+    vector between them (mdp.move_frame; 127 inputs instead of 115). Off: the recipe the shipped
+    G0 and G1 were trained with."""
     random_steps: int = 1000
     """Uniform random actions for the first this many real steps (curves) of a run."""
     random_frac: float = 0.2
@@ -353,13 +357,17 @@ class _Trainer:
         self.rng = np.random.default_rng([seed, level, 11])
 
     # -- agents ----------------------------------------------------------------------------------
+    @property
+    def obs_dim(self) -> int:
+        return OBS_DIM if self.cfg.move_frame else OBS_BASE_DIM
+
     def agent(self, key):
 
         if key not in self.agents:
-            self.agents[key] = sac.SAC(OBS_DIM, ACT_DIM, self.sac_cfg, seed=agent_seed(self.seed, key))
+            self.agents[key] = sac.SAC(self.obs_dim, ACT_DIM, self.sac_cfg, seed=agent_seed(self.seed, key))
             if self.cfg.warm_start:
                 self._warm_start(key, self.agents[key])
-            self.buffers[key] = sac.ReplayBuffer(OBS_DIM, ACT_DIM, self.cfg.buffer_capacity,
+            self.buffers[key] = sac.ReplayBuffer(self.obs_dim, ACT_DIM, self.cfg.buffer_capacity,
                                                      seed=agent_seed(self.seed + 1, key))
             self.rolling.setdefault(key, deque(maxlen=self.cfg.rolling))
         return self.agents[key]
@@ -373,6 +381,9 @@ class _Trainer:
             f = level_dir(self.dir.parent, c) / "best" / f"{partition_key(self.partition, c, mtype)}.pt"
             if f.is_file():
                 src = sac.SAC.load(f)
+                if src.obs_dim != agent.obs_dim:
+                    raise ValueError(f"warm start from {f}: an agent of {src.obs_dim} inputs, this run's have "
+                                     f"{agent.obs_dim} (--move-frame must match)")
                 for name in ("actor", "critic", "critic_target"):
                     getattr(agent, name).load_state_dict(getattr(src, name).state_dict())
                 self.warm_started[key] = str(f)
@@ -384,7 +395,7 @@ class _Trainer:
             out = np.empty((len(obs), ACT_DIM), np.float32)
             for k in set(keys):
                 rows = [i for i, kk in enumerate(keys) if kk == k]
-                out[rows] = self.agent(k).act(obs[rows], deterministic=deterministic).reshape(len(rows), ACT_DIM)
+                out[rows] = self.agent(k).act(obs[rows, :self.obs_dim], deterministic=deterministic).reshape(len(rows), ACT_DIM)
             return out
 
         return pol
@@ -561,7 +572,7 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
     tr.archive.cap = cfg.archive_cap
     config = {"partition": tr.partition, "level": level, "seed": seed, "workers": tr.workers,
               "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(tr.sac_cfg),
-              "obs_dim": OBS_DIM, "act_dim": ACT_DIM, "rho_dim": RHO_DIM}
+              "obs_dim": tr.obs_dim, "act_dim": ACT_DIM, "rho_dim": RHO_DIM}
     util.write_json(d / "config.json", config)
     util.write_text(d / "metrics.jsonl", "")
 
@@ -746,12 +757,12 @@ def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
     """An episode's transitions into its agent's buffer, and its hindsight copies into theirs."""
     key = agent_key(tr.partition, e.src, e.move)
     tr.agent(key)
-    tr.buffers[key].add(*episode_transitions(e, rewards))
+    tr.buffers[key].add(*mdp.cut_obs(episode_transitions(e, rewards), tr.obs_dim))
     if tr.cfg.her:
         for m, trans in her_copies(e, rewards):
             k2 = agent_key(tr.partition, e.src, m)
             tr.agent(k2)
-            tr.buffers[k2].add(*trans)
+            tr.buffers[k2].add(*mdp.cut_obs(trans, tr.obs_dim))
 
 
 def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):

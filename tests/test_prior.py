@@ -12,6 +12,7 @@ import mdp
 import prior
 import rope_sim
 import sac
+import skills
 import topology
 import train
 
@@ -108,10 +109,12 @@ def test_mixed_buffer_draws_the_ratio_from_each():
     assert mix.sample(8)[2].tolist() == [1, 1, 0, 0, 0, 0, 0, 0]
 
 
-def test_training_with_prior_data_end_to_end(tmp_path):
+@pytest.mark.parametrize("move_frame", [False, True])
+def test_training_with_prior_data_end_to_end(tmp_path, move_frame):
     cfg = train.TrainConfig(n_envs=4, random_steps=0, eval_every=0, eval_episodes=4, checkpoint_every=1000,
                             level0_variants=4, buffer_capacity=5000, log_seconds=0.0, M=3,
-                            prior_curves=24, bc_steps=5, reward_stay=-0.05, reward_other=-0.25)
+                            prior_curves=24, bc_steps=5, reward_stay=-0.05, reward_other=-0.25,
+                            move_frame=move_frame)
     sac_cfg = sac.SACConfig(hidden=(16, 16), learning_starts=16, batch_size=16)
     out = tmp_path / "run"
     r = train.train("C", 0, steps=40, workers=1, seed=0, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
@@ -129,3 +132,13 @@ def test_training_with_prior_data_end_to_end(tmp_path):
     pri2 = [x for x in lines if x["kind"] == "prior"]
     assert len(pri2) == 2 and not pri2[1]["fresh"] and pri2[1]["transitions"] == pri[0]["transitions"]
     assert r2["steps"] >= 48
+    # the agents' input size follows --move-frame, in the files and the config, across the resume
+    dim = mdp.OBS_DIM if move_frame else mdp.OBS_BASE_DIM
+    assert json.loads((d / "config.json").read_text())["obs_dim"] == dim
+    sk = skills.Skills.load(out)
+    assert sk.agents["G0"].obs_dim == dim
+    s0 = topology.parse_pdata("")
+    m = mdp.moves_of(s0)[0]
+    o = np.random.default_rng(2).normal(size=(2, mdp.OBS_DIM)).astype(np.float32)
+    np.testing.assert_array_equal(sk.act(o, [s0] * 2, [m] * 2, True),
+                                  sk.agents["G0"].act(o[:, :dim], deterministic=True))

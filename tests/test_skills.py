@@ -127,6 +127,36 @@ def test_action_to_curve_equal_link_shares_and_ranges():
         action_to_curve(np.zeros(3))
 
 
+def test_move_frame_locates_the_moves_segments(straight):
+    """The frame is computed from rho's masks and the points: on the straight rope (along x) each
+    segment's centroid is the mean of its links' centres, its direction is along the rope, and its
+    a0 picks a link of the segment."""
+    _, pts = straight
+    eta = mdp.scale_eta(observe(pts)).reshape(22, 3)
+    centres = 0.5 * (eta[:-1, :2] + eta[1:, :2])
+    p2 = _states_by_crossings(2)[2][0]
+    params = np.array([3.5, 8.25, 12.0, 17.75])
+    seen = set()
+    for m in mdp.moves_of(p2):
+        t = mdp.move_type(m)
+        o = mdp.make_obs(pts, m, params)
+        assert o.shape == (OBS_DIM,) and np.array_equal(o[:mdp.OBS_BASE_DIM], np.concatenate(
+            [mdp.scale_eta(observe(pts)), encode_move(m, params)]))
+        f = o[mdp.OBS_BASE_DIM:]
+        rho = encode_move(m, params)
+        masks = rho[3:24], rho[24:45]
+        for k, mask in enumerate(masks):
+            a0, c, d = f[5 * k], f[5 * k + 1:5 * k + 3], f[5 * k + 3:5 * k + 5]
+            np.testing.assert_allclose(c, (mask[:, None] * centres).sum(0) / mask.sum(), atol=1e-5)
+            np.testing.assert_allclose(d, [np.sign(pts[-1, 0] - pts[0, 0]), 0.0], atol=1e-3)
+            assert mask[action_to_curve(np.array([a0, 0, 0, 0])).link] > 0
+        np.testing.assert_allclose(f[10:], f[6:8] - f[1:3], atol=1e-6)
+        if t == "R1":
+            np.testing.assert_array_equal(f[:5], f[5:10])
+        seen.add(t)
+    assert seen == {"R1", "R2", "Cross"}
+
+
 def test_observe_centres_the_middle_link(straight):
     _, pts = straight
     shifted = pts + np.array([0.3, -0.2, 0.0])
@@ -205,7 +235,7 @@ def test_her_relabels_to_every_move_that_yields_the_achieved_successor(straight)
         np.testing.assert_array_equal(a, act)
         rho = encode_move(m, [])
         for row in o:
-            np.testing.assert_array_equal(row[-RHO_DIM:], rho)
+            np.testing.assert_array_equal(row[mdp.OBS_POINTS_DIM:mdp.OBS_BASE_DIM], rho)
             np.testing.assert_array_equal(row[:-RHO_DIM], obs[0][:-RHO_DIM])
     # a success is also copied to the other moves with the same target, never to itself
     e2 = _fake_episode(straight, move, [target], "goal")
@@ -255,7 +285,7 @@ def test_symmetry_augmentation_is_consistent(straight):
         turned = rope_sim.turned_curve(c0, mdp._quarter_turns(sym))  # the turn first, then the mirror
         assert c1.dy == pytest.approx(-turned.dy if "mirror" in sym else turned.dy) and c1.dx == pytest.approx(turned.dx)
         o, a, r, n2, t = episode_transitions(f, RW)
-        np.testing.assert_array_equal(o[0][-RHO_DIM:], encode_move(f.move, f.start.params))
+        np.testing.assert_array_equal(o[0][mdp.OBS_POINTS_DIM:mdp.OBS_BASE_DIM], encode_move(f.move, f.start.params))
     mirrored = mdp.transform_episode(e, "mirror")
     assert mirrored.target == topology.mirror(pd) and mirrored.target != pd
     # a quarter turn keeps the P-data; four are the identity; the turned points are what the
@@ -515,7 +545,7 @@ def test_warm_start_copies_the_previous_levels_agent(tmp_path):
 
     cfg, sac_cfg = _tiny()
     (tmp_path / "level0" / "best").mkdir(parents=True)
-    g0 = sac.SAC(OBS_DIM, ACT_DIM, sac_cfg, seed=123)
+    g0 = sac.SAC(mdp.OBS_BASE_DIM, ACT_DIM, sac_cfg, seed=123)  # without the move frame, as the default run
     with torch.no_grad():
         g0.log_alpha.fill_(-5.0)  # a G0 whose alpha has collapsed
     util.save_torch(g0.state_dict(), tmp_path / "level0" / "best" / "G0.pt")
@@ -527,3 +557,7 @@ def test_warm_start_copies_the_previous_levels_agent(tmp_path):
     assert warm.warm_started == {"G1": str(tmp_path / "level0" / "best" / "G0.pt")} and not cold.warm_started
     assert a.alpha == pytest.approx(sac_cfg.init_alpha)  # alpha restarts: the new level needs exploring
     assert not all(torch.equal(p, q) for p, q in zip(b.actor.parameters(), g0.actor.parameters()))
+    framed = train._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True, move_frame=True),
+                            sac_cfg, None, False)
+    with pytest.raises(ValueError, match="move-frame must match"):
+        framed.agent("G1")

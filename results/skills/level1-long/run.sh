@@ -12,15 +12,15 @@ CODE=${CODE:-$ROOT}
 export PYTHONPATH="$CODE"
 cd "$ROOT"
 OUT=${OUT:-runs/C-l1-long}
-python -m knot train --partition C --level 1 --archive results/skills/level0-long/archive.npz \
+python "$CODE/knot.py" train --partition C --level 1 --archive results/skills/level0-long/archive.npz \
   --steps 150000 --prior-curves 20000 --bc-steps 1000 --eval-every 6000 --eval-episodes 64 --utd 2 \
   --target-entropy -2 --reward-other -0.25 --reward-stay -0.05 --reward-lost -1 \
   --seed 0 --workers 1 --torch-threads 1 --max-time ${MAX_TIME:-135m} --quiet --json --out $OUT \
   $([ -f $OUT/level1/checkpoint.pt ] && echo --resume) >> $OUT.train.json 2>> $OUT.train.err
 # skill-eval on the shipped level-1 goals (those the shipped G1 is measured on): the new G1 exported
 # into a policies folder beside them
-rm -rf $OUT-policies && python -m knot export-policies $OUT $OUT-policies > /dev/null
+rm -rf $OUT-policies && python "$CODE/knot.py" export-policies $OUT $OUT-policies > /dev/null
 cp policies/level1/goals.npz $OUT-policies/level1/
-python -m knot skill-eval --policies $OUT-policies --level 1 --episodes 100 --executor all --workers 1 --json \
+python "$CODE/knot.py" skill-eval --policies $OUT-policies --level 1 --episodes 100 --executor all --workers 1 --json \
   > $OUT.eval.json 2> $OUT.eval.err
 echo done > $OUT.done

@@ -16,12 +16,12 @@ COMMON="--partition C --level 1 --archive results/skills/level0-long/archive.npz
 for ARM in base rot; do
   OUT=runs/l1-$ARM
   EXTRA=$([ $ARM = rot ] && echo --augment-rotations)
-  python -m knot train $COMMON $EXTRA --out $OUT $([ -f $OUT/level1/checkpoint.pt ] && echo --resume) \
+  python "$CODE/knot.py" train $COMMON $EXTRA --out $OUT $([ -f $OUT/level1/checkpoint.pt ] && echo --resume) \
     >> $OUT.train.json 2>> $OUT.train.err &
 done
 wait
 for ARM in base rot; do
-  python -m knot skill-eval --policies runs/l1-$ARM --level 1 --episodes 100 --executor skills --workers 1 --json \
+  python "$CODE/knot.py" skill-eval --policies runs/l1-$ARM --level 1 --episodes 100 --executor skills --workers 1 --json \
     > runs/l1-$ARM.eval.json 2> runs/l1-$ARM.eval.err
 done
 echo done > runs/l1-rot.done
