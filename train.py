@@ -75,7 +75,8 @@ class TrainConfig:
     move_frame: bool = False
     """The agents also see where the move's segments lie: their middle links and centroids and the
     vector between them (mdp.move_frame; 127 inputs instead of 115). Off: the recipe the shipped
-    G0 and G1 were trained with."""
+    G0 and G1 were trained with; at level 1 (seed 0) the frame did no better than it at equal curves
+    (RESULTS.md §10)."""
     random_steps: int = 1000
     """Uniform random actions for the first this many real steps (curves) of a run."""
     random_frac: float = 0.2
