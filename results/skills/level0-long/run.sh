@@ -6,7 +6,7 @@ cd "$(dirname "$0")/../../.." && . .venv/bin/activate
 OUT=${OUT:-runs/C-long}
 knot train --partition C --level 0 --steps 90000 --prior-curves 30000 --bc-steps 3000 \
   --eval-every 6000 --eval-episodes 64 --utd 2 --target-entropy -2 --reward-other -0.25 --reward-stay -0.05 \
-  --seed 0 --workers 2 --torch-threads 1 --max-time 85m --quiet --json --out $OUT $([ -f $OUT/level0/checkpoint.pt ] && echo --resume) \
+  --seed 0 --workers 2 --torch-threads 1 --max-time ${MAXTIME:-85m} --quiet --json --out $OUT $([ -f $OUT/level0/checkpoint.pt ] && echo --resume) \
   > $OUT.train.json 2> $OUT.train.err
 knot skill-eval --policies $OUT --level 0 --episodes 100 --executor all --workers 2 --json > $OUT.eval.json 2> $OUT.eval.err
 echo done > $OUT.done
