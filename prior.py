@@ -19,18 +19,23 @@ hindsight, a behaviour-cloning warm start of the actor on them, and RLPD-style m
   * `attach(trainer, pool, sample, fresh)`: the trainer's hook (train.py calls it when
     TrainConfig.prior_curves > 0).
 
-Imports only modules below train (mdp, rope_sim, sac): train imports this module.
+Imports only modules below train (mdp, rope_sim, sac, util): train imports this module.
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
 import time
+import zipfile
 from dataclasses import dataclass, field
 
 import numpy as np
 
 import mdp
 import sac
+import util
 from mdp import ACT_DIM, OBS_DIM, Rewards, agent_key, episode_transitions, her_copies
 
 
@@ -209,23 +214,71 @@ class MixedBuffer:
 # ---------------------------------------------------------------------------------------------
 
 
+# A resumed run needs the same prior transitions again; collecting them costs as much as the first
+# time (30,000 curves: ~12 min on 2 workers), so the run folder keeps them. Only the transitions
+# and the summary are kept: the archive offers and the warm start happen on a fresh run only.
+CACHE = "prior.npz"
+
+
+def _cache_ident(tr) -> str:
+    """What the prior data depends on: the settings that feed `collect`, and the start archive."""
+    cfg = tr.cfg
+    start = tr.dir / "archive_start.npz"
+    digest = hashlib.sha256(start.read_bytes()).hexdigest() if start.is_file() else ""
+    return json.dumps({"format": "knot-prior-v1", "curves": cfg.prior_curves, "rewards": dataclasses.astuple(cfg.rewards),
+                       "partition": tr.partition, "seed": [tr.seed, tr.level], "augment": cfg.augment,
+                       "her": cfg.her, "batch": max(cfg.n_envs, 64), "rotations": cfg.augment_rotations,
+                       "start": digest}, sort_keys=True)
+
+
+def save_cache(path, ident: str, data: PriorData) -> None:
+    """The transitions and summary of `data` in one .npz (written atomically)."""
+    arrays = {f"t{j}_{i}": x for i, (k, tr) in enumerate(sorted(data.transitions.items())) for j, x in enumerate(tr)}
+    meta = {"ident": ident, "keys": sorted(data.transitions), "curves": data.curves, "invalid": data.invalid,
+            "success_curves": data.success_curves, "by_type": data.by_type}
+    util.save_npz(path, meta=np.asarray(json.dumps(meta)), **arrays)
+
+
+def load_cache(path, ident: str) -> PriorData | None:
+    """The PriorData `save_cache` wrote, if `path` holds one made with the same `ident`; else None
+    (missing, damaged or other settings: the caller collects again)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("ident") != ident:
+                return None
+            data = PriorData(curves=int(meta["curves"]), invalid=int(meta["invalid"]),
+                             success_curves=int(meta["success_curves"]), by_type=dict(meta["by_type"]))
+            for i, k in enumerate(meta["keys"]):
+                data.transitions[k] = tuple(np.asarray(z[f"t{j}_{i}"], dtype=np.float32) for j in range(5))
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+        return None
+    return data
+
+
 def attach(tr, pool, sample, fresh: bool) -> dict:
     """Collect the prior data of trainer `tr` (train._Trainer), make every agent with prior data
     learn from a MixedBuffer, and for a new run (`fresh`): count the prior curves as real steps,
     offer their results to the archive, and warm-start each agent's actor on its successes
-    (TrainConfig.bc_steps; saved as DIR/bc/<agent>.pt). A resumed run re-collects the same data
-    (same seed) and keeps its agents and step count. Returns a summary for metrics.jsonl."""
+    (TrainConfig.bc_steps; saved as DIR/bc/<agent>.pt). A resumed run reads the same data back
+    from DIR/prior.npz (or, without it, collects it again: same seed, same data) and keeps its
+    agents and step count. Returns a summary for metrics.jsonl."""
     cfg = tr.cfg
     if not 0.0 <= cfg.prior_ratio <= 1.0:
         raise ValueError(f"prior_ratio={cfg.prior_ratio} must be in [0, 1]")
     if cfg.bc_steps < 0:
         raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
     t0 = time.time()
-    data = collect(pool, sample, cfg.prior_curves, cfg.rewards, tr.partition, [tr.seed, tr.level],
-                   augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
+    cache, ident = tr.dir / CACHE, _cache_ident(tr)
+    data = None if fresh else load_cache(cache, ident)
+    cached = data is not None
+    if data is None:
+        data = collect(pool, sample, cfg.prior_curves, cfg.rewards, tr.partition, [tr.seed, tr.level],
+                       augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
+        save_cache(cache, ident, data)
     info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
             "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
-            "collect_seconds": time.time() - t0, "fresh": bool(fresh), "bc": {}}
+            "collect_seconds": time.time() - t0, "fresh": bool(fresh), "cached": cached, "bc": {}}
     for key, buf in data.buffers(tr.seed, tr.obs_dim).items():
         tr.agent(key)
         tr.learn_from[key] = MixedBuffer(tr.buffers[key], buf, cfg.prior_ratio)

@@ -3,6 +3,7 @@ the trainer with prior data end to end on the real simulator."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -100,6 +101,22 @@ def test_bc_raises_the_log_likelihood_of_the_successes(data):
     assert abs(float(ll) - info["loglik_train_after"]) < 1e-4
 
 
+def test_the_resume_cache_holds_the_transitions_and_refuses_others(tmp_path, data):
+    path = tmp_path / "prior.npz"
+    prior.save_cache(path, "settings A", data)
+    back = prior.load_cache(path, "settings A")
+    assert (back.curves, back.invalid, back.success_curves, back.by_type) == \
+        (data.curves, data.invalid, data.success_curves, data.by_type)
+    assert set(back.transitions) == set(data.transitions)
+    for k in data.transitions:
+        for x, y in zip(back.transitions[k], data.transitions[k]):
+            np.testing.assert_array_equal(x, y)
+    assert prior.load_cache(path, "settings B") is None  # made under other settings: collect again
+    assert prior.load_cache(tmp_path / "missing.npz", "settings A") is None
+    path.write_bytes(path.read_bytes()[:100])  # damaged
+    assert prior.load_cache(path, "settings A") is None
+
+
 def test_mixed_buffer_draws_the_ratio_from_each():
     on, pr = sac.ReplayBuffer(3, 1, 10, seed=0), sac.ReplayBuffer(3, 1, 10, seed=1)
     mix = prior.MixedBuffer(on, pr, 0.25)
@@ -125,13 +142,27 @@ def test_training_with_prior_data_end_to_end(tmp_path, move_frame):
     assert r["steps"] >= 40 and r["updates"] > 0 and (d / "best" / "G0.pt").exists()
     if pri[0]["success_curves"]:
         assert (d / "bc" / "G0.pt").exists() and pri[0]["bc"]["G0"]["steps"] == 5
-    # a resumed run rebuilds the same prior data and keeps its step count
+    # a resumed run reads the same prior data back from the run folder and keeps its step count; a
+    # copy without the cache collects it again and continues to the same agent
+    assert (d / prior.CACHE).is_file() and not pri[0]["cached"]
+    if not move_frame:
+        twin = tmp_path / "twin"
+        shutil.copytree(out, twin)
+        (twin / "level0" / prior.CACHE).unlink()
     r2 = train.train("C", 0, steps=48, workers=1, seed=0, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg,
                      progress=False)
     lines = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
     pri2 = [x for x in lines if x["kind"] == "prior"]
     assert len(pri2) == 2 and not pri2[1]["fresh"] and pri2[1]["transitions"] == pri[0]["transitions"]
+    assert pri2[1]["cached"] and pri2[1]["success_labels"] == pri[0]["success_labels"]
     assert r2["steps"] >= 48
+    if not move_frame:
+        r3 = train.train("C", 0, steps=48, workers=1, seed=0, out=twin, resume=True, cfg=cfg, sac_cfg=sac_cfg,
+                         progress=False)
+        assert r3["steps"] == r2["steps"] and r3["updates"] == r2["updates"]
+        a, b = sac.SAC.load(d / "last" / "G0.pt"), sac.SAC.load(twin / "level0" / "last" / "G0.pt")
+        for x, y in zip(a.actor.state_dict().values(), b.actor.state_dict().values()):
+            torch.testing.assert_close(x, y, rtol=0, atol=0)
     # the agents' input size follows --move-frame, in the files and the config, across the resume
     dim = mdp.OBS_DIM if move_frame else mdp.OBS_BASE_DIM
     assert json.loads((d / "config.json").read_text())["obs_dim"] == dim
