@@ -173,10 +173,19 @@ def _legacy_record_path(out: Path, set_name: str, column: str, i: int, seed: int
     return out / "runs" / set_name / column / (f"g{i:02d}_s{seed}" + ("" if max_curves is None else f"_c{max_curves}") + ".json")
 
 
-def _settled(rec: dict, cap_s: float, policies: str | None = None, max_curves: int | None = None) -> bool:
+def _same_weights(rec: dict, weights: str | None) -> bool:
+    """A record names the digest of the weights its executor acted with (`Executor.weights`); one
+    written before records did is taken to be of the current ones."""
+    return rec.get("weights", weights) == weights
+
+
+def _settled(rec: dict, cap_s: float, policies: str | None = None, max_curves: int | None = None,
+             weights: str | None = None) -> bool:
     """Whether an existing record settles the run under this very budget (`cap_s`, `max_curves`)
-    with these policies, so that resume skips it: solved within the cap, or failed."""
+    with these policies and weights, so that resume skips it: solved within the cap, or failed."""
     if rec.get("policies") != policies or rec.get("max_curves") != max_curves or rec.get("cap_s") != cap_s:
+        return False
+    if not _same_weights(rec, weights):
         return False
     if rec.get("status") == "solved":
         return rec["seconds"] <= cap_s
@@ -188,31 +197,36 @@ def _existing(out: Path, job: dict) -> dict | None:
     for path in (Path(job["path"]), _legacy_record_path(out, job["set"], job["column"], job["goal"], job["seed"],
                                                         job["max_curves"])):
         rec = _read_record(path) if path.is_file() else None
-        if rec is not None and _settled(rec, job["cap_s"], job["policies"], job["max_curves"]):
+        if rec is not None and _settled(rec, job["cap_s"], job["policies"], job["max_curves"], job["weights"]):
             return rec
     return None
 
 
-def check_policies(out, set_name: str, column: str, cap_s: float | None, max_curves: int | None,
+def check_policies(out, set_name: str, executor: Executor, cap_s: float | None, max_curves: int | None,
                    policies: str | None) -> None:
-    """The budget's folder holds no records of other policies (they would be replaced): ValueError."""
+    """The budget's folder holds no records of other policies or weights (they would be replaced): ValueError."""
     cap_s = set_goals(set_name)[1] if cap_s is None else cap_s
-    _check_same_policies(Path(out) / "runs" / set_name / column / budget_dir(float(cap_s), max_curves), policies)
+    folder = Path(out) / "runs" / set_name / executor.describe() / budget_dir(float(cap_s), max_curves)
+    _check_same_policies(folder, policies, executor.weights())
 
 
-def _check_same_policies(folder: Path, policies: str | None) -> None:
+def _check_same_policies(folder: Path, policies: str | None, weights: str | None = None) -> None:
     for p in sorted(folder.glob("g*_s*.json")) if folder.is_dir() else []:
         rec = None if p.name.endswith(".traj.json") else _read_record(p)
         if rec is not None and rec.get("policies") != policies:
             raise util.BadInput(f"{folder} holds records of other policies ({rec.get('policies') or 'the shipped ones'}): "
                              "give this evaluation another --out")
+        if rec is not None and not _same_weights(rec, weights):
+            raise util.BadInput(f"{folder} holds records of other weights ({rec['weights']}, these are {weights}; "
+                                "the policies changed since): give this evaluation another --out")
 
 
 # ---- running the runs ----
 def _run_one(job: dict, executor: Executor, pool, progress=None) -> tuple[dict, dict | None]:
     """One (goal, seed) run on `pool`: (its record, its trajectory or None after a crash). Writes nothing."""
     rec = {k: job[k] for k in ("set", "column", "goal", "label", "seed", "cap_s", "max_curves")}
-    rec.update(workers=pool.workers, policies=job["policies"], goals=[str(p) for p in job["diagrams"]])
+    rec.update(workers=pool.workers, policies=job["policies"], weights=job["weights"],
+               goals=[str(p) for p in job["diagrams"]])
     t0 = time.monotonic()
     traj = None
     try:
@@ -309,7 +323,7 @@ def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str |
                 rec, traj = ray.get(ref)
             except Exception as e:  # the task itself died (its worker killed, out of memory)
                 rec, traj = {**{k: job[k] for k in ("set", "column", "goal", "label", "seed", "cap_s", "max_curves")},
-                             "workers": workers, "policies": job["policies"],
+                             "workers": workers, "policies": job["policies"], "weights": job["weights"],
                              "goals": [str(p) for p in job["diagrams"]], "status": "crash", "seconds": 0.0,
                              "error": util.one_line(e), "traceback": str(e), "success": False}, None
             done(job, rec, traj)
@@ -351,14 +365,16 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
         raise ValueError("a pool is for the in-process path (parallel=1, no address)")
     cap_s, seeds = float(cap_s), [int(s) for s in seeds]
     columns = [ex.describe() for ex in executors]
-    for column in columns:
+    weights = [ex.weights() for ex in executors]
+    for column, w in zip(columns, weights):
         folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
-        _check_same_policies(folder, policies)
+        _check_same_policies(folder, policies, w)
         util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s,
                                                    "max_curves": max_curves, "seeds": seeds,
                                                    "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
     jobs = [{"set": set_name, "column": column, "executor": e, "goal": i, "label": label, "seed": seed,
-             "cap_s": cap_s, "max_curves": max_curves, "policies": policies, "diagrams": list(diagrams),
+             "cap_s": cap_s, "max_curves": max_curves, "policies": policies, "weights": weights[e],
+             "diagrams": list(diagrams),
              "path": str(_record_path(out, set_name, column, i, seed, cap_s, max_curves))}
             for i, (label, diagrams) in enumerate(goals) for seed in seeds for e, column in enumerate(columns)]
     runs: dict = {}

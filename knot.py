@@ -755,7 +755,7 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     _checked(evaluate.check_parallel, parallel, workers, address)
     exs = [_planner_executor(x, policies) for x in (("skills", "random", "inverse") if executor == "all" else (executor,))]
     for ex in exs:
-        _checked(evaluate.check_policies, out, set_name, ex.describe(), cap, max_curves, policies)
+        _checked(evaluate.check_policies, out, set_name, ex, cap, max_curves, policies)
     if address is not None:
         console.log(f"eval on the Ray cluster {address}")
     try:

@@ -267,6 +267,21 @@ class Executor:
     def describe(self) -> str:
         return self.name
 
+    def weights(self) -> str | None:
+        """A digest of the learned weights this executor acts with (None: it has none), so that an
+        evaluation never counts runs of other weights under the same column."""
+        return None
+
+
+def weights_digest(modules: dict) -> str:
+    """sha1 (12 hex digits) of the named torch modules' parameters and buffers, in key order."""
+    h = hashlib.sha1()
+    for key in sorted(modules):
+        for name, t in modules[key].state_dict().items():
+            h.update(f"{key}.{name}:{tuple(t.shape)}".encode())
+            h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:12]
+
 
 class RandomExecutor(Executor):
     """Random curves, uniform over the curve ranges, blind to the planned move."""
@@ -324,6 +339,9 @@ class SkillsExecutor(Executor):
     def describe(self):
         return f"skills-{self.skills.partition}"
 
+    def weights(self):
+        return weights_digest({k: a.actor for k, a in self.skills.agents.items()})
+
 
 class InverseExecutor(Executor):
     """TWISTED's baseline: sample a batch of single curves from the inverse model conditioned on the
@@ -345,6 +363,9 @@ class InverseExecutor(Executor):
 
     def edge_ok(self, src, dst):
         return dst.n == src.n + 1
+
+    def weights(self):
+        return weights_digest({"inverse": self.net})
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
         one_torch_thread()

@@ -114,6 +114,44 @@ def test_a_rerun_with_other_policies_never_replaces_records(tmp_path, pool):
     assert _records(folder) == first
 
 
+def test_settled_needs_the_same_weights():
+    ok = {"status": "failed", "cap_s": 60.0, "seconds": 60.0, "policies": None, "max_curves": None}
+    assert evaluate._settled(dict(ok, weights="aaa"), 60, weights="aaa")
+    assert not evaluate._settled(dict(ok, weights="aaa"), 60, weights="bbb")
+    assert not evaluate._settled(dict(ok, weights=None), 60, weights="bbb")
+    assert evaluate._settled(ok, 60, weights="bbb")  # written before records named their weights
+
+
+def test_a_rerun_with_other_weights_never_replaces_records(tmp_path, pool):
+    """The shipped policies may change between two runs of the same command: the records say which
+    weights made them, and a rerun with others is refused instead of resuming into a mixed column."""
+    import copy
+
+    import torch
+
+    goals = [("one", [ONE])]
+    ex = planner.make_executor("inverse")
+    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    folder = tmp_path / "runs" / "mine" / "inverse" / "cap3s_c5"
+    first = _records(folder)
+    assert [r["weights"] for r in first.values()] == [ex.weights()] and ex.weights() is not None
+    again = planner.InverseExecutor(copy.deepcopy(ex.net))
+    assert again.weights() == ex.weights()
+    s = evaluate.run_eval("mine", again, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    assert all(r.get("skipped") for r in s["runs"])  # the same weights: resumed, nothing rerun
+    with torch.no_grad():
+        next(again.net.parameters()).view(-1)[0] += 1e-3
+    assert again.weights() != ex.weights()
+    with pytest.raises(ValueError, match="other weights"):
+        evaluate.run_eval("mine", again, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    with pytest.raises(ValueError, match="other weights"):  # what `knot eval` checks before it starts
+        evaluate._check_same_policies(folder, None, again.weights())
+    assert _records(folder) == first
+    assert planner.RandomExecutor().weights() is None
+    sk = planner.make_executor("skills")
+    assert sk.weights() == planner.make_executor("skills").weights() != ex.weights()
+
+
 def test_reruns_under_other_budgets_add_records_beside_the_old_ones(tmp_path, pool):
     """Another --cap or another --max-curves into the same folder: a budget folder each, none
     replaced; the tables have one table per budget and say which budget each column is at."""
