@@ -220,14 +220,18 @@ class MixedBuffer:
 CACHE = "prior.npz"
 
 
-def _cache_ident(tr) -> str:
-    """What the prior data depends on: the settings that feed `collect`, and the start archive."""
+def _collect_args(tr) -> dict:
+    """`collect`'s arguments for trainer `tr`, after (pool, sample)."""
     cfg = tr.cfg
+    return dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=tr.partition, seed=[tr.seed, tr.level],
+                augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
+
+
+def _cache_ident(tr, args: dict) -> str:
+    """What the prior data depends on: `collect`'s arguments, and the start archive."""
     start = tr.dir / "archive_start.npz"
     digest = hashlib.sha256(start.read_bytes()).hexdigest() if start.is_file() else ""
-    return json.dumps({"format": "knot-prior-v1", "curves": cfg.prior_curves, "rewards": dataclasses.astuple(cfg.rewards),
-                       "partition": tr.partition, "seed": [tr.seed, tr.level], "augment": cfg.augment,
-                       "her": cfg.her, "batch": max(cfg.n_envs, 64), "rotations": cfg.augment_rotations,
+    return json.dumps({"format": "knot-prior-v1", **args, "rewards": dataclasses.astuple(args["rewards"]),
                        "start": digest}, sort_keys=True)
 
 
@@ -269,12 +273,12 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
     if cfg.bc_steps < 0:
         raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
     t0 = time.time()
-    cache, ident = tr.dir / CACHE, _cache_ident(tr)
+    args = _collect_args(tr)
+    cache, ident = tr.dir / CACHE, _cache_ident(tr, args)
     data = None if fresh else load_cache(cache, ident)
     cached = data is not None
     if data is None:
-        data = collect(pool, sample, cfg.prior_curves, cfg.rewards, tr.partition, [tr.seed, tr.level],
-                       augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
+        data = collect(pool, sample, **args)
         save_cache(cache, ident, data)
     info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
             "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
