@@ -51,6 +51,7 @@ class PriorData:
     curves: int = 0
     invalid: int = 0
     success_curves: int = 0  # curves whose result is one legal move from their source
+    goal_curves: int = 0  # curves whose result is the move they were run for
     by_type: dict = field(default_factory=dict)  # move type -> success labels (symmetric copies included)
     labels: list = field(default_factory=list)  # (src, move, achieved) of every success label, in order
 
@@ -74,9 +75,11 @@ def labelled_episodes(e: mdp.Episode, augment: bool = True, rotations: bool = Fa
 
 
 def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed, *, augment: bool = True,
-            her: bool = True, batch: int = 64, rotations: bool = False) -> PriorData:
+            her: bool = True, batch: int = 64, rotations: bool = False, policy=None) -> PriorData:
     """`n_curves` random curves, one per start drawn by `sample(n, rng)`, labelled (see the module
-    docstring). `seed` (an int or a list of ints) fixes the starts, the moves and the curves."""
+    docstring). `seed` (an int or a list of ints) fixes the starts, the moves and the curves.
+    `policy(rngs) -> mdp.Policy` replaces the random curves by a policy's (one generator per curve,
+    as `mdp.random_policy` takes), for rounds of goal-conditioned supervised learning."""
     if n_curves < 0:
         raise ValueError(f"n_curves={n_curves} must be >= 0")
     seed = list(np.atleast_1d(seed).astype(int))
@@ -87,7 +90,7 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
     while data.curves < n_curves:
         b = min(batch, n_curves - data.curves)
         goals = sample(b, rng)
-        pol = mdp.random_policy([np.random.default_rng(seed + [14, data.curves + i]) for i in range(b)])
+        pol = (policy or mdp.random_policy)([np.random.default_rng(seed + [14, data.curves + i]) for i in range(b)])
         eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], pol, 1, rewards=rewards)
         data.curves += b
         for e in eps:
@@ -98,6 +101,7 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
                 data.reached.append((e.pdatas[0], e.snapshots[0], e.points[0]))
             if mdp.successor_moves(e.src).get(e.achieved):
                 data.success_curves += 1
+            data.goal_curves += bool(e.success)
             for f in labelled_episodes(e, augment, rotations):
                 lab = [(f.move, episode_transitions(f, rewards))]
                 if her:

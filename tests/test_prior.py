@@ -80,6 +80,19 @@ def test_collection_is_deterministic_under_a_seed(pool, arch, data):
     assert not np.array_equal(other.transitions["G0"][1][:16], data.transitions["G0"][1][:16])
 
 
+def test_a_policy_replaces_the_random_curves(pool, arch, data):
+    """`policy` (for rounds of goal-conditioned supervised learning) acts instead of the uniform
+    curves; the random one given explicitly is the default, and the goal curves are counted."""
+    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
+    same = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], policy=mdp.random_policy)
+    np.testing.assert_array_equal(same.transitions["G0"][1], data.transitions["G0"][1])
+    assert same.goal_curves == data.goal_curves <= data.success_curves
+    fixed = np.float32([0.1, 0.4, -0.3, 0.5])
+    const = lambda rngs: (lambda obs, srcs, moves, idx=None: np.tile(fixed, (len(obs), 1)))  # noqa: E731
+    got = prior.collect(pool, draw, 16, REWARDS, "C", [0, 0], augment=False, policy=const)
+    np.testing.assert_array_equal(got.transitions["G0"][1], np.tile(fixed, (len(got.transitions["G0"][1]), 1)))
+
+
 def test_quarter_turns_add_their_images_to_the_prior_data(pool, arch, data):
     """With rotations the same curves give four times the transitions and the labels (each image is
     also turned 3 ways), and the same set of labels (a turn keeps every state and move)."""
