@@ -6,18 +6,16 @@ variant fits a fresh actor (same seed) and runs skill-eval on the level's 100 sh
 (deterministic actions, M = 7). Variants: weight decay (AdamW), Gaussian noise on the rope's point
 inputs (in the observation's scaled units), and both. Run from the repository root:
     python results/skills/gcsl/bc_regular.py LEVEL CURVES ARCHIVE DATA.npz WORKERS OUT.json"""
-import json, os, sys, time
+import json, sys, time
 import numpy as np, torch
 sys.path.insert(0, ".")
-import rope_sim, train, prior, sac, skills, mdp
+sys.path.insert(0, "results/skills/gcsl")
+import rope_sim, prior, sac, skills
 from mdp import OBS_BASE_DIM, OBS_POINTS_DIM, ACT_DIM
+from common import CFG as cfg, bc_args, prior_set, shipped_eval
 
-torch.set_num_threads(1)
-level, n_curves, archive, data_path, workers, out_path = (int(sys.argv[1]), int(sys.argv[2]), sys.argv[3],
-                                                          sys.argv[4], int(sys.argv[5]), sys.argv[6])
-R = mdp.Rewards(1.0, -0.05, -0.25, -1.0)
+level, n_curves, archive, data_path, workers, out_path = bc_args()
 key = f"G{level}"
-cfg = sac.SACConfig()
 
 
 def fit(O, A, steps, wd, noise, seed=31):
@@ -44,21 +42,13 @@ def fit(O, A, steps, wd, noise, seed=31):
 
 
 with rope_sim.Pool(workers) as pool:
-    if os.path.exists(data_path):
-        z = np.load(data_path)
-        O, A = z["obs"], z["act"]
-    else:
-        arch = train.Archive.load(archive)
-        data = prior.collect(pool, lambda n, rng: train.sample_goals(arch, "C", level, n, rng), n_curves, R, "C", [0, level])
-        O, A = data.successes[key]
-        np.savez_compressed(data_path, obs=O, act=A)
-    goals = skills.load_goals(f"policies/level{level}/goals.npz")
+    O, A = prior_set(pool, level, n_curves, archive, data_path)
     out = {"level": level, "curves": n_curves, "labels": int(len(O)), "variants": []}
     for steps, wd, noise in [(1000, 0, 0), (1000, 0.01, 0), (1000, 0.1, 0), (1000, 0, 0.02), (1000, 0, 0.05),
                              (3000, 0, 0.05), (3000, 0.1, 0.05), (1000, 0, 0.1)]:
         t = time.time()
         agent, ho = fit(O, A, steps, wd, noise)
-        ev = skills.evaluate_goals(pool, goals, skills.Skills({key: agent}, "C", M=7, rewards=R).policy(True), 7, R, "C")
+        ev = shipped_eval(pool, level, agent)
         row = {"steps": steps, "weight_decay": wd, "noise": noise, "loglik_holdout": ho, "skill_eval": ev["success_rate"],
                "per_move_type": ev["per_move_type"], "seconds": round(time.time() - t, 1)}
         out["variants"].append(row)
