@@ -337,7 +337,8 @@ class SkillsExecutor(Executor):
                         stable=e.outcome != "invalid") for e in eps]
 
     def describe(self):
-        return f"skills-{self.skills.partition}"
+        # a non-default batch is its own column, so that its records never settle the default's
+        return f"skills-{self.skills.partition}" + ("" if self.batch == 12 else f"-b{self.batch}")
 
     def weights(self):
         return weights_digest({k: a.actor for k, a in self.skills.agents.items()})

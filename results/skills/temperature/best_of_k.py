@@ -4,7 +4,8 @@ scores one deterministic episode. For each temperature tau the actor's action is
 tanh(mean + tau * std * eps) (tau = 1: the policy's own sample, as the executor does today;
 tau = 0: its mean, every episode alike), K episodes of up to M = 7 curves per goal on the level's
 100 shipped goals, each episode with its own generator. Reports the per-episode success and the
-share of goals where at least one of the K succeeded. Run from the repository root:
+share of goals where at least one of the K succeeded; and for batches of the first j <= K episodes,
+the goals solved per curve spent. Run from the repository root:
     python results/skills/temperature/best_of_k.py LEVEL K TAUS WORKERS OUT.json   (TAUS: 0,0.1,0.3,1)"""
 import json, sys, time
 import numpy as np, torch
@@ -53,11 +54,17 @@ with rope_sim.Pool(workers) as pool:
             pol.uses_index = True
             eps += mdp.run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, 7, rewards=sk.rewards)
         succ = np.array([e.success for e in eps]).reshape(len(goals), k)
+        ncurves = np.array([len(e.actions) + (e.outcome == "invalid") for e in eps]).reshape(len(goals), k)
         types = [mdp.move_type(g[1]) for g in goals]
+        # the first j episodes of each goal as a batch of j: share of goals solved, curves a batch
+        # spent, and goals solved per curve (what a curve budget buys)
+        prefix = {j: {"any": float(succ[:, :j].any(1).mean()), "curves_per_batch": float(ncurves[:, :j].sum(1).mean()),
+                      "solved_per_curve": float(succ[:, :j].any(1).mean() / ncurves[:, :j].sum(1).mean())}
+                  for j in (1, 2, 3, 4, 6, 8, 12) if j <= k}
         row = {"tau": tau, "episodes": len(eps), "episode_success": float(succ.mean()),
                "any_of_k": float(succ.any(1).mean()),
                "any_of_k_per_type": {t: float(succ.any(1)[[x == t for x in types]].mean()) for t in sorted(set(types))},
-               "curves": int(sum(len(e.actions) for e in eps)), "seconds": round(time.time() - t, 1)}
+               "curves": int(sum(len(e.actions) for e in eps)), "batches": prefix, "seconds": round(time.time() - t, 1)}
         out["taus"].append(row)
         print(json.dumps(row), flush=True)
         json.dump(out, open(out_path, "w"), indent=1)
