@@ -183,7 +183,7 @@ def test_skills_executor_runs_agent_episodes_in_the_planner(pool):
 
     agent = sac.SAC(mdp.OBS_DIM, mdp.ACT_DIM, sac.SACConfig(hidden=(32, 32)), seed=0)
     ex = planner.SkillsExecutor(skills.Skills({"G0": agent}, "C", M=3, rewards=mdp.Rewards(goal=1.0, stay=0.0, other=-1.0)), batch=4)
-    assert ex.describe() == "skills-C"
+    assert ex.describe() == "skills-C-b4"  # a non-default batch names its column
     res = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
     assert res.success, res.stats
     assert planner.replay(res.trajectory).matches
