@@ -301,12 +301,13 @@ class SkillsExecutor(Executor):
     transition to. Each episode's move is one of the edge's parameter variants, drawn uniformly."""
 
     name = "skills"
+    DEFAULT_BATCH = 12
 
-    def __init__(self, skills, batch: int = 12, deterministic: bool = False):
+    def __init__(self, skills, batch: int = DEFAULT_BATCH, deterministic: bool = False):
         self.skills, self.batch, self.deterministic = skills, int(batch), deterministic
 
     @classmethod
-    def load(cls, policies=None, batch: int = 12) -> "SkillsExecutor":
+    def load(cls, policies=None, batch: int = DEFAULT_BATCH) -> "SkillsExecutor":
         import skills as skills_mod  # loads torch and the agents: only when asked for
 
         return cls(skills_mod.Skills.load(Path(policies) if policies is not None else DEFAULT_POLICIES), batch)
@@ -338,7 +339,7 @@ class SkillsExecutor(Executor):
 
     def describe(self):
         # a non-default batch is its own column, so that its records never settle the default's
-        return f"skills-{self.skills.partition}" + ("" if self.batch == 12 else f"-b{self.batch}")
+        return f"skills-{self.skills.partition}" + ("" if self.batch == self.DEFAULT_BATCH else f"-b{self.batch}")
 
     def weights(self):
         return weights_digest({k: a.actor for k, a in self.skills.agents.items()})

@@ -10,14 +10,14 @@ goals (deterministic actions, M = 7). Run from the repository root:
 import json, sys, time
 import numpy as np, torch
 sys.path.insert(0, ".")
+sys.path.insert(0, "results/skills/gcsl")
 import rope_sim, prior, sac, skills, mdp
 from mdp import OBS_BASE_DIM, OBS_POINTS_DIM, ACT_DIM, N_LINKS
+from common import CFG as cfg, R, shipped_eval
 
 torch.set_num_threads(1)
 level, data_path, workers, out_path = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4]
-R = mdp.Rewards(1.0, -0.05, -0.25, -1.0)
 key = f"G{level}"
-cfg = sac.SACConfig()
 SRC_DIM = 2 * N_LINKS
 
 
@@ -47,14 +47,13 @@ O, A = z["obs"], z["act"]
 t = time.time()
 OS = with_src(O)
 out = {"level": level, "labels": int(len(O)), "features_seconds": round(time.time() - t, 1), "arms": []}
-goals = skills.load_goals(f"policies/level{level}/goals.npz")
+goals = skills.load_goals(f"policies/level{level}/goals.npz")  # for the source-diagram arm, whose policy adds its inputs
 with rope_sim.Pool(workers) as pool:
     for arm, X in (("base", O[:, :OBS_BASE_DIM]), ("source diagram", OS)):
         for steps in (1000, 3000):
             agent = sac.SAC(X.shape[1], ACT_DIM, cfg, seed=skills.agent_seed(0, key))
             info = prior.bc_warm_start(agent, X, A, steps, cfg.batch_size, cfg.actor_lr, seed=31)
-            pol = skills.Skills({key: agent}, "C", M=7, rewards=R).policy(True) if arm == "base" else SrcPolicy(agent)
-            ev = skills.evaluate_goals(pool, goals, pol, 7, R, "C")
+            ev = shipped_eval(pool, level, agent) if arm == "base" else skills.evaluate_goals(pool, goals, SrcPolicy(agent), 7, R, "C")
             row = {"arm": arm, "steps": steps, "loglik_holdout": info["loglik_holdout_after"],
                    "loglik_train": info["loglik_train_after"], "skill_eval": ev["success_rate"],
                    "per_move_type": ev["per_move_type"], "failures": ev["failures"]}

@@ -11,17 +11,16 @@ as training curves. Deterministic under its seeds. Run from the repository root:
 import json, sys, time
 import numpy as np, torch
 sys.path.insert(0, ".")
-import rope_sim, train, prior, sac, skills, mdp
+sys.path.insert(0, "results/skills/gcsl")
+import rope_sim, train, prior, sac, skills
 from mdp import OBS_BASE_DIM, ACT_DIM
+from common import CFG as cfg, R, shipped_eval
 
 torch.set_num_threads(1)
 level, archive, n_prior, n_round, rounds, p_uni, workers, out_path = (
     int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6]),
     int(sys.argv[7]), sys.argv[8])
-R = mdp.Rewards(1.0, -0.05, -0.25, -1.0)
 key, BC_STEPS = f"G{level}", 1000
-goals = skills.load_goals(f"policies/level{level}/goals.npz")
-cfg = sac.SACConfig()
 
 
 def fit(o, a):
@@ -66,7 +65,7 @@ with rope_sim.Pool(workers) as pool:
         O.append(o); A.append(a)
         collect_s = time.time() - t
         agent, info = fit(np.concatenate(O), np.concatenate(A))
-        ev = skills.evaluate_goals(pool, goals, skills.Skills({key: agent}, "C", M=7, rewards=R).policy(True), 7, R, "C")
+        ev = shipped_eval(pool, level, agent)
         row = {"round": r, "curves": curves, "new_success_labels": int(len(o)), "success_labels": int(sum(len(x) for x in O)),
                "success_curves": data.success_curves, "goal_curves": data.goal_curves, "by_type": data.by_type, "collect_s": round(collect_s, 1),
                "wall_s": round(time.time() - t0, 1), "bc": {k: info[k] for k in ("loglik_train_after", "loglik_holdout_after", "seconds")},
