@@ -301,7 +301,7 @@ class SkillsExecutor(Executor):
     transition to. Each episode's move is one of the edge's parameter variants, drawn uniformly."""
 
     name = "skills"
-    DEFAULT_BATCH = 12
+    DEFAULT_BATCH = 3
 
     def __init__(self, skills, batch: int = DEFAULT_BATCH, deterministic: bool = False):
         self.skills, self.batch, self.deterministic = skills, int(batch), deterministic

@@ -274,9 +274,9 @@ def _replays(search, sim) -> None:
 def test_a_skills_batch_other_than_the_default_is_its_own_column(shipped):
     """Records of another batch size land in their own column (and folder), so that a resumed
     evaluation never settles the default's runs with them; the weights are the same."""
-    small = planner.SkillsExecutor(shipped.skills, batch=3)
-    assert shipped.describe() == "skills-C" and small.describe() == "skills-C-b3"
-    assert small.weights() == shipped.weights()
+    big = planner.SkillsExecutor(shipped.skills, batch=12)
+    assert shipped.describe() == "skills-C" and big.describe() == "skills-C-b12"
+    assert big.weights() == shipped.weights()
 
 
 def test_skills_batch_adds_every_configuration_and_each_replays(pool, shipped):
