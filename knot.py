@@ -364,15 +364,15 @@ def _field_docs(cls) -> dict:
 
 class FieldType(click.ParamType):
     """A dataclass field's type as a click type: int, finite float, optional float ('auto' for None),
-    optional bool ('auto', 'on', 'off') or a tuple of ints ('256,256')."""
+    optional bool ('auto', 'on', 'off'), a tuple of ints ('256,256') or text (checked by the config)."""
 
     def __init__(self, kind):
         self.kind = kind
         self.name = {int: "integer", float: "float", float | None: "float|auto", bool | None: "auto|on|off",
-                     tuple[int, ...]: "ints"}[kind]
+                     tuple[int, ...]: "ints", str: "text"}[kind]
 
     def convert(self, value, param, ctx):
-        if not isinstance(value, str):
+        if not isinstance(value, str) or self.kind is str:
             return value
         t = value.strip().lower()
         try:

@@ -426,6 +426,56 @@ def random_policy(rngs) -> Policy:
     return policy
 
 
+ACROSS_REACH = 0.15  # metres: how far past the under segment, along its normal, a move-aware curve may land
+
+
+def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: float = 0.25,
+                      sigma: float = 0.02) -> np.ndarray:
+    """Structured exploration, one action for one observation (eta ++ rho ...): with probability
+    `uniform_share` a uniform action, else a curve that carries a link of the requested move's over
+    segment (half the time its rope end, where it holds one) onto a link of the under segment (for
+    R1, another link of its one segment, at least 3 links away), then past it along that link's
+    normal by U(-ACROSS_REACH, ACROSS_REACH) m either side, plus N(0, sigma) m; z_max uniform. It
+    reads only which links the move names and where the rope lies, never an outcome: a prior over
+    curves, not a demonstration. At level 1 it performs the requested move about 20x as often as
+    uniform curves do (RESULTS.md §15)."""
+    if rng.random() < uniform_share:
+        return rng.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32)
+    p = unscale_eta(obs[:OBS_POINTS_DIM])[:, :2]
+    o = OBS_POINTS_DIM + len(MOVE_TYPES)
+    over_m, under_m = obs[o:o + N_LINKS], obs[o + N_LINKS:o + 2 * N_LINKS]
+    over = np.flatnonzero(over_m > 0.5)
+    over = over if len(over) else np.flatnonzero(over_m > 0)
+    under = np.flatnonzero(under_m > 0.5)
+    under = under if len(under) else np.flatnonzero(under_m > 0)
+    i = int(rng.choice(over))
+    ends = [e for e in (0, N_LINKS - 1) if e in set(over.tolist())]
+    if ends and rng.random() < 0.5:
+        i = int(rng.choice(ends))
+    j = int(rng.choice(under))
+    if i in set(under.tolist()):  # R1: another link of the same segment
+        far = under[np.abs(under - i) >= 3]
+        j = int(rng.choice(far)) if len(far) else j
+    centre = 0.5 * (p[:-1] + p[1:])
+    t = p[j + 1] - p[j]
+    normal = np.array([-t[1], t[0]]) / max(float(np.hypot(*t)), 1e-9)
+    d = centre[j] - centre[i] + normal * rng.uniform(-ACROSS_REACH, ACROSS_REACH) + rng.normal(0.0, sigma, 2)
+    d = np.clip(d, *rope_sim.D_RANGE)
+    return curve_to_action(Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*rope_sim.Z_RANGE))))
+
+
+def move_aware_policy(rngs, uniform_share: float = 0.25) -> Policy:
+    """`move_aware_action` as a policy (episode i draws from rngs[i], as `random_policy`)."""
+    rngs = list(rngs)
+
+    def policy(obs, srcs, moves, idx=None):
+        idx = range(len(obs)) if idx is None else idx
+        return np.stack([move_aware_action(o, rngs[i], uniform_share) for o, i in zip(obs, idx)]).astype(np.float32)
+
+    policy.uses_index = True
+    return policy
+
+
 def advance(e: Episode, obs: np.ndarray, action: np.ndarray, curve: Curve, result, M: int, rewards: Rewards) -> bool:
     """The MDP's one step: record the outcome of `curve` (the pool's CurveResult) in episode `e`.
     Returns whether the episode goes on (False after a topology change, the M-th curve or an

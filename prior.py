@@ -227,14 +227,16 @@ CACHE = "prior.npz"
 def _collect_args(tr) -> dict:
     """`collect`'s arguments for trainer `tr`, after (pool, sample)."""
     cfg = tr.cfg
-    return dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=tr.partition, seed=[tr.seed, tr.level],
+    args = dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=tr.partition, seed=[tr.seed, tr.level],
                 augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
+    return {**args, "policy": mdp.move_aware_policy} if cfg.explore == "move-aware" else args
 
 
 def _cache_ident(tr, args: dict) -> str:
     """What the prior data depends on: `collect`'s arguments, and the start archive."""
     start = tr.dir / "archive_start.npz"
     digest = hashlib.sha256(start.read_bytes()).hexdigest() if start.is_file() else ""
+    args = {**args, "policy": args["policy"].__name__} if "policy" in args else args  # uniform: as before
     return json.dumps({"format": "knot-prior-v1", **args, "rewards": dataclasses.astuple(args["rewards"]),
                        "start": digest}, sort_keys=True)
 

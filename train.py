@@ -82,6 +82,11 @@ class TrainConfig:
     random_frac: float = 0.2
     """After that, this share of the episodes still runs uniform random actions (exploration that
     keeps feeding the buffer successes and hindsight copies; off-policy SAC learns from them)."""
+    explore: str = "uniform"
+    """What the exploring curves are (the first random_steps, the random_frac episodes and the
+    prior data): 'uniform' random curves, or 'move-aware' (mdp.move_aware_action: a quarter
+    uniform, the rest carry a link of the requested move's over segment across its under segment;
+    a prior over curves that reads only which links the move names, never an outcome)."""
     buffer_capacity: int = 300_000
     """Replay capacity per agent (transitions, hindsight copies included)."""
     archive_cap: int = 200
@@ -527,7 +532,12 @@ def train(
     return result
 
 
+EXPLORE = ("uniform", "move-aware")
+
+
 def _check_config(cfg: TrainConfig) -> None:
+    if cfg.explore not in EXPLORE:
+        raise ValueError(f"explore={cfg.explore!r} must be one of {', '.join(EXPLORE)}")
     if not 0.0 <= cfg.random_frac <= 1.0:
         raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
     if not cfg.checkpoint_seconds > 0:
@@ -737,13 +747,15 @@ def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_sec
 
 
 def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
-    """The agents' stochastic policy, with uniform random actions for the flagged episodes."""
+    """The agents' stochastic policy, with exploring actions (TrainConfig.explore) for the flagged episodes."""
     agents = tr.policy(deterministic=False)
 
     def pol(obs, srcs, moves, idx=None):
         flags = random_rows[np.asarray(idx, dtype=int)]
         out = np.empty((len(obs), ACT_DIM), np.float32)
-        if flags.any():
+        if flags.any() and tr.cfg.explore == "move-aware":
+            out[flags] = [mdp.move_aware_action(o, tr.rng) for o in obs[flags]]
+        elif flags.any():
             out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), ACT_DIM))
         if (~flags).any():
             keep = np.nonzero(~flags)[0]

@@ -139,12 +139,27 @@ def test_mixed_buffer_draws_the_ratio_from_each():
     assert mix.sample(8)[2].tolist() == [1, 1, 0, 0, 0, 0, 0, 0]
 
 
-@pytest.mark.parametrize("move_frame", [False, True])
-def test_training_with_prior_data_end_to_end(tmp_path, move_frame):
+def test_move_aware_prior_data_is_labelled_by_topology_and_seeded(pool, arch, data):
+    """Structured exploration (mdp.move_aware_policy) in place of the uniform curves: other
+    actions, the same hindsight labelling (each label is the move topology computes), and a seed
+    fixes them."""
+    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
+    got = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], policy=mdp.move_aware_policy)
+    assert got.curves == 48 and not np.array_equal(got.transitions["G0"][1][:8], data.transitions["G0"][1][:8])
+    for src, move, achieved in got.labels:
+        assert topology.apply_move(src, move) == achieved
+        assert move in mdp.successor_moves(src)[achieved]
+    again = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], policy=mdp.move_aware_policy)
+    for x, y in zip(again.transitions["G0"], got.transitions["G0"]):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("move_frame,explore", [(False, "uniform"), (True, "uniform"), (False, "move-aware")])
+def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore):
     cfg = train.TrainConfig(n_envs=4, random_steps=0, eval_every=0, eval_episodes=4, checkpoint_every=1000,
                             level0_variants=4, buffer_capacity=5000, log_seconds=0.0, M=3,
                             prior_curves=24, bc_steps=5, reward_stay=-0.05, reward_other=-0.25,
-                            move_frame=move_frame)
+                            move_frame=move_frame, explore=explore)
     sac_cfg = sac.SACConfig(hidden=(16, 16), learning_starts=16, batch_size=16)
     out = tmp_path / "run"
     r = train.train("C", 0, steps=40, workers=1, seed=0, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)

@@ -157,6 +157,36 @@ def test_move_frame_locates_the_moves_segments(straight):
     assert seen == {"R1", "R2", "Cross"}
 
 
+def test_move_aware_curves_carry_the_over_segment_across_the_under_one():
+    """Structured exploration (mdp.move_aware_action) on real level-1 starts: every non-uniform
+    curve grabs a link of the move's over segment and lands within ACROSS_REACH (plus noise) of a
+    link of its under segment; a seed fixes the draws, and uniform_share=1 is the uniform action."""
+    goals = skills.load_goals(ROOT / "policies" / "level1" / "goals.npz")
+    seen = set()
+    for start, m in goals[:30]:
+        obs = mdp.make_obs(start.points, m, start.params)
+        rho = encode_move(m, start.params)
+        over, under = np.flatnonzero(rho[3:24] > 0), np.flatnonzero(rho[24:45] > 0)
+        p = np.asarray(start.points)[:, :2]
+        centres = 0.5 * (p[:-1] + p[1:])
+        rng = np.random.default_rng(5)
+        acts = [mdp.move_aware_action(obs, rng, uniform_share=0.0) for _ in range(20)]
+        again = np.random.default_rng(5)
+        np.testing.assert_array_equal(acts, [mdp.move_aware_action(obs, again, uniform_share=0.0) for _ in range(20)])
+        for a in acts:
+            c = action_to_curve(a)
+            assert c.link in set(over.tolist())
+            land = centres[c.link] + [c.dx, c.dy]
+            dist = np.hypot(*(centres[under] - land).T).min()
+            assert dist <= mdp.ACROSS_REACH + 0.1 or max(abs(c.dx), abs(c.dy)) >= 0.5 - 1e-6
+        seen.add(mdp.move_type(m))
+    assert seen == {"R1", "R2", "Cross"}
+    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
+    r2.random()  # the draw that picks uniform or move-aware
+    np.testing.assert_array_equal(mdp.move_aware_action(obs, r1, uniform_share=1.0),
+                                  r2.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32))
+
+
 def test_observe_centres_the_middle_link(straight):
     _, pts = straight
     shifted = pts + np.array([0.3, -0.2, 0.0])

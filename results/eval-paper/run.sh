@@ -8,7 +8,8 @@
 # CODE=/path/to/a/checkout runs another checkout's code (so that editing this one does not touch it).
 # PART=sets runs only the test sets, PART=named only overhand and figure8 (default: both, in turn), so
 # that a second core can take the named knots beside the sets; a run one of them has recorded, the
-# other skips.
+# other skips. EXECUTORS="random inverse" runs only those columns (default: all three), so that the
+# baselines, which no new skills change, can go first.
 set -u
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 CODE=${CODE:-$ROOT}
@@ -20,13 +21,13 @@ cd "$CODE"
 PART=${PART:-all}
 [ "$PART" = named ] || for SEEDS in 0 7; do
   for S in 3-easy 3-medium 3-hard 3-eval 4-eval; do
-    for X in random inverse skills; do
+    for X in ${EXECUTORS:-random inverse skills}; do
       $E --set $S --executor $X --seeds $SEEDS >> "$OUT/log.jsonl" 2>> "$OUT/log.err"
     done
   done
 done
 [ "$PART" = sets ] || for S in overhand figure8; do
-  for X in random inverse skills; do
+  for X in ${EXECUTORS:-random inverse skills}; do
     $E --set $S --executor $X --seeds 0,7,42,101,324 >> "$OUT/log.jsonl" 2>> "$OUT/log.err"
   done
 done

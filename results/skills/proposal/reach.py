@@ -5,8 +5,10 @@ the start under each proposal; a hit is a stable curve whose P-data is exactly t
 The proposal ("segments"): grab a link of the move's over segment (for R1, its one segment) and
 carry it to where a link of the under segment lies, plus a Gaussian offset of SIGMA metres; z_max
 uniform. It knows only which links the move names (rho's masks) and where the rope lies (eta),
-never the outcome: a prior over curves, not a demonstration. Run from the root:
-    python results/skills/proposal/reach.py LEVEL N SIGMA OUT.json"""
+never the outcome: a prior over curves, not a demonstration. "move-aware" is `mdp.move_aware_action`
+without its uniform share: the over segment's rope end half the time, where it holds one, and the
+target pushed past the under segment along its normal. Run from the root:
+    python results/skills/proposal/reach.py LEVEL N SIGMA OUT.json [random,segments,move-aware]"""
 import json, sys, time
 import numpy as np
 sys.path.insert(0, ".")
@@ -28,6 +30,7 @@ def segment_links(src, move):
 
 
 def segment_curve(points, over, under, rng, sigma):
+    """'segments': a link of the over segment to a link of the under segment, plus N(0, sigma)."""
     p = np.asarray(points)[:, :2]
     centre = 0.5 * (p[:-1] + p[1:])
     i, j = int(rng.choice(over)), int(rng.choice(under))
@@ -36,7 +39,11 @@ def segment_curve(points, over, under, rng, sigma):
     return Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*Z_RANGE)))
 
 
+PROPOSALS = {"segments": segment_curve}
+
+
 level, N, sigma, out_path = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
+NAMES = sys.argv[5].split(",") if len(sys.argv) > 5 else ["random", "segments"]
 goals = skills.load_goals(f"policies/level{level}/goals.npz")
 t0 = time.time()
 rows = []
@@ -44,14 +51,17 @@ with rope_sim.Pool(1) as pool:
     for k, (s, m) in enumerate(goals):
         target = mdp.target_of(s.pdata, m)
         legal = mdp.successor_moves(s.pdata)
-        rng = np.random.default_rng([level, 77, k])
         row = {"goal": k, "move_type": mdp.move_type(m)}
-        for name in ("random", "segments"):
+        for name in NAMES:
+            rng = np.random.default_rng([level, 77, k])
             if name == "random":
                 curves = [mdp.action_to_curve(a) for a in rng.uniform(-1, 1, (N, mdp.ACT_DIM))]
+            elif name == "move-aware":  # what training explores with, never uniform here
+                obs = mdp.make_obs(s.points, m, s.params)
+                curves = [mdp.action_to_curve(mdp.move_aware_action(obs, rng, 0.0, sigma)) for _ in range(N)]
             else:
                 over, under = segment_links(s, m)
-                curves = [segment_curve(s.points, over, under, rng, sigma) for _ in range(N)]
+                curves = [PROPOSALS[name](s.points, over, under, rng, sigma) for _ in range(N)]
             res = pool.run([(s.snapshot, c) for c in curves])
             got = [mdp.crossings(r.points)[0] if r.stable else None for r in res]
             row[name] = {"hits": sum(g == target for g in got),
@@ -61,7 +71,7 @@ with rope_sim.Pool(1) as pool:
         if k % 10 == 9:
             print(k + 1, round(time.time() - t0), flush=True)
 out = {"level": level, "curves_per_goal": N, "sigma": sigma, "goals": len(goals), "seconds": time.time() - t0}
-for name in ("random", "segments"):
+for name in NAMES:
     h = np.array([r[name]["hits"] for r in rows])
     out[name] = {"mean_hit_rate": float(h.mean() / N), "goals_with_a_hit": int((h > 0).sum()),
                  "lost_rate": float(np.mean([r[name]["lost"] for r in rows]) / N),
