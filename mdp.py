@@ -434,11 +434,11 @@ def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: 
     """Structured exploration, one action for one observation (eta ++ rho ...): with probability
     `uniform_share` a uniform action, else a curve that carries a link of the requested move's over
     segment (half the time its rope end, where it holds one) onto a link of the under segment (for
-    R1, another link of its one segment, at least 3 links away), then past it along that link's
-    normal by U(-ACROSS_REACH, ACROSS_REACH) m either side, plus N(0, sigma) m; z_max uniform. It
-    reads only which links the move names and where the rope lies, never an outcome: a prior over
-    curves, not a demonstration. At level 1 it performs the requested move about 20x as often as
-    uniform curves do (RESULTS.md §15)."""
+    R1, another link of its one segment, at least 3 links away), then on past it, to the side away
+    from the grabbed link, by U(0.02, ACROSS_REACH) m along that link's normal, plus N(0, sigma) m;
+    z_max uniform. It reads only which links the move names and where the rope lies, never an
+    outcome: a prior over curves, not a demonstration. At level 1 it performs the requested move
+    about 30x as often as uniform curves do (RESULTS.md §15)."""
     if rng.random() < uniform_share:
         return rng.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32)
     p = unscale_eta(obs[:OBS_POINTS_DIM])[:, :2]
@@ -459,7 +459,9 @@ def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: 
     centre = 0.5 * (p[:-1] + p[1:])
     t = p[j + 1] - p[j]
     normal = np.array([-t[1], t[0]]) / max(float(np.hypot(*t)), 1e-9)
-    d = centre[j] - centre[i] + normal * rng.uniform(-ACROSS_REACH, ACROSS_REACH) + rng.normal(0.0, sigma, 2)
+    if float(normal @ (centre[i] - centre[j])) > 0:  # to the far side, so that the carried rope lies across
+        normal = -normal
+    d = centre[j] - centre[i] + normal * rng.uniform(0.02, ACROSS_REACH) + rng.normal(0.0, sigma, 2)
     d = np.clip(d, *rope_sim.D_RANGE)
     return curve_to_action(Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*rope_sim.Z_RANGE))))
 

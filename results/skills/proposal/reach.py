@@ -7,8 +7,10 @@ carry it to where a link of the under segment lies, plus a Gaussian offset of SI
 uniform. It knows only which links the move names (rho's masks) and where the rope lies (eta),
 never the outcome: a prior over curves, not a demonstration. "move-aware" is `mdp.move_aware_action`
 without its uniform share: the over segment's rope end half the time, where it holds one, and the
-target pushed past the under segment along its normal. Run from the root:
-    python results/skills/proposal/reach.py LEVEL N SIGMA OUT.json [random,segments,move-aware,far]"""
+target pushed on past the under segment, away from the grabbed link, along its normal. (At commit 6d4d842
+it pushed to either side, and reach_l1.json and reach_l2.json were written so; reach_l1_far.json
+came from a script-local 'far' arm that did what move-aware does now.) Run from the root:
+    python results/skills/proposal/reach.py LEVEL N SIGMA OUT.json [random,segments,move-aware]"""
 import json, sys, time
 import numpy as np
 sys.path.insert(0, ".")
@@ -39,28 +41,7 @@ def segment_curve(points, over, under, rng, sigma):
     return Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*Z_RANGE)))
 
 
-def far_curve(points, over, under, rng, sigma):
-    """'far': as move-aware, but the target always lies on the far side of the under segment from
-    the grabbed link, by U(0.02, 0.15) m along the under link's normal (move-aware: either side)."""
-    p = np.asarray(points)[:, :2]
-    centre = 0.5 * (p[:-1] + p[1:])
-    i = int(rng.choice(over))
-    ends = [e for e in (0, N_LINKS - 1) if e in set(over.tolist())]
-    if ends and rng.random() < 0.5:
-        i = int(rng.choice(ends))
-    j = int(rng.choice(under))
-    if i in set(under.tolist()):
-        far = under[np.abs(under - i) >= 3]
-        j = int(rng.choice(far)) if len(far) else j
-    t = p[j + 1] - p[j]
-    n = np.array([-t[1], t[0]]) / max(float(np.hypot(*t)), 1e-9)
-    side = 1.0 if float(n @ (centre[i] - centre[j])) < 0 else -1.0
-    d = centre[j] - centre[i] + side * n * rng.uniform(0.02, 0.15) + rng.normal(0.0, sigma, 2)
-    d = np.clip(d, *D_RANGE)
-    return Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*Z_RANGE)))
-
-
-PROPOSALS = {"segments": segment_curve, "far": far_curve}
+PROPOSALS = {"segments": segment_curve}
 
 
 level, N, sigma, out_path = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
