@@ -5,7 +5,8 @@
 # stay uniform). Same seed, archive, rewards and SAC settings; stopped at 36,000 curves, where the
 # long run's best eval was. Then skill-eval of the best G1 on the shipped level-1 goals, against
 # random curves and the inverse model. A rerun resumes (same --out).
-# CODE=/path/to/a/checkout runs another checkout's code.
+# CODE=/path/to/a/checkout runs another checkout's code; OUT= and RES= name the run folder and the
+# committed results folder (default: the either-side move-aware version of 6d4d842, run from it).
 ROOT="$(cd "$(dirname "$0")/../../.." && pwd)"
 CODE=${CODE:-$ROOT}
 . "$ROOT/.venv/bin/activate"
@@ -21,6 +22,7 @@ rm -rf $OUT-policies && python "$CODE/knot.py" export-policies $OUT $OUT-policie
 cp policies/level1/goals.npz $OUT-policies/level1/
 python "$CODE/knot.py" skill-eval --policies $OUT-policies --level 1 --episodes 100 --executor all --workers 1 --json \
   > $OUT.eval.json 2> $OUT.eval.err
-cp $OUT/level1/metrics.jsonl $OUT/level1/config.json results/skills/level1-explore/
-cp $OUT.eval.json results/skills/level1-explore/skill-eval.json
+RES=${RES:-results/skills/level1-explore}
+mkdir -p $RES && cp $OUT/level1/metrics.jsonl $OUT/level1/config.json $RES/
+cp $OUT.eval.json $RES/skill-eval.json
 echo done > $OUT.done
