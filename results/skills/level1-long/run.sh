@@ -5,7 +5,8 @@
 # 1,000 BC steps, then SAC with 50/50 batches; the shipped rewards with a distinct -1 for a change
 # that loses crossings of the start; stopped by --max-time. Then skill-eval on the shipped level-1
 # goals, against random curves and the inverse model. A rerun resumes (same --out).
-# CODE=/path/to/a/checkout runs another checkout's code.
+# CODE=/path/to/a/checkout runs another checkout's code; STEPS=, MAX_TIME= and EXTRA= (more train
+# options) let a variant of the recipe run through this script (results/skills/level1-explore/run.sh).
 ROOT="$(cd "$(dirname "$0")/../../.." && pwd)"
 CODE=${CODE:-$ROOT}
 . "$ROOT/.venv/bin/activate"
@@ -13,8 +14,8 @@ export PYTHONPATH="$CODE"
 cd "$ROOT"
 OUT=${OUT:-runs/C-l1-long}
 python "$CODE/knot.py" train --partition C --level 1 --archive results/skills/level0-long/archive.npz \
-  --steps 150000 --prior-curves 20000 --bc-steps 1000 --eval-every 6000 --eval-episodes 64 --utd 2 \
-  --target-entropy -2 --reward-other -0.25 --reward-stay -0.05 --reward-lost -1 \
+  --steps ${STEPS:-150000} --prior-curves 20000 --bc-steps 1000 --eval-every 6000 --eval-episodes 64 --utd 2 \
+  --target-entropy -2 --reward-other -0.25 --reward-stay -0.05 --reward-lost -1 ${EXTRA:-} \
   --seed 0 --workers 1 --torch-threads 1 --max-time ${MAX_TIME:-135m} --quiet --json --out $OUT \
   $([ -f $OUT/level1/checkpoint.pt ] && echo --resume) >> $OUT.train.json 2>> $OUT.train.err
 # skill-eval on the shipped level-1 goals (those the shipped G1 is measured on): the new G1 exported

@@ -14,7 +14,7 @@ came from a script-local 'far' arm that did what move-aware does now.) Run from 
 import json, sys, time
 import numpy as np
 sys.path.insert(0, ".")
-import rope_sim, skills, mdp, topology
+import rope_sim, skills, mdp
 from rope_sim import Curve, N_LINKS, D_RANGE, Z_RANGE
 
 
