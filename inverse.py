@@ -113,14 +113,16 @@ def sample_curves(net, points, src: PData, goal: PData, k: int, rng: np.random.G
     """k curves from the model for the move src -> goal from the configuration `points`."""
     import torch
 
-    x = torch.tensor(inverse_input(points, src, goal)).unsqueeze(0).repeat(k, 1)
+    from sac import exact_forward
+
+    x = torch.tensor(inverse_input(points, src, goal)).double().unsqueeze(0).repeat(k, 1)
     g = torch.Generator().manual_seed(int(rng.integers(2**62)))
-    with torch.no_grad():
-        logits, mu, log_std = _inverse_heads(net(x))
+    with torch.no_grad():  # in float64: the same curves on any CPU (sac.exact_forward)
+        logits, mu, log_std = _inverse_heads(exact_forward(net, x))
         link = torch.multinomial(torch.softmax(logits, -1), 1, generator=g).squeeze(1)
         idx = torch.arange(k)
-        a = mu[idx, link] + log_std[idx, link].exp() * torch.randn(k, 3, generator=g)
-    return [_target_to_curve(int(l), ai) for l, ai in zip(link.tolist(), a.numpy())]
+        a = mu[idx, link] + log_std[idx, link].exp() * torch.randn(k, 3, generator=g, dtype=torch.float64)
+    return [_target_to_curve(int(l), ai) for l, ai in zip(link.tolist(), a.float().numpy())]
 
 
 # ---------------------------------------------------------------------------------------------

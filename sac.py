@@ -309,6 +309,16 @@ def _has_amx() -> bool:
         return False
 
 
+def exact_forward(module: nn.Module, *inputs: torch.Tensor):
+    """`module(*inputs)` with its parameters and buffers cast to float64 (inputs: float64 tensors).
+    Kernels differ between CPUs (AVX2, AVX-512, AMX) in their float32 rounding; in float64 those
+    differences stay near 1e-16, so outputs rounded to float32 agree bit for bit on any CPU except
+    with a probability of about 1e-8 per number. torch's scalar float64 normal sampler is the same
+    on every CPU too, unlike its vectorised float32 one."""
+    params = {k: v.double() if v.is_floating_point() else v for k, v in module.state_dict().items()}
+    return torch.func.functional_call(module, params, inputs)
+
+
 @contextmanager
 def matmul_precision(bf16: bool):
     """Within the block, float32 CPU matmuls run as bfloat16 x bfloat16 -> float32 (oneDNN/AMX)
@@ -362,8 +372,13 @@ class SAC:
 
     # -- acting ---------------------------------------------------------------------------------
     @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Action(s) in [-1, 1] for obs (obs_dim,) or (B, obs_dim); same leading shape out."""
+    def act(self, obs: np.ndarray, deterministic: bool = False, exact: bool = False) -> np.ndarray:
+        """Action(s) in [-1, 1] for obs (obs_dim,) or (B, obs_dim); same leading shape out.
+        `exact`: the forward pass and the noise in float64, rounded to float32 at the end, so that
+        every CPU gives the same actions (see `exact_forward`); without it, float32 kernels and
+        bf16 matmuls differ between CPUs in the last bits, which the rope turns into other curves."""
+        if exact:
+            return self._act_exact(obs, deterministic)
         o = torch.as_tensor(np.asarray(obs, np.float32), device=self.device)
         single = o.ndim == 1
         o = o.reshape(-1, self.obs_dim)
@@ -373,6 +388,16 @@ class SAC:
             else:
                 a = self.actor.sample(o, self.gen)[0]
         a = a.cpu().numpy()
+        return a[0] if single else a
+
+    def _act_exact(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        o = torch.as_tensor(np.asarray(obs, np.float32)).double()
+        single = o.ndim == 1
+        o = o.reshape(-1, self.obs_dim)
+        mean, log_std = exact_forward(self.actor, o)
+        u = mean if deterministic else torch.addcmul(
+            mean, log_std.exp(), torch.randn(mean.shape, generator=self.gen, dtype=torch.float64))
+        a = torch.tanh(u).float().numpy()
         return a[0] if single else a
 
     def random_action(self, n: int | None = None) -> np.ndarray:

@@ -148,7 +148,8 @@ class Skills:
         for k in set(keys):
             rows = [i for i, kk in enumerate(keys) if kk == k]
             a = self.agents[k]
-            out[rows] = a.act(obs[rows, :a.obs_dim], deterministic=deterministic).reshape(len(rows), ACT_DIM)
+            # exact: the same actions on any CPU, so that an eval record replays anywhere
+            out[rows] = a.act(obs[rows, :a.obs_dim], deterministic=deterministic, exact=True).reshape(len(rows), ACT_DIM)
         return out
 
     def policy(self, deterministic: bool = False) -> Policy:

@@ -75,6 +75,30 @@ def test_act_shapes_range_and_determinism():
     assert not np.array_equal(det, SAC(5, 3, SMALL, seed=2).act(np.ones(5), deterministic=True))
 
 
+def test_exact_acting_is_a_float64_pass_rounded_to_float32():
+    """act(exact=True) is what deployed skills act with, so that an eval record replays on any CPU:
+    bit for bit an independent float64 forward pass (numpy), rounded to float32 at the end; the
+    bf16 matmul setting does not touch it; its noise is float64 normal draws from the agent's own
+    generator."""
+    agent = SAC(10, 4, SACConfig(hidden=(32, 32)), seed=3)
+    obs = np.random.default_rng(0).normal(size=(6, 10)).astype(np.float32)
+    sd = {k: v.double().numpy() for k, v in agent.actor.state_dict().items()}
+    h = obs.astype(np.float64)
+    for i in range(2):
+        h = np.maximum(h @ sd[f"body.{i}.weight"].T + sd[f"body.{i}.bias"], 0.0)
+    out = h @ sd["head.weight"].T + sd["head.bias"]
+    mean, log_std = out[:, :4], np.clip(out[:, 4:], -5.0, 2.0)
+    a = agent.act(obs, deterministic=True, exact=True)
+    assert a.dtype == np.float32 and np.array_equal(a, np.tanh(mean).astype(np.float32))
+    agent.bf16_matmul = True
+    assert np.array_equal(agent.act(obs, deterministic=True, exact=True), a)
+    agent.gen.manual_seed(11)
+    s = agent.act(obs, exact=True)
+    eps = torch.randn((6, 4), generator=torch.Generator().manual_seed(11), dtype=torch.float64).numpy()
+    assert np.array_equal(s, np.tanh(mean + np.exp(log_std) * eps).astype(np.float32))
+    assert agent.act(obs[0], deterministic=True, exact=True).shape == (4,)
+
+
 @pytest.mark.parametrize("bad", [dict(hidden=()), dict(gamma=1.5), dict(tau=0), dict(actor_lr=-1),
                                  dict(n_critics=0), dict(batch_size=0), dict(utd=0)])
 def test_config_rejects_bad_values(bad):
