@@ -200,4 +200,4 @@ def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore):
     m = mdp.moves_of(s0)[0]
     o = np.random.default_rng(2).normal(size=(2, mdp.OBS_DIM)).astype(np.float32)
     np.testing.assert_array_equal(sk.act(o, [s0] * 2, [m] * 2, True),
-                                  sk.agents["G0"].act(o[:, :dim], deterministic=True))
+                                  sk.agents["G0"].act(o[:, :dim], deterministic=True, exact=True))
