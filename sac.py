@@ -377,28 +377,26 @@ class SAC:
         `exact`: the forward pass and the noise in float64, rounded to float32 at the end, so that
         every CPU gives the same actions (see `exact_forward`); without it, float32 kernels and
         bf16 matmuls differ between CPUs in the last bits, which the rope turns into other curves."""
-        if exact:
-            return self._act_exact(obs, deterministic)
         o = torch.as_tensor(np.asarray(obs, np.float32), device=self.device)
         single = o.ndim == 1
         o = o.reshape(-1, self.obs_dim)
-        with matmul_precision(self.bf16_matmul):
-            if deterministic:
-                a = torch.tanh(self.actor(o)[0])
-            else:
-                a = self.actor.sample(o, self.gen)[0]
+        if exact:
+            a = self._act_exact(o.double(), deterministic)
+        else:
+            with matmul_precision(self.bf16_matmul):
+                if deterministic:
+                    a = torch.tanh(self.actor(o)[0])
+                else:
+                    a = self.actor.sample(o, self.gen)[0]
         a = a.cpu().numpy()
         return a[0] if single else a
 
-    def _act_exact(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        o = torch.as_tensor(np.asarray(obs, np.float32)).double()
-        single = o.ndim == 1
-        o = o.reshape(-1, self.obs_dim)
+    def _act_exact(self, o: torch.Tensor, deterministic: bool) -> torch.Tensor:
+        """float32 actions for float64 observations (B, obs_dim), computed in float64."""
         mean, log_std = exact_forward(self.actor, o)
         u = mean if deterministic else torch.addcmul(
             mean, log_std.exp(), torch.randn(mean.shape, generator=self.gen, dtype=torch.float64))
-        a = torch.tanh(u).float().numpy()
-        return a[0] if single else a
+        return torch.tanh(u).float()
 
     def random_action(self, n: int | None = None) -> np.ndarray:
         """Uniform random action(s) in [-1, 1] (before `learning_starts`)."""
