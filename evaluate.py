@@ -697,7 +697,8 @@ def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skill
         goals, source = skills.load_goals(d / skills.GOALS_FILE)[:episodes], skills.GOALS_FILE
     names = {"both": ["skills", "random"], "all": ["skills", "random", "inverse"]}.get(executor, [executor])
     rngs = [np.random.default_rng([skills.EVAL_SEED, 2, i]) for i in range(len(goals))]
-    make = {"skills": lambda: skills.Skills.load(policies, which=which).policy(deterministic),
+    loaded = skills.Skills.load(policies, which=which) if "skills" in names else None
+    make = {"skills": lambda: loaded.policy(deterministic),
             "random": lambda: None,
             "inverse": lambda: inverse.episode_policy(inverse.load_inverse(
                 Path(inverse_path) if inverse_path else REPO / "policies" / "inverse.pt")[0], rngs)}
@@ -707,7 +708,8 @@ def skill_eval(policies, level: int, episodes: int = 100, executor: str = "skill
     with rope_sim.Pool(workers) as pool:
         for name, policy in chosen.items():
             t = time.time()
-            out[name] = skills.evaluate_goals(pool, goals, policy, M, rewards, partition)
+            out[name] = skills.evaluate_goals(pool, goals, policy, M, rewards, partition,
+                                              spaces=loaded.space_for if name == "skills" else None)
             out[name]["seconds"] = time.time() - t
     if len(names) == 1:
         out.update(out.pop(names[0]))

@@ -390,6 +390,7 @@ class Episode:
     ok: list = field(default_factory=list)
     outcome: str = "running"  # 'goal', 'other', 'timeout', 'invalid' (an unstable curve: discard), 'budget'
     steps: int = 0  # simulator steps spent
+    action_space: str = "curve"  # what `actions` are in (ACTION_SPACES); `curves` are what ran
 
     @property
     def success(self) -> bool:
@@ -429,6 +430,22 @@ def random_policy(rngs) -> Policy:
 ACROSS_REACH = 0.15  # metres: how far past the under segment, along its normal, a move-aware curve may land
 
 
+def _segment_geometry(obs: np.ndarray, link: int | None = None):
+    """(xy points (22, 2), over links, aim links) of the move in `obs`; the aim links are the under
+    segment's, or for R1 (grabbed `link` in that segment) those at least 3 links from it."""
+    p = unscale_eta(obs[:OBS_POINTS_DIM])[:, :2]
+    o = OBS_POINTS_DIM + len(MOVE_TYPES)
+    over_m, under_m = obs[o:o + N_LINKS], obs[o + N_LINKS:o + 2 * N_LINKS]
+    over = np.flatnonzero(over_m > 0.5)
+    over = over if len(over) else np.flatnonzero(over_m > 0)
+    under = np.flatnonzero(under_m > 0.5)
+    under = under if len(under) else np.flatnonzero(under_m > 0)
+    if link is not None and link in set(under.tolist()):
+        far = under[np.abs(under - link) >= 3]
+        under = far if len(far) else under
+    return p, over, under
+
+
 def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: float = 0.25,
                       sigma: float = 0.02) -> np.ndarray:
     """Structured exploration, one action for one observation (eta ++ rho ...): with probability
@@ -441,13 +458,7 @@ def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: 
     about 30x as often as uniform curves do (RESULTS.md §15)."""
     if rng.random() < uniform_share:
         return rng.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32)
-    p = unscale_eta(obs[:OBS_POINTS_DIM])[:, :2]
-    o = OBS_POINTS_DIM + len(MOVE_TYPES)
-    over_m, under_m = obs[o:o + N_LINKS], obs[o + N_LINKS:o + 2 * N_LINKS]
-    over = np.flatnonzero(over_m > 0.5)
-    over = over if len(over) else np.flatnonzero(over_m > 0)
-    under = np.flatnonzero(under_m > 0.5)
-    under = under if len(under) else np.flatnonzero(under_m > 0)
+    p, over, under = _segment_geometry(obs)
     i = int(rng.choice(over))
     ends = [e for e in (0, N_LINKS - 1) if e in set(over.tolist())]
     if ends and rng.random() < 0.5:
@@ -464,6 +475,103 @@ def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: 
     d = centre[j] - centre[i] + normal * rng.uniform(0.02, ACROSS_REACH) + rng.normal(0.0, sigma, 2)
     d = np.clip(d, *rope_sim.D_RANGE)
     return curve_to_action(Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*rope_sim.Z_RANGE))))
+
+
+# ---------------------------------------------------------------------------------------------
+# the segment action space: a curve written relative to the requested move's segments
+# ---------------------------------------------------------------------------------------------
+# An agent trained with TrainConfig.action_space = "segment" acts in 4 numbers in [-1, 1] that name a
+# curve by where it lies relative to the move rho(A) asks for, not in table coordinates:
+#   a0 -> the grabbed link, by its place along the over segment (-1 and +1 its ends);
+#   a1 -> an aim point, by arclength along the under segment (for R1: the links of that same
+#         segment at least 3 links from the grabbed one), -1 its start, +1 its end;
+#   a2 -> how far past the aim point the link lands, along the under segment's normal there, away
+#         from the grabbed link: affine onto [-SEG_NEAR, ACROSS_REACH] m;
+#   a3 -> z_max, as in the curve space.
+# The same action means the same thing on every start, which is what raw (dx, dy) cannot give an
+# MLP; a uniform action is `move_aware_action`'s prior. The simulator still gets a Curve.
+ACTION_SPACES = ("curve", "segment")
+SEG_NEAR = 0.05  # metres short of the aim point, on the grabbed link's side, at a2 = -1
+
+
+def check_action_space(space: str) -> str:
+    if space not in ACTION_SPACES:
+        raise ValueError(f"unknown action space {space!r}: use {' or '.join(ACTION_SPACES)}")
+    return space
+
+
+def _away_normal(p, j: int, centre_i) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangent of link j, and its normal pointing away from the grabbed link's centre."""
+    t = p[j + 1] - p[j]
+    t = t / max(float(np.hypot(*t)), 1e-9)
+    n = np.array([-t[1], t[0]])
+    return t, (-n if float(n @ (centre_i - p[j])) > 0 else n)
+
+
+def segment_action_to_curve(a: np.ndarray, obs: np.ndarray) -> Curve:
+    """A segment-space action (see above) on the observation it was chosen for -> Curve."""
+    a = np.clip(np.asarray(a, dtype=np.float64).reshape(-1), -1.0, 1.0)
+    if a.shape != (ACT_DIM,) or not np.isfinite(a).all():
+        raise ValueError(f"an action is {ACT_DIM} finite numbers, got {a!r}")
+    p, over, _ = _segment_geometry(obs)
+    i = int(over[int(round((a[0] + 1.0) / 2.0 * (len(over) - 1)))])
+    _, _, aim = _segment_geometry(obs, i)
+    centre_i = 0.5 * (p[i] + p[i + 1])
+    lengths = np.hypot(*(p[aim + 1] - p[aim]).T)
+    u = (a[1] + 1.0) / 2.0 * float(lengths.sum())
+    k = int(min(np.searchsorted(np.cumsum(lengths), u), len(aim) - 1))
+    j = int(aim[k])
+    t, n = _away_normal(p, j, centre_i)
+    aim_point = p[j] + t * (u - float(np.cumsum(lengths)[k] - lengths[k]))
+    off = -SEG_NEAR + (a[2] + 1.0) / 2.0 * (ACROSS_REACH + SEG_NEAR)
+    d = np.clip(aim_point + n * off - centre_i, *rope_sim.D_RANGE)
+    zlo, zhi = rope_sim.Z_RANGE
+    return Curve(i, float(d[0]), float(d[1]), float(np.clip(zlo + (a[3] + 1.0) / 2.0 * (zhi - zlo), zlo, zhi)))
+
+
+def curve_to_segment_action(c: Curve, obs: np.ndarray, tol: float = 0.01) -> np.ndarray | None:
+    """The segment-space action closest to curve `c` for the move in `obs` (for hindsight and
+    symmetric copies), or None where the move cannot express it: the grabbed link is not on the
+    over segment, or the landing point is more than `tol` metres from every point the aim links
+    and the offset range reach."""
+    p, over, _ = _segment_geometry(obs)
+    if c.link not in set(over.tolist()):
+        return None
+    i = int(c.link)
+    _, _, aim = _segment_geometry(obs, i)
+    centre_i = 0.5 * (p[i] + p[i + 1])
+    land = centre_i + np.array([c.dx, c.dy])
+    lengths = np.hypot(*(p[aim + 1] - p[aim]).T)
+    best = None
+    for k, j in enumerate(aim):
+        t, n = _away_normal(p, int(j), centre_i)
+        s = float(np.clip((land - p[j]) @ t, 0.0, lengths[k]))
+        q = p[j] + t * s
+        off = float(np.clip((land - q) @ n, -SEG_NEAR, ACROSS_REACH))
+        err = float(np.hypot(*(land - q - n * off)))
+        if best is None or err < best[0]:
+            best = (err, float(lengths[:k].sum()) + s, off)
+    err, u, off = best
+    if err > tol:
+        return None
+    zlo, zhi = rope_sim.Z_RANGE
+    a = np.array([
+        0.0 if len(over) == 1 else 2.0 * int(np.flatnonzero(over == i)[0]) / (len(over) - 1) - 1.0,
+        2.0 * u / max(float(lengths.sum()), 1e-9) - 1.0,
+        2.0 * (off + SEG_NEAR) / (ACROSS_REACH + SEG_NEAR) - 1.0,
+        2.0 * (c.z_max - zlo) / (zhi - zlo) - 1.0,
+    ])
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def to_curve(a: np.ndarray, obs: np.ndarray, space: str = "curve") -> Curve:
+    """An action in `space` on the observation it was chosen for -> Curve."""
+    return segment_action_to_curve(a, obs) if space == "segment" else action_to_curve(a)
+
+
+def to_action(c: Curve, obs: np.ndarray, space: str = "curve") -> np.ndarray | None:
+    """Curve -> its action in `space` for the move in `obs` (None: not expressible there)."""
+    return curve_to_segment_action(c, obs) if space == "segment" else curve_to_action(c)
 
 
 def move_aware_policy(rngs, uniform_share: float = 0.25) -> Policy:
@@ -504,17 +612,20 @@ def advance(e: Episode, obs: np.ndarray, action: np.ndarray, curve: Curve, resul
 
 
 def run_episodes(pool, starts: Sequence[Start], moves: Sequence, policy: Policy, M: int, *,
-                 rewards: Rewards) -> list[Episode]:
+                 rewards: Rewards, spaces: Callable | None = None) -> list[Episode]:
     """Run len(starts) episodes in lockstep on `pool` (rope_sim.Pool or anything with
     .run([(snapshot, curve)]) -> [CurveResult]): at each step the policy gets the observations of all
     running episodes as one batch, `policy(obs (B, OBS_DIM), srcs, moves) -> actions (B, 4)`, and the
     pool executes the B curves. An episode ends on any topology change or after M curves.
-    Returns the episodes in order, each with every intermediate state (for trees, HER, archives)."""
+    Returns the episodes in order, each with every intermediate state (for trees, HER, archives).
+    `spaces(src, move)` names the action space of the agent serving each episode (default: "curve")."""
     if len(starts) != len(moves):
         raise ValueError(f"{len(starts)} starts but {len(moves)} moves")
     if M < 1:
         raise ValueError(f"M={M} must be >= 1")
-    eps = [Episode(src=s.pdata, move=m, target=target_of(s.pdata, m), start=s) for s, m in zip(starts, moves)]
+    eps = [Episode(src=s.pdata, move=m, target=target_of(s.pdata, m), start=s,
+                   action_space=check_action_space(spaces(s.pdata, m)) if spaces else "curve")
+           for s, m in zip(starts, moves)]
     active = list(range(len(eps)))
     while active:
         cur = [eps[i].current() for i in active]
@@ -526,7 +637,7 @@ def run_episodes(pool, starts: Sequence[Start], moves: Sequence, policy: Policy,
         else:
             acts = policy(obs, srcs, mvs)
         acts = np.clip(np.asarray(acts, dtype=np.float32).reshape(len(active), ACT_DIM), -1.0, 1.0)
-        curves = [action_to_curve(a) for a in acts]
+        curves = [to_curve(a, o, eps[i].action_space) for a, o, i in zip(acts, obs, active)]
         results = pool.run([(snap, c) for (snap, _, _), c in zip(cur, curves)])
         for i in active[len(results):]:  # a curve budget ran out before these episodes' next curve
             eps[i].outcome = "budget"
@@ -563,8 +674,13 @@ def episode_transitions(e: Episode, rewards: Rewards, move=None):
     # passages, for a terminal step with the pre-step rho (unused: no bootstrap from terminal states)
     last_params = e.params[-1] if e.outcome == "timeout" else params_before[-1]
     nxt[-1] = make_obs(e.points[-1], move, last_params)
-    act = np.stack(e.actions).astype(np.float32)
-    return obs, act, rew, nxt, term
+    if relabel and e.action_space != "curve":  # the same curves, written relative to the other move
+        act = [to_action(c, o, e.action_space) for c, o in zip(e.curves, obs)]
+        if any(a is None for a in act):
+            return None
+    else:
+        act = e.actions
+    return obs, np.stack(act).astype(np.float32), rew, nxt, term
 
 
 def her_copies(e: Episode, rewards: Rewards) -> list:
@@ -658,19 +774,26 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     move = moves[0]
     st = e.start
     start = Start(st.snapshot, _sym_points(st.points, sym), src, _sym_params(st.params, sym))
-    f = Episode(src=src, move=move, target=target, start=start)
+    f = Episode(src=src, move=move, target=target, start=start, action_space=e.action_space)
     f.points = [_sym_points(p, sym) for p in e.points]
     f.params = [_sym_params(p, sym) for p in e.params]
     f.pdatas = [_sym_pdata(p, sym) for p in e.pdatas]
-    f.actions = [_sym_action(a, sym) for a in e.actions]
-    f.curves = [action_to_curve(a) for a in f.actions]
+    if e.action_space == "curve":
+        f.actions = [_sym_action(a, sym) for a in e.actions]
+        f.curves = [action_to_curve(a) for a in f.actions]
+    else:  # map the curves that ran, then write them in the action space of the mapped move
+        f.curves = [action_to_curve(_sym_action(curve_to_action(c), sym)) for c in e.curves]
     f.rewards = list(e.rewards)
     f.snapshots = list(e.snapshots)
     f.ok = list(e.ok)
     f.outcome, f.steps = e.outcome, e.steps
     pts_before = [start.points] + f.points[:-1]
     par_before = [start.params] + f.params[:-1]
-    f.obs = [make_obs(pts_before[j], move, par_before[j]) for j in range(len(f.actions))]
+    f.obs = [make_obs(pts_before[j], move, par_before[j]) for j in range(len(f.curves))]
+    if e.action_space != "curve":
+        f.actions = [to_action(c, o, e.action_space) for c, o in zip(f.curves, f.obs)]
+        if any(a is None for a in f.actions):
+            return None
     return f
 
 

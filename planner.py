@@ -331,7 +331,7 @@ class SkillsExecutor(Executor):
         start = mdp.Start(node.snapshot, node.points, node.pdata)
         mv = [moves[int(rng.integers(len(moves)))] for _ in range(self.batch)]
         eps = mdp.run_episodes(pool, [start] * self.batch, mv, self.skills.policy(self.deterministic),
-                               self.skills.M, rewards=self.skills.rewards)
+                               self.skills.M, rewards=self.skills.rewards, spaces=self.skills.space_for)
         # an episode ends at its first topology change (mdp.step_outcome): every step before the
         # last is a configuration of the source state; an unstable curve leaves the steps before it
         return [Episode(list(e.curves), list(e.pdatas), list(e.points), list(e.snapshots),

@@ -75,11 +75,13 @@ def labelled_episodes(e: mdp.Episode, augment: bool = True, rotations: bool = Fa
 
 
 def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed, *, augment: bool = True,
-            her: bool = True, batch: int = 64, rotations: bool = False, policy=None) -> PriorData:
+            her: bool = True, batch: int = 64, rotations: bool = False, policy=None,
+            action_space: str = "curve") -> PriorData:
     """`n_curves` random curves, one per start drawn by `sample(n, rng)`, labelled (see the module
     docstring). `seed` (an int or a list of ints) fixes the starts, the moves and the curves.
     `policy(rngs) -> mdp.Policy` replaces the random curves by a policy's (one generator per curve,
-    as `mdp.random_policy` takes), for rounds of goal-conditioned supervised learning."""
+    as `mdp.random_policy` takes), for rounds of goal-conditioned supervised learning. With
+    `action_space` "segment" the random actions are uniform in that space (mdp.ACTION_SPACES)."""
     if n_curves < 0:
         raise ValueError(f"n_curves={n_curves} must be >= 0")
     seed = list(np.atleast_1d(seed).astype(int))
@@ -91,7 +93,8 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
         b = min(batch, n_curves - data.curves)
         goals = sample(b, rng)
         pol = (policy or mdp.random_policy)([np.random.default_rng(seed + [14, data.curves + i]) for i in range(b)])
-        eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], pol, 1, rewards=rewards)
+        eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], pol, 1, rewards=rewards,
+                               spaces=lambda s, m: action_space)
         data.curves += b
         for e in eps:
             if e.outcome == "invalid":
@@ -229,6 +232,8 @@ def _collect_args(tr) -> dict:
     cfg = tr.cfg
     args = dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=tr.partition, seed=[tr.seed, tr.level],
                 augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
+    if cfg.action_space != "curve":  # absent for the curve space: its cache identity stays as before
+        args["action_space"] = cfg.action_space
     return {**args, "policy": mdp.move_aware_policy} if cfg.explore == "move-aware" else args
 
 

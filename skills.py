@@ -55,6 +55,7 @@ def read_config(level_dir) -> dict:
         for k in ("reward_goal", "reward_stay", "reward_other"):
             if isinstance(t[k], bool) or not isinstance(t[k], (int, float)) or not math.isfinite(t[k]):
                 raise ValueError(f"train.{k}: {t[k]!r} is not a finite number")
+        mdp.check_action_space(t.get("action_space", "curve"))  # absent before it existed: curves
         lost = t.get("reward_lost")  # absent in configs written before it existed
         if lost is not None and (isinstance(lost, bool) or not isinstance(lost, (int, float)) or not math.isfinite(lost)):
             raise ValueError(f"train.reward_lost: {lost!r} is not a finite number or null")
@@ -85,9 +86,11 @@ class Skills:
     """The trained agents of one partition, for the planner's skills executor.
     Observations are `mdp.make_obs(points, move, passage_params)` (= eta ++ rho(A))."""
 
-    def __init__(self, agents: dict, partition: str, M: int, rewards: Rewards, source: str = ""):
+    def __init__(self, agents: dict, partition: str, M: int, rewards: Rewards, source: str = "",
+                 spaces: dict | None = None):
         mdp.check_partition(partition)
         self.agents, self.partition, self.M, self.rewards, self.source = dict(agents), partition, int(M), rewards, source
+        self.spaces = {k: mdp.check_action_space((spaces or {}).get(k, "curve")) for k in self.agents}
 
     @classmethod
     def load(cls, path, which: str = "best") -> "Skills":
@@ -98,7 +101,7 @@ class Skills:
         dirs = level_dirs(path)
         if not dirs:
             raise ValueError(f"{path}: no trained skills (expected level*/config.json from `knot train`)")
-        agents, partition = {}, None
+        agents, spaces, partition = {}, {}, None
         for d in dirs:
             conf = read_config(d)
             if partition is not None and conf["partition"] != partition:
@@ -109,12 +112,13 @@ class Skills:
             files.update({f.stem: f for f in sorted((d / which).glob("*.pt"))})
             for k, f in files.items():
                 agents[k] = sac.SAC.load(f)
+                spaces[k] = conf["train"].get("action_space", "curve")
                 if agents[k].obs_dim not in (OBS_BASE_DIM, OBS_DIM) or agents[k].act_dim != ACT_DIM:
                     raise ValueError(f"{f}: an agent for observations of {agents[k].obs_dim} and actions of "
                                      f"{agents[k].act_dim}, not a rope skill ({OBS_BASE_DIM} or {OBS_DIM}, {ACT_DIM})")
         if not agents:
             raise ValueError(f"{path}: no agent files in best/ or last/")
-        return cls(agents, partition, M, rewards, source=str(path))
+        return cls(agents, partition, M, rewards, source=str(path), spaces=spaces)
 
     def keys(self) -> list:
         return sorted(self.agents)
@@ -137,6 +141,10 @@ class Skills:
 
     def agent_for(self, src, move):
         return self.agents[self.key_for(src, move)]
+
+    def space_for(self, src, move) -> str:
+        """The action space (mdp.ACTION_SPACES) of the agent serving (src, move)."""
+        return self.spaces[self.key_for(src, move)]
 
     def act(self, obs: np.ndarray, srcs: Sequence, moves: Sequence, deterministic: bool = False) -> np.ndarray:
         """Batched actions: obs (B, OBS_DIM) with each row's source P-data and move; rows are grouped
@@ -261,8 +269,9 @@ def failure_kind(e: Episode) -> str:
     return "another move type"
 
 
-def evaluate_goals(pool, goals, policy, M, rewards, partition, batch: int = 64) -> dict:
-    """Run the (Start, move) goals with `policy` (None: random, seeded per goal); success stats."""
+def evaluate_goals(pool, goals, policy, M, rewards, partition, batch: int = 64, spaces=None) -> dict:
+    """Run the (Start, move) goals with `policy` (None: random, seeded per goal), whose actions are in
+    the action space `spaces(src, move)` names (default: curves); success stats."""
     eps = []
     if policy is None:
         policy = random_policy([np.random.default_rng([EVAL_SEED, 1, i]) for i in range(len(goals))])
@@ -277,7 +286,8 @@ def evaluate_goals(pool, goals, policy, M, rewards, partition, batch: int = 64) 
             pol.uses_index = True
         else:
             pol = policy
-        eps += run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, M, rewards=rewards)
+        eps += run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, M, rewards=rewards,
+                            spaces=spaces)
     per_agent: dict = {}
     per_type: dict = {}
     outcomes: dict = {}

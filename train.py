@@ -87,6 +87,12 @@ class TrainConfig:
     prior data): 'uniform' random curves, or 'move-aware' (mdp.move_aware_action: a quarter
     uniform, the rest carry a link of the requested move's over segment across its under segment;
     a prior over curves that reads only which links the move names, never an outcome)."""
+    action_space: str = "curve"
+    """What the agents' 4 action numbers mean: 'curve', the curve (link, dx, dy, z_max) itself, or
+    'segment', the curve written relative to the requested move's segments (mdp.ACTION_SPACES: the
+    grabbed link's place along the over segment, an aim point along the under segment, how far
+    past it, z_max), so that one action means the same on every start. Uniform exploration in
+    'segment' is move-aware by construction (so `explore` must stay 'uniform')."""
     buffer_capacity: int = 300_000
     """Replay capacity per agent (transitions, hindsight copies included)."""
     archive_cap: int = 200
@@ -367,6 +373,10 @@ class _Trainer:
     def obs_dim(self) -> int:
         return OBS_DIM if self.cfg.move_frame else OBS_BASE_DIM
 
+    def spaces(self, src, move) -> str:
+        """The action space of the agent serving (src, move): the run's own, for every agent."""
+        return self.cfg.action_space
+
     def agent(self, key):
 
         if key not in self.agents:
@@ -538,6 +548,9 @@ EXPLORE = ("uniform", "move-aware")
 def _check_config(cfg: TrainConfig) -> None:
     if cfg.explore not in EXPLORE:
         raise ValueError(f"explore={cfg.explore!r} must be one of {', '.join(EXPLORE)}")
+    mdp.check_action_space(cfg.action_space)
+    if cfg.action_space != "curve" and cfg.explore != "uniform":
+        raise ValueError(f"explore={cfg.explore!r} needs action_space='curve' (uniform segment actions already aim at the move)")
     if not 0.0 <= cfg.random_frac <= 1.0:
         raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
     if not cfg.checkpoint_seconds > 0:
@@ -678,7 +691,7 @@ def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
     else:
         flags = tr.rng.random(len(goals)) < cfg.random_frac
     eps = run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], _mixed_policy(tr, flags), cfg.M,
-                       rewards=rewards)
+                       rewards=rewards, spaces=tr.spaces)
     new: dict = {}
     for e, is_random in zip(eps, flags):
         tr.step += len(e.actions) + (1 if e.outcome == "invalid" else 0)
@@ -779,7 +792,8 @@ def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
 
 
 def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):
-    res = evaluate_goals(pool, eval_set, tr.policy(deterministic=True), tr.cfg.M, rewards, tr.partition)
+    res = evaluate_goals(pool, eval_set, tr.policy(deterministic=True), tr.cfg.M, rewards, tr.partition,
+                         spaces=tr.spaces)
     tr.eval_curves += res["curves"]
     res["step"] = tr.step
     tr.last_eval = res

@@ -154,12 +154,13 @@ def test_move_aware_prior_data_is_labelled_by_topology_and_seeded(pool, arch, da
         np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize("move_frame,explore", [(False, "uniform"), (True, "uniform"), (False, "move-aware")])
-def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore):
+@pytest.mark.parametrize("move_frame,explore,space", [(False, "uniform", "curve"), (True, "uniform", "curve"),
+                                                     (False, "move-aware", "curve"), (False, "uniform", "segment")])
+def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore, space):
     cfg = train.TrainConfig(n_envs=4, random_steps=0, eval_every=0, eval_episodes=4, checkpoint_every=1000,
                             level0_variants=4, buffer_capacity=5000, log_seconds=0.0, M=3,
                             prior_curves=24, bc_steps=5, reward_stay=-0.05, reward_other=-0.25,
-                            move_frame=move_frame, explore=explore)
+                            move_frame=move_frame, explore=explore, action_space=space)
     sac_cfg = sac.SACConfig(hidden=(16, 16), learning_starts=16, batch_size=16)
     out = tmp_path / "run"
     r = train.train("C", 0, steps=40, workers=1, seed=0, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
@@ -196,6 +197,8 @@ def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore):
     assert json.loads((d / "config.json").read_text())["obs_dim"] == dim
     sk = skills.Skills.load(out)
     assert sk.agents["G0"].obs_dim == dim
+    assert json.loads((d / "config.json").read_text())["train"]["action_space"] == space
+    assert sk.space_for(topology.parse_pdata(""), mdp.moves_of(topology.parse_pdata(""))[0]) == space
     s0 = topology.parse_pdata("")
     m = mdp.moves_of(s0)[0]
     o = np.random.default_rng(2).normal(size=(2, mdp.OBS_DIM)).astype(np.float32)

@@ -187,6 +187,74 @@ def test_move_aware_curves_carry_the_over_segment_across_the_under_one():
                                   r2.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32))
 
 
+def _same_curve(c, d, tol):
+    return c.link == d.link and abs(c.dx - d.dx) <= tol and abs(c.dy - d.dy) <= tol and abs(c.z_max - d.z_max) <= 1e-6
+
+
+def test_segment_actions_name_curves_by_the_moves_segments():
+    """The segment action space on real level-1 starts: a0 picks a link of the over segment (its
+    ends at -1 and +1), a2 pushes the landing point further from the grabbed link, and writing the
+    decoded curve back gives an action that decodes to the same curve."""
+    goals = skills.load_goals(ROOT / "policies" / "level1" / "goals.npz")
+    rng = np.random.default_rng(0)
+    missed = 0
+    for start, m in goals[:30]:
+        obs = mdp.make_obs(start.points, m, start.params)
+        rho = encode_move(m, start.params)
+        over = np.flatnonzero(rho[3:24] > 0)
+        p = np.asarray(start.points)[:, :2]
+        centres = 0.5 * (p[:-1] + p[1:])
+        for a in rng.uniform(-1, 1, (20, ACT_DIM)):
+            c = mdp.to_curve(a, obs, "segment")
+            assert c.link in set(over.tolist())
+            b = mdp.to_action(c, obs, "segment")
+            if b is None:
+                missed += 1
+                continue
+            assert _same_curve(mdp.to_curve(b, obs, "segment"), c, 1e-6)
+            near, far = (mdp.to_curve(np.r_[a[:2], x, a[3]], obs, "segment") for x in (-1.0, 1.0))
+            dist = [np.hypot(*(centres[k.link] + [k.dx, k.dy] - centres[c.link])) for k in (near, far)]
+            assert dist[1] >= dist[0] - 1e-9 or max(abs(far.dx), abs(far.dy)) >= 0.5 - 1e-6
+        ends = [mdp.to_curve(np.array([x, 0, 0, 0]), obs, "segment").link for x in (-1.0, 1.0)]
+        strong = np.flatnonzero(rho[3:24] > 0.5)
+        assert ends == [int((strong if len(strong) else over).min()), int((strong if len(strong) else over).max())]
+    assert missed <= 12  # of 600: only landing points clipped to the curve's range are not expressible
+    start, m = goals[0]
+    off = sorted(set(range(rope_sim.N_LINKS)) - set(np.flatnonzero(encode_move(m, start.params)[3:24] > 0).tolist()))
+    assert off and mdp.to_action(mdp.Curve(off[0], 0.1, 0.1, 0.01), mdp.make_obs(start.points, m, start.params),
+                                 "segment") is None  # the grabbed link is not on the move's over segment
+    with pytest.raises(ValueError, match="unknown action space"):
+        mdp.check_action_space("table")
+
+
+def test_segment_space_hindsight_and_images_keep_the_curves_that_ran():
+    """Real one-curve episodes with uniform segment actions: each curve is its action decoded on its
+    observation; hindsight copies and symmetric images rewrite the same curve relative to their own
+    move, and decode back to it (within the 1 cm of an expressible curve)."""
+    goals = skills.load_goals(ROOT / "policies" / "level1" / "goals.npz")
+    rngs = [np.random.default_rng([9, i]) for i in range(len(goals))]
+    with rope_sim.Pool(1) as pool:
+        eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], mdp.random_policy(rngs), 1,
+                               rewards=RW, spaces=lambda s, m: "segment")
+    copies = images = 0
+    for e in eps:
+        assert e.action_space == "segment"
+        if e.outcome == "invalid":
+            continue
+        assert _same_curve(mdp.to_curve(e.actions[0], e.obs[0], "segment"), e.curves[0], 0.0)
+        for m, (o, a, r, _, _) in her_copies(e, RW):
+            assert mdp.target_of(e.src, m) == e.achieved and r[-1] == RW.goal
+            assert _same_curve(mdp.to_curve(a[0], o[0], "segment"), e.curves[0], 0.0101)
+            copies += 1
+        f = mdp.transform_episode(e, "mirror")
+        if f is not None:  # the curve that ran, mirrored, written relative to the mirrored move
+            c = e.curves[0]
+            assert _same_curve(f.curves[0], mdp.Curve(c.link, c.dx, -c.dy, c.z_max), 1e-6)
+            assert _same_curve(mdp.to_curve(f.actions[0], f.obs[0], "segment"), f.curves[0], 0.0101)
+            images += 1
+    assert copies > 0 and images > 0
+
+
 def test_observe_centres_the_middle_link(straight):
     _, pts = straight
     shifted = pts + np.array([0.3, -0.2, 0.0])
