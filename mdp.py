@@ -7,7 +7,9 @@ A *skill* is a policy pi(eta(q), rho(A)) -> curve that performs one Reidemeister
   * `encode_move(move, params)` -> rho(A): fixed length `RHO_DIM` (one-hot type | over mask |
     under mask | sign, left, over_before_under, under_left), the masks computed from the *current*
     passage positions, 0 for parameters a move does not have.
-  * `action_to_curve(a)`: the action space, 4 numbers in [-1, 1] -> `rope_sim.Curve`.
+  * `action_to_curve(a)`: the action space, 4 numbers in [-1, 1] -> `rope_sim.Curve`; or, for
+    agents trained with action_space "segment", `segment_action_to_curve(a, obs)`: the same 4
+    numbers read relative to the requested move's segments (`to_curve` / `to_action` pick).
   * `step_outcome(...)`: the reward and termination rule (goal / stay / other change; a time-out
     at M curves is truncation, not termination). The reward values live in `train.TrainConfig`.
   * `agent_key(partition, src, move)`: the partition mapping (G, A, C, AC) of a transition to an agent.
