@@ -432,9 +432,8 @@ def random_policy(rngs) -> Policy:
 ACROSS_REACH = 0.15  # metres: how far past the under segment, along its normal, a move-aware curve may land
 
 
-def _segment_geometry(obs: np.ndarray, link: int | None = None):
-    """(xy points (22, 2), over links, aim links) of the move in `obs`; the aim links are the under
-    segment's, or for R1 (grabbed `link` in that segment) those at least 3 links from it."""
+def _segment_geometry(obs: np.ndarray):
+    """(xy points (22, 2), over links, under links) of the move in `obs` (rho's masks)."""
     p = unscale_eta(obs[:OBS_POINTS_DIM])[:, :2]
     o = OBS_POINTS_DIM + len(MOVE_TYPES)
     over_m, under_m = obs[o:o + N_LINKS], obs[o + N_LINKS:o + 2 * N_LINKS]
@@ -442,10 +441,16 @@ def _segment_geometry(obs: np.ndarray, link: int | None = None):
     over = over if len(over) else np.flatnonzero(over_m > 0)
     under = np.flatnonzero(under_m > 0.5)
     under = under if len(under) else np.flatnonzero(under_m > 0)
-    if link is not None and link in set(under.tolist()):
-        far = under[np.abs(under - link) >= 3]
-        under = far if len(far) else under
     return p, over, under
+
+
+def _aim_links(under: np.ndarray, link: int) -> np.ndarray:
+    """The links a curve grabbing `link` aims at: the under segment's, or for R1 (`link` on that
+    same segment) those at least 3 links from it."""
+    if link not in set(under.tolist()):
+        return under
+    far = under[np.abs(under - link) >= 3]
+    return far if len(far) else under
 
 
 def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: float = 0.25,
@@ -515,16 +520,17 @@ def segment_action_to_curve(a: np.ndarray, obs: np.ndarray) -> Curve:
     a = np.clip(np.asarray(a, dtype=np.float64).reshape(-1), -1.0, 1.0)
     if a.shape != (ACT_DIM,) or not np.isfinite(a).all():
         raise ValueError(f"an action is {ACT_DIM} finite numbers, got {a!r}")
-    p, over, _ = _segment_geometry(obs)
+    p, over, under = _segment_geometry(obs)
     i = int(over[int(round((a[0] + 1.0) / 2.0 * (len(over) - 1)))])
-    _, _, aim = _segment_geometry(obs, i)
+    aim = _aim_links(under, i)
     centre_i = 0.5 * (p[i] + p[i + 1])
     lengths = np.hypot(*(p[aim + 1] - p[aim]).T)
+    ends = np.cumsum(lengths)
     u = (a[1] + 1.0) / 2.0 * float(lengths.sum())
-    k = int(min(np.searchsorted(np.cumsum(lengths), u), len(aim) - 1))
+    k = int(min(np.searchsorted(ends, u), len(aim) - 1))
     j = int(aim[k])
     t, n = _away_normal(p, j, centre_i)
-    aim_point = p[j] + t * (u - float(np.cumsum(lengths)[k] - lengths[k]))
+    aim_point = p[j] + t * (u - float(ends[k] - lengths[k]))
     off = -SEG_NEAR + (a[2] + 1.0) / 2.0 * (ACROSS_REACH + SEG_NEAR)
     d = np.clip(aim_point + n * off - centre_i, *rope_sim.D_RANGE)
     zlo, zhi = rope_sim.Z_RANGE
@@ -536,11 +542,11 @@ def curve_to_segment_action(c: Curve, obs: np.ndarray, tol: float = 0.01) -> np.
     symmetric copies), or None where the move cannot express it: the grabbed link is not on the
     over segment, or the landing point is more than `tol` metres from every point the aim links
     and the offset range reach."""
-    p, over, _ = _segment_geometry(obs)
+    p, over, under = _segment_geometry(obs)
     if c.link not in set(over.tolist()):
         return None
     i = int(c.link)
-    _, _, aim = _segment_geometry(obs, i)
+    aim = _aim_links(under, i)
     centre_i = 0.5 * (p[i] + p[i + 1])
     land = centre_i + np.array([c.dx, c.dy])
     lengths = np.hypot(*(p[aim + 1] - p[aim]).T)
@@ -574,6 +580,13 @@ def to_curve(a: np.ndarray, obs: np.ndarray, space: str = "curve") -> Curve:
 def to_action(c: Curve, obs: np.ndarray, space: str = "curve") -> np.ndarray | None:
     """Curve -> its action in `space` for the move in `obs` (None: not expressible there)."""
     return curve_to_segment_action(c, obs) if space == "segment" else curve_to_action(c)
+
+
+def _rewritten_actions(curves, obs, space: str) -> list | None:
+    """The curves that ran, each written in `space` for its observation's move (hindsight and
+    symmetric copies); None if any cannot be."""
+    acts = [to_action(c, o, space) for c, o in zip(curves, obs)]
+    return None if any(a is None for a in acts) else acts
 
 
 def move_aware_policy(rngs, uniform_share: float = 0.25) -> Policy:
@@ -676,12 +689,11 @@ def episode_transitions(e: Episode, rewards: Rewards, move=None):
     # passages, for a terminal step with the pre-step rho (unused: no bootstrap from terminal states)
     last_params = e.params[-1] if e.outcome == "timeout" else params_before[-1]
     nxt[-1] = make_obs(e.points[-1], move, last_params)
+    act = e.actions
     if relabel and e.action_space != "curve":  # the same curves, written relative to the other move
-        act = [to_action(c, o, e.action_space) for c, o in zip(e.curves, obs)]
-        if any(a is None for a in act):
+        act = _rewritten_actions(e.curves, obs, e.action_space)
+        if act is None:
             return None
-    else:
-        act = e.actions
     return obs, np.stack(act).astype(np.float32), rew, nxt, term
 
 
@@ -793,8 +805,8 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     par_before = [start.params] + f.params[:-1]
     f.obs = [make_obs(pts_before[j], move, par_before[j]) for j in range(len(f.curves))]
     if e.action_space != "curve":
-        f.actions = [to_action(c, o, e.action_space) for c, o in zip(f.curves, f.obs)]
-        if any(a is None for a in f.actions):
+        f.actions = _rewritten_actions(f.curves, f.obs, e.action_space)
+        if f.actions is None:
             return None
     return f
 
