@@ -418,6 +418,7 @@ class Search:
         self.first_reached: dict[PData, float] = {self.tree.nodes[0].pdata: 0.0}
         self._configs: dict[PData, list[int]] = {self.tree.nodes[0].pdata: [0]}
         self._start_states: list[PData] = []
+        self.last_batch_s: float | None = None  # elapsed seconds when the last batch of curves began
         self.goal_node: int | None = 0 if plans.is_goal(self.tree.nodes[0].pdata) else None
         if self.goal_node is None:
             self._note_state(self.tree.nodes[0].pdata)
@@ -501,6 +502,7 @@ class Search:
             if self.goal_node is not None or self.out_of_budget(deadline):
                 return
             src = self.tree.nodes[node].pdata
+            self.last_batch_s = self.elapsed()
             eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
                                          self.pool, deadline)
             self.stats["batches"] += 1
@@ -519,6 +521,7 @@ class Search:
         while left > 0 and self.goal_node is None and not self.out_of_budget(deadline):
             k = min(left, self.cfg.explore_batch)
             left -= k
+            self.last_batch_s = self.elapsed()
             eps = single_curve_episodes(self.pool, self.tree.nodes[node].snapshot, [random_curve(self.rng) for _ in range(k)])
             self.stats["batches"] += 1
             if any(new for _, new in self.absorb(node, eps)):
@@ -594,7 +597,7 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
             success = seconds <= budget_s
         node = search.best_node()
         stats = dict(search.stats, reached=search.reached(), starts=dict(sorted(search.starts.items())),
-                     nodes=len(search.tree), total_seconds=search.elapsed())
+                     nodes=len(search.tree), total_seconds=search.elapsed(), last_batch_s=search.last_batch_s)
         search.stats["curves"] = search.pool.used
         traj = trajectory_dict(search.tree.steps_to(node), success=success, seconds=seconds, goals=goals,
                                executor=executor.describe(), seed=seed, curves=search.stats["curves"],
