@@ -31,7 +31,7 @@ def main(out=R / "curves/learning_curves.png"):
     if EXTRA.is_file():
         runs.update({k: [(a, Path(b)) for a, b in v] for k, v in json.loads(EXTRA.read_text()).items()})
     plt = _pyplot()
-    fig, axes = plt.subplots(2, len(runs), figsize=(4.2 * len(runs), 6.4), squeeze=False)
+    fig, axes = plt.subplots(2, len(runs), figsize=(4.2 * len(runs), 8.0), squeeze=False)
     for j, (panel, arms) in enumerate(runs.items()):
         for label, path in arms:
             steps, secs, succ = evals(path)
@@ -43,7 +43,8 @@ def main(out=R / "curves/learning_curves.png"):
         for ax in (axes[0][j], axes[1][j]):
             ax.set_ylabel("eval success (%)")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
+        # one legend per panel, under it, so that it covers no point
+        axes[1][j].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2))
     fig.tight_layout()
     save_fig(fig, out)
     print(out)
