@@ -5,7 +5,7 @@ themselves reached.
 
 Configurations: each Table I trajectory (results/eval-paper*/runs/SET/*/cap1800s_c8000/gNN_s0) of
 the goal is replayed from the straight rope, and its last configuration of a 2-crossing state one
-move from the goal (in the full high-level graph) is kept; at most PER_GOAL a goal, in path order (with 3: one from each executor's own search).
+move from the goal (in the full high-level graph) is kept; at most PER_GOAL a goal, the first in path order.
 From each, every executor runs BATCHES of its own batches for that move (random and inverse: 6
 single curves; shipped skills C: 3 episodes of up to 7 curves), as the planner would call it.
 Counted: curves simulated, batches with a hit (a curve reaching the goal), and what each curve's
