@@ -14,7 +14,9 @@ from train import Archive, TrainConfig, level_sources, sample_goals
 
 
 class RopeEnv(gym.Env):
-    """obs = eta(q) ++ rho(A) (mdp.OBS_DIM floats), action in [-1, 1]^4 (`mdp.action_to_curve`).
+    """obs = eta(q) ++ rho(A) (mdp.OBS_DIM floats), action in [-1, 1]^4, decoded in `cfg.action_space`:
+    "curve" (`mdp.action_to_curve`) or "segment" (`mdp.segment_action_to_curve`, relative to the
+    requested move's segments in the observation the action was chosen on).
 
     reset(options={'start': mdp.Start, 'move': move}) sets the goal explicitly; otherwise the goal is
     drawn uniformly from the level's transitions with a stored source and the start uniformly from
@@ -37,6 +39,7 @@ class RopeEnv(gym.Env):
             archive.add(mdp.crossings(pts)[0], snap, pts)
         self.archive, self.partition, self.level = archive, partition, int(level)
         self.M, self.rewards = cfg.M, cfg.rewards
+        self.space = mdp.check_action_space(cfg.action_space)
         level_sources(partition, level)
         self.observation_space = gym.spaces.Box(-50.0, 50.0, (mdp.OBS_DIM,), np.float32)  # scaled points: |xy| < 2, z < 25
         self.action_space = gym.spaces.Box(-1.0, 1.0, (mdp.ACT_DIM,), np.float32)
@@ -53,7 +56,8 @@ class RopeEnv(gym.Env):
             start, move = options["start"], options["move"]
         else:
             start, move = sample_goals(self.archive, self.partition, self.level, 1, self.np_random)[0]
-        self.episode = mdp.Episode(src=start.pdata, move=move, target=mdp.target_of(start.pdata, move), start=start)
+        self.episode = mdp.Episode(src=start.pdata, move=move, target=mdp.target_of(start.pdata, move), start=start,
+                                   action_space=self.space)
         return self._obs(start.params), {"pdata": start.pdata, "target": self.episode.target, "move": move}
 
     def step(self, action):
@@ -63,8 +67,8 @@ class RopeEnv(gym.Env):
         if e.done:
             raise RuntimeError("the episode has ended: call reset()")
         snap, points, pre_params = e.current()
-        curve = mdp.action_to_curve(action)
         obs = mdp.make_obs(points, e.move, pre_params)
+        curve = mdp.to_curve(action, obs, self.space)
         a = np.clip(np.asarray(action, dtype=np.float32).reshape(mdp.ACT_DIM), -1.0, 1.0)
         r = rope_sim.run_curve(self.sim, snap, curve)
         mdp.advance(e, obs, a, curve, r, self.M, self.rewards)

@@ -500,6 +500,19 @@ def test_gymnasium_env(straight):
     assert t <= 2 and (trunc == (info["outcome"] in ("timeout", "invalid")))
 
 
+def test_gymnasium_env_in_the_segment_space(straight):
+    env = rope_env.RopeEnv(cfg=train.TrainConfig(M=2, action_space="segment"))
+    move = mdp.moves_of(S0)[0]
+    obs, _ = env.reset(seed=0, options={"start": Start(*straight), "move": move})
+    a = np.array([0.3, -0.2, 0.5, 0.1], dtype=np.float32)
+    _, _, _, _, info = env.step(a)
+    # the action names a curve relative to the move's segments, as training and the planner decode it
+    assert info["curve"] == mdp.segment_action_to_curve(a, obs) != mdp.action_to_curve(a)
+    assert env.episode.action_space == "segment"
+    with pytest.raises(ValueError, match="action space"):
+        rope_env.RopeEnv(cfg=train.TrainConfig(action_space="polar"))
+
+
 def _tiny(steps_eval=100):
     cfg = train.TrainConfig(n_envs=4, random_steps=40, eval_every=steps_eval, eval_episodes=6, checkpoint_every=60,
                              level0_variants=4, buffer_capacity=5000, log_seconds=0.0, M=4)
