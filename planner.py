@@ -254,7 +254,8 @@ class Executor:
     """The low level: proposes and runs a batch of episodes for one planned transition src -> dst."""
 
     name = "base"
-    batch = 6  # episodes per call; the reference executes 6 per transition
+    DEFAULT_BATCH = 6  # episodes per call; the reference executes 6 per transition
+    batch = DEFAULT_BATCH
 
     def edge_ok(self, src: PData, dst: PData) -> bool:
         """Whether this executor can attempt the move src -> dst (restricts the plans)."""
@@ -265,7 +266,8 @@ class Executor:
         raise NotImplementedError
 
     def describe(self) -> str:
-        return self.name
+        # a non-default batch is its own column, so that its records never settle the default's
+        return self.name + ("" if self.batch == self.DEFAULT_BATCH else f"-b{self.batch}")
 
     def weights(self) -> str | None:
         """A digest of the learned weights this executor acts with (None: it has none), so that an
@@ -288,7 +290,7 @@ class RandomExecutor(Executor):
 
     name = "random"
 
-    def __init__(self, batch: int = 6):
+    def __init__(self, batch: int = Executor.DEFAULT_BATCH):
         self.batch = int(batch)
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
@@ -338,7 +340,6 @@ class SkillsExecutor(Executor):
                         stable=e.outcome != "invalid") for e in eps]
 
     def describe(self):
-        # a non-default batch is its own column, so that its records never settle the default's
         return f"skills-{self.skills.partition}" + ("" if self.batch == self.DEFAULT_BATCH else f"-b{self.batch}")
 
     def weights(self):
@@ -352,11 +353,11 @@ class InverseExecutor(Executor):
 
     name = "inverse"
 
-    def __init__(self, net, batch: int = 6, path: str = ""):
+    def __init__(self, net, batch: int = Executor.DEFAULT_BATCH, path: str = ""):
         self.net, self.batch, self.path = net, int(batch), str(path)
 
     @classmethod
-    def load(cls, policies=None, batch: int = 6) -> "InverseExecutor":
+    def load(cls, policies=None, batch: int = Executor.DEFAULT_BATCH) -> "InverseExecutor":
         path = Path(policies) if policies is not None else DEFAULT_POLICIES
         if path.is_dir() or not path.suffix:
             path = path / "inverse.pt"

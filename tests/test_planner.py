@@ -274,12 +274,17 @@ def _replays(search, sim) -> None:
     assert planner.replay(traj, sim).final_pdata == tree.nodes[deep].pdata
 
 
-def test_a_skills_batch_other_than_the_default_is_its_own_column(shipped):
+def test_a_batch_other_than_the_default_is_its_own_column(shipped):
     """Records of another batch size land in their own column (and folder), so that a resumed
     evaluation never settles the default's runs with them; the weights are the same."""
     big = planner.SkillsExecutor(shipped.skills, batch=12)
     assert shipped.describe() == "skills-C" and big.describe() == "skills-C-b12"
     assert big.weights() == shipped.weights()
+    # and so for the baselines' batch of single curves
+    assert planner.RandomExecutor().describe() == "random" and planner.RandomExecutor(1).describe() == "random-b1"
+    net = planner.InverseExecutor.load().net
+    assert planner.InverseExecutor(net).describe() == "inverse"
+    assert planner.InverseExecutor(net, batch=1).describe() == "inverse-b1"
 
 
 def test_skills_batch_adds_every_configuration_and_each_replays(pool, shipped):
