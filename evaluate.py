@@ -537,17 +537,27 @@ def paired_speedups(cols: dict) -> dict:
     """For every two columns of a set (at one budget): over the (goal, seed) runs both solved within
     their caps, the median of (time of the first / time of the second): how many times faster the
     second solved, and the same ratio of the curves they simulated (the measure that does not depend
-    on the machine's load). {"a/b": {"pairs": n, "median_speedup": x, "median_curve_speedup": y}}."""
+    on the machine's load), with a 95 % bootstrap interval of the latter over the pairs.
+    {"a/b": {"pairs": n, "median_speedup": x, "median_curve_speedup": y, "curve_speedup_ci": [lo, hi]}}."""
     solved = {c: {(r["goal"], r["seed"]): r for r in _solved(e)} for c, e in cols.items()}
     out = {}
     for a, b in itertools.combinations(sorted(solved), 2):
         both = sorted(set(solved[a]) & set(solved[b]))
         if both:
-            ratio = (lambda k: float(np.median([solved[a][g][k] / max(solved[b][g][k], 1e-9)  # noqa: E731
-                                                for g in both])))
-            out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": ratio("seconds"),
-                               "median_curve_speedup": ratio("curves")}
+            ratios = (lambda k: np.array([solved[a][g][k] / max(solved[b][g][k], 1e-9) for g in both]))  # noqa: E731
+            curves = ratios("curves")
+            out[f"{a}/{b}"] = {"pairs": len(both), "median_speedup": float(np.median(ratios("seconds"))),
+                               "median_curve_speedup": float(np.median(curves)),
+                               "curve_speedup_ci": bootstrap_median_ci(curves)}
     return out
+
+
+def bootstrap_median_ci(x, resamples: int = 2000, seed: int = 0) -> list[float]:
+    """95 % percentile-bootstrap interval of the median of x (fixed seed: the same table every time)."""
+    x = np.asarray(x, dtype=float)
+    idx = np.random.default_rng(seed).integers(0, len(x), (resamples, len(x)))
+    lo, hi = np.percentile(np.median(x[idx], axis=1), [2.5, 97.5])
+    return [float(lo), float(hi)]
 
 
 def paper_success() -> dict:
@@ -600,10 +610,12 @@ def table_markdown(tab: dict, speedups: dict | None = None) -> str:
     if pairs:
         lines += ["", "Paired: over the (goal, seed) runs both columns solved at one budget, the median of "
                   "(time of A / time of B),", "i.e. how many times faster B solved, and the same for the curves simulated.",
-                  "", "| budget | set | A / B | pairs | B's median speedup over A (time) | (curves) |",
-                  "|---|---|---|---|---|---|"]
+                  "The interval is a 95 % bootstrap interval of the curve ratio's median over the pairs.",
+                  "", "| budget | set | A / B | pairs | B's median speedup over A (time) | (curves) | 95 % interval (curves) |",
+                  "|---|---|---|---|---|---|---|"]
         lines += [f"| {b} | {s} | {k.replace('/', ' / ')} | {v['pairs']} | {v['median_speedup']:.2f}× | "
                   + (f"{v['median_curve_speedup']:.2f}× |" if "median_curve_speedup" in v else "– |")
+                  + (" {:.2f}–{:.2f}× |".format(*v["curve_speedup_ci"]) if "curve_speedup_ci" in v else " – |")
                   for b, s, k, v in pairs]
     return "\n".join(lines) + "\n"
 

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -228,12 +229,17 @@ def test_paired_speedups_use_only_runs_both_columns_solved():
 
     cols = {"random": col([10.0, 40.0, None, 30.0]), "skills-C": col([2.0, 20.0, 5.0, None])}
     sp = evaluate.paired_speedups(cols)
-    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2, "median_curve_speedup": 3.5}}
+    # the interval: the median of a resample of the ratios (5, 2) is 2, 3.5 or 5
+    assert sp == {"random/skills-C": {"pairs": 2, "median_speedup": (5.0 + 2.0) / 2, "median_curve_speedup": 3.5,
+                                      "curve_speedup_ci": [2.0, 5.0]}}
+    assert evaluate.bootstrap_median_ci([3.0] * 7) == [3.0, 3.0]
+    lo, hi = evaluate.bootstrap_median_ci(np.arange(1.0, 41.0))
+    assert 14 < lo < 20.5 < hi < 27 and evaluate.bootstrap_median_ci(np.arange(1.0, 41.0)) == [lo, hi]
     cell = evaluate._cell(cols["skills-C"])
     assert cell["solved"] == 3 and cell["median_seconds_solved"] == 5.0 and cell["seeds"] == [0]
     assert cell["median_curves_solved"] == 50.0 and cell["budget"] == "cap 1m"
     md = evaluate.table_markdown({"cap 1m": {"s": {k: evaluate._cell(v) for k, v in cols.items()}}}, {"cap 1m": {"s": sp}})
-    assert "| cap 1m | s | random / skills-C | 2 | 3.50× | 3.50× |" in md and "### cap 1m" in md and "seeds 0" in md
+    assert "| cap 1m | s | random / skills-C | 2 | 3.50× | 3.50× | 2.00–5.00× |" in md and "### cap 1m" in md and "seeds 0" in md
     # curves and seconds can disagree: the curve ratio is its own
     cols["random"]["records"][0]["curves"] = 400  # 10 s, 400 curves against 2 s, 20 curves
     assert evaluate.paired_speedups(cols)["random/skills-C"]["median_curve_speedup"] == (20.0 + 2.0) / 2
