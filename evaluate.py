@@ -369,9 +369,9 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     for column, w in zip(columns, weights):
         folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
         _check_same_policies(folder, policies, w)
-        util.write_json(folder / "manifest.json", {"set": set_name, "column": column, "cap_s": cap_s,
-                                                   "max_curves": max_curves, "seeds": seeds,
-                                                   "goals": [[lab, [str(p) for p in g]] for lab, g in goals]})
+        util.write_json(folder / "manifest.json", _merged_manifest(folder, {
+            "set": set_name, "column": column, "cap_s": cap_s, "max_curves": max_curves, "seeds": seeds,
+            "goals": [[lab, [str(p) for p in g]] for lab, g in goals]}))
     jobs = [{"set": set_name, "column": column, "executor": e, "goal": i, "label": label, "seed": seed,
              "cap_s": cap_s, "max_curves": max_curves, "policies": policies, "weights": weights[e],
              "diagrams": list(diagrams),
@@ -412,6 +412,20 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
                           [runs[job_key] for job_key in map(key, jobs) if job_key[0] == e])
                  for e, column in enumerate(columns)]
     return summaries if many else summaries[0]
+
+
+def _merged_manifest(folder: Path, m: dict) -> dict:
+    """The manifest a run writes into a budget folder that may hold earlier runs: a rerun with other
+    seeds (say seed 7 after seed 0) or more of the same goals adds them to the earlier manifest, so
+    that the tables keep counting the earlier records. Another goal list replaces it."""
+    path = folder / "manifest.json"
+    old = read_manifest(path) if path.is_file() else None
+    if old is None or old["set"] != m["set"]:
+        return m
+    short, long_ = sorted((old["goals"], m["goals"]), key=len)
+    if long_[:len(short)] != short:
+        return m
+    return dict(m, goals=long_, seeds=list(old["seeds"]) + [x for x in m["seeds"] if x not in old["seeds"]])
 
 
 def _who(job: dict, columns: list) -> str:

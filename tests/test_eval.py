@@ -18,6 +18,7 @@ import pytest
 from click.testing import CliRunner
 
 import evaluate
+import knots
 import planner
 import topology
 import util
@@ -323,6 +324,26 @@ def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     assert traj[0] == traj[1]
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])  # everything recorded: all skipped
     assert r.exit_code == 0 and len(json.loads(r.output.strip().splitlines()[-1])["executors"]) == 3
+
+
+def test_a_rerun_with_other_seeds_adds_them_to_the_table(tmp_path, pool):
+    """Table I runs seed 0 of a set, then seed 7, into one folder: the tables count both seeds' runs
+    (the second run's manifest adds its seeds; it does not replace the first's)."""
+    goals = [("a", knots.named_targets()["overhand"])]
+    for seeds in ([0], [7], [0]):
+        evaluate.run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=seeds, cap_s=60.0, goals=goals,
+                          pool=pool, max_curves=12)
+    m = json.loads((tmp_path / "runs" / "mine" / "random" / "cap60s_c12" / "manifest.json").read_text())
+    assert m["seeds"] == [0, 7]
+    cell = evaluate.table(tmp_path)["cap 1m, 12 curves"]["mine"]["random"]
+    assert cell["total"] == 2 and cell["done"] == 2 and cell["seeds"] == [0, 7]
+    assert "seeds 0,7" in (tmp_path / "table.md").read_text()
+    # another goal list (not an extension of the first) starts the manifest afresh
+    other = [("b", knots.named_targets()["figure8"])]
+    evaluate.run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=[7], cap_s=60.0, goals=other, pool=pool,
+                      max_curves=12)
+    m = json.loads((tmp_path / "runs" / "mine" / "random" / "cap60s_c12" / "manifest.json").read_text())
+    assert m["seeds"] == [7] and m["goals"][0][0] == "b"
 
 
 # ---- runs as Ray tasks (slow: each starts Ray) ----
