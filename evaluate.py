@@ -425,7 +425,7 @@ def _merged_manifest(folder: Path, m: dict) -> dict:
     short, long_ = sorted((old["goals"], m["goals"]), key=len)
     if long_[:len(short)] != short:
         return m
-    return dict(m, goals=long_, seeds=list(old["seeds"]) + [x for x in m["seeds"] if x not in old["seeds"]])
+    return dict(m, goals=long_, seeds=sorted(set(old["seeds"]) | set(m["seeds"])))
 
 
 def _who(job: dict, columns: list) -> str:
