@@ -10,11 +10,13 @@ From each, every executor runs BATCHES of its own batches for that move (random 
 single curves; shipped skills C: 3 episodes of up to 7 curves), as the planner would call it.
 Counted: curves simulated, batches with a hit (a curve reaching the goal), and what each curve's
 result was: the goal, another 3-crossing state, the same P-data, another 2-crossing state, fewer
-crossings, or unstable. Run from the repository root (one rope worker):
+crossings, or unstable. POLICIES=dir probes other skills (a candidate G2) in place of the shipped
+ones; EXECUTORS=skills probes only them. Run from the repository root (one rope worker):
     python results/skills/last-move/probe.py SETS BATCHES PER_GOAL OUT.json
 e.g. python results/skills/last-move/probe.py 3-medium,3-hard 20 3 results/skills/last-move/probe.json"""
 import glob
 import json
+import os
 import sys
 import time
 from collections import Counter
@@ -27,7 +29,8 @@ import evaluate, planner, rope_sim, topology  # noqa: E402
 from topology import pdata_from_points  # noqa: E402
 
 sets, BATCHES, PER_GOAL, out_path = sys.argv[1].split(","), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-EXECUTORS = ("random", "inverse", "skills")
+ALL = ("random", "inverse", "skills")
+EXECUTORS = tuple(os.environ.get("EXECUTORS", " ".join(ALL)).split())
 
 
 def configurations(sim, set_name, i, plans):
@@ -66,7 +69,7 @@ def kind(p, src, goal):
 
 
 def main():
-    executors = {x: planner.make_executor(x) for x in EXECUTORS}
+    executors = {x: planner.make_executor(x, os.environ.get("POLICIES") if x == "skills" else None) for x in EXECUTORS}
     sim = rope_sim.RopeSim()
     rows, t0 = [], time.time()
     with rope_sim.Pool(1) as pool:
@@ -77,7 +80,7 @@ def main():
                 for c, (node, goal, path) in enumerate(configurations(sim, set_name, i, plans)):
                     moves = plans.moves(node.pdata, goal)
                     for x, ex in executors.items():
-                        rng = np.random.default_rng([5, i, c, EXECUTORS.index(x)])
+                        rng = np.random.default_rng([5, i, c, ALL.index(x)])
                         budget = planner.CurveBudget(pool)
                         hits, outcomes = 0, Counter()
                         for _ in range(BATCHES):
