@@ -267,7 +267,11 @@ class Executor:
 
     def describe(self) -> str:
         # a non-default batch is its own column, so that its records never settle the default's
-        return self.name + ("" if self.batch == self.DEFAULT_BATCH else f"-b{self.batch}")
+        return self.column_name() + ("" if self.batch == self.DEFAULT_BATCH else f"-b{self.batch}")
+
+    def column_name(self) -> str:
+        """The executor's column at its default batch."""
+        return self.name
 
     def weights(self) -> str | None:
         """A digest of the learned weights this executor acts with (None: it has none), so that an
@@ -339,8 +343,8 @@ class SkillsExecutor(Executor):
         return [Episode(list(e.curves), list(e.pdatas), list(e.points), list(e.snapshots),
                         stable=e.outcome != "invalid") for e in eps]
 
-    def describe(self):
-        return f"skills-{self.skills.partition}" + ("" if self.batch == self.DEFAULT_BATCH else f"-b{self.batch}")
+    def column_name(self):
+        return f"skills-{self.skills.partition}"
 
     def weights(self):
         return weights_digest({k: a.actor for k, a in self.skills.agents.items()})
