@@ -108,6 +108,15 @@ def private_token() -> None:
     os.environ["RAY_AUTH_MODE"] = "token"
 
 
+def usable_cpus() -> int:
+    """The cores this process may run on (`taskset -c 1 knot sweep ...` gives a local Ray instance
+    one core, so one trial at a time); os.cpu_count() where the platform cannot say."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir: str | None = None) -> bool:
     """Start Ray quietly: join `address`, or start a private local instance when it is None.
 
@@ -127,7 +136,7 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir
         path = os.environ.get("PYTHONPATH", "")
         if str(ROOT) not in path.split(os.pathsep):
             os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), path) if p)
-        kwargs.update(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
+        kwargs.update(num_cpus=num_cpus or usable_cpus(), include_dashboard=False,
                       object_store_memory=256 * 2**20)
         private_token()
         if temp_dir is not None:

@@ -763,3 +763,15 @@ def test_private_local_ray_refuses_connections_without_its_token(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out == {"mode": "token", "token": 64, "rc": 1, "connected": False, "refused": True}, out
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
+def test_a_local_ray_instance_gets_only_the_cores_this_process_may_use():
+    """`taskset -c K knot sweep ...` must give the local Ray instance one core (one trial at a time)."""
+    from sweeps.cluster import usable_cpus
+
+    code = ("import os; os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]}); "
+            "from sweeps.cluster import usable_cpus; print(usable_cpus())")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1"
+    assert usable_cpus() == len(os.sched_getaffinity(0))
