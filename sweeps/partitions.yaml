@@ -2,23 +2,27 @@
 # same number of training curves per trial, x 3 training seeds (12 trials; adding seeds 3 and 4 to the
 # grid later keeps every finished trial, whose key does not depend on the grid's other values).
 #
-# Budget per trial. PLACEHOLDER numbers, derived from rates; size them before the long run:
+# Budget per trial (the sizes below; measured 2026-12-21 on the trial G seed 0, commit 57176d1, one
+# trial at a time on one core with `taskset -c 1 knot sweep sweeps/partitions.yaml`, a Table I run on
+# the other core; its record is results/sweeps/partitions/trials/G_s0_*.json):
 #   training  24,000 curves for every partition, covering every move up to 3 crossings (sources 0..2):
 #             C and AC spread them over curriculum levels 0, 1, 2 (8,000 each, each level starting
 #             from the archive the previous one harvested); G and A train once on level 2 (sources
 #             0..2, from level 0's start) for all 24,000 (train.single_run).
-#             Measured 2026-12-17 (one worker, one core, beside another job): 7.2-8.2 curves/s of SAC
-#             training (level 1), 17.6 curves/s of prior-data collection: 24,000 curves ~ 50 min.
-#             The recipe is the default one (no prior data): issue 13's prior recipe is not the default.
-#             (The paper: 2M steps per agent, ~80x more.)
-#   skill-eval  100 episodes per trained level (C, AC: 3 levels; G, A: 1), <= 7 curves each: <= 2 min.
+#             Measured: G's 24,017 curves took 1,960 s (12.3 curves/s). The recipe is the default one
+#             (no prior data, the paper's rewards): issue 13's prior recipe is not the default.
+#   skill-eval  100 episodes per trained level (C, AC: 3 levels; G, A: 1), <= 7 curves each: 24 s for G.
 #   eval      3-medium and 3-hard (10 goals each) x planner seeds 0 and 7 = 40 runs, each stopped at
 #             max_curves = 2,500 curves (evaluate.ONE_PROCESS_CURVES: one reference process for the
 #             paper's 30 minutes; `paper` = 8,000 curves, the reference loop's 30 minutes); a solved
-#             run stops early. Measured 2026-12-17: a search simulates 12-20 curves/s on one core beside
-#             another job (8,000-curve failures took 390-650 s), so <= 2.5 min a run, <= 100 min a trial.
-#   => at most ~2.6 h a trial; 12 trials, 2 at a time on 2 cores: <= ~16 h (less when runs solve);
-#      5 seeds would be <= ~26 h.
+#             run stops early. Measured: 4,252 s for G's 40 runs (106 s a run).
+#   => G's trial took 6,236 s (1.7 h). 12 trials ~ 21 core-hours, ~10.5 h on both cores; at
+#      `max_curves: paper` the eval would take ~3x as long (~4.5 h a trial, ~55 core-hours).
+# Against the paper's compute: 24,000 training curves are 1.2 % of one of its agents' 2M steps (0.4 % of
+# C's three agents); 2,500 curves a run are 31 % of the paper-equivalent 8,000.
+# At this budget the skills do not learn: G reached 3 % on skill-eval and solved 3 of its 40 eval runs
+# (random curves, at 2,500 curves: 3-medium 1/10, 3-hard 1/10 at seed 0), so the sweep would compare
+# untrained skills. It waits for a recipe that learns at a budget a sweep can afford (issue 13).
 # The paper's Table I, 3-medium (30 min): G 28 %, A 28 %, C 44 %, AC 26 %; results/sweeps/partitions/
 # table.md puts it beside ours. Run it with:   knot sweep sweeps/partitions.yaml
 #
@@ -48,16 +52,16 @@ grid:
   M: 7
 train:
   levels: [0, 1, 2]
-  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~50 min at the 8 curves/s measured 2026-12-17)
+  steps: [8000, 8000, 8000]   # 24,000 curves a trial (G: 1,960 s at 12.3 curves/s, measured 2026-12-21)
   single_run: [G, A]          # G and A: one run on level 2 (sources 0..2) for the 24,000 curves
   max_time: 45m               # wall cap per level (a single run: 2h15m), only against a stuck machine: at the
-                              # measured 8 curves/s a level's 8,000 curves take ~17 min
+                              # measured 12 curves/s a level's 8,000 curves take ~11 min
   eval_every: 2000            # the learning curve: a skill evaluation every 2,000 curves
   eval_episodes: 64
 eval:
   set: [3-medium, 3-hard]
   seeds: [0, 7]
-  max_curves: 2500            # PLACEHOLDER: curve budget per run (or `paper`: 8,000)
+  max_curves: 2500            # curve budget per run (or `paper`: 8,000); G's 40 runs: 4,252 s
   cap: 30m                    # the paper's wall cap; the curve budget binds first
   skill_episodes: 100
 resources:

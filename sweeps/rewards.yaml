@@ -4,13 +4,10 @@
 # with a distinct -1 for a change that loses crossings of the start (reward_lost: under the shipped
 # rewards, undoing the start costs -0.25, less than seven curves that change nothing). 9 trials.
 #
-# Budget per trial: the same as partitions.yaml, and as PLACEHOLDER (size them before the long run):
-#   training  24,000 curves over curriculum levels 0, 1, 2 (8,000 each): ~50 min at the 8 curves/s
-#             measured 2026-12-17 on one core with one worker (the paper: 2M steps per agent).
-#   skill-eval  100 episodes per level (3 levels), <= 7 curves each: <= 2 min.
-#   eval      3-medium and 3-hard x planner seeds 0 and 7 = 40 runs of at most 2,500 curves: <= 100 min
-#             (12-20 curves/s a search, measured 2026-12-17).
-#   => at most ~2.6 h a trial; 9 trials, 2 at a time on 2 cores: <= ~12 h.
+# Budget per trial: the same as partitions.yaml, whose header has the figures measured 2026-12-21 on
+# its trial G seed 0 (1.7 h on one core: 1,960 s of training at 12.3 curves/s, 4,252 s for the 40 eval
+# runs of at most 2,500 curves); 9 trials ~ 16 core-hours, ~8 h on both cores. At this budget the
+# default recipe's skills do not learn (G: 3 % on skill-eval), so the sweep waits for issue 13's recipe.
 # Run it with:   knot sweep sweeps/rewards.yaml
 #
 # Schema (sweeps/runner.py has the full list):
@@ -40,14 +37,14 @@ grid:
   M: 7
 train:
   levels: [0, 1, 2]
-  steps: [8000, 8000, 8000]   # PLACEHOLDER: 24,000 curves a trial (~50 min at the 8 curves/s measured 2026-12-17)
-  max_time: 45m               # wall cap per level, only against a stuck machine (a level: ~17 min measured)
+  steps: [8000, 8000, 8000]   # 24,000 curves a trial (12.3 curves/s measured 2026-12-21)
+  max_time: 45m               # wall cap per level, only against a stuck machine (a level: ~11 min measured)
   eval_every: 2000
   eval_episodes: 64
 eval:
   set: [3-medium, 3-hard]
   seeds: [0, 7]
-  max_curves: 2500            # PLACEHOLDER: curve budget per run (or `paper`: 8,000)
+  max_curves: 2500            # curve budget per run (or `paper`: 8,000)
   cap: 30m
   skill_episodes: 100
 resources:

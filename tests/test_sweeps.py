@@ -207,7 +207,13 @@ def test_shipped_sweep_files():
         head = "\n".join(lines[: next(i for i, ln in enumerate(lines) if not ln.startswith("#"))])
         assert all(f"#   {k}:" in head for k in ("grid", "train", "sac", "eval", "resources")), name
         assert "Budget per trial" in head or "budget per trial" in head.lower(), name
-        assert name == "smoke" or "PLACEHOLDER" in head
+        assert name == "smoke" or "measured 2026-" in head, name  # sized from a measured trial
+    # the committed trials still belong to the shipped files (an edit that changes their settings
+    # would orphan them: their keys hash every setting)
+    for sw in (parts, rewards):
+        committed = {p.name[: -len(".json")] for p in (ROOT / "results" / "sweeps" / sw.name / "trials").glob("*.json")
+                     if not p.name.endswith(".curve.json")}
+        assert committed <= {t.key for t in sw.trials()}, sw.name
     # a bare name finds the shipped file
     assert load_sweep("smoke").source == smoke.source
 
