@@ -266,7 +266,7 @@ def _run_sequential(jobs, executors, workers, pool, report, done) -> None:
         for job in jobs:
             report(job)
             if pool is None:
-                pool = Pool(workers)
+                pool = Pool(workers or util.usable_cpus())
             rec, traj = _run_one(job, executors[job["executor"]], pool,
                                  progress=lambda search, job=job: report(job, search))
             if rec["status"] == "crash" and own_pool:  # the pool may be broken: start a fresh one
@@ -285,7 +285,7 @@ def check_parallel(parallel: int | None, workers: int | None, address: str | Non
 
     if address is None and (parallel or 1) > 1 and parallel * (workers or 1) > util.max_local_workers():
         raise util.BadInput(f"--parallel {parallel} × --workers {workers or 1}: more than {util.max_local_workers()} "
-                            f"processes (4 x this machine's {os.cpu_count() or 1} cores); use --address for a cluster")
+                            f"processes (4 x the {util.usable_cpus()} cores this process may use); use --address for a cluster")
     if address is not None:
         try:
             cluster._check_reachable(address)  # the check `cluster.connect` makes

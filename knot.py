@@ -74,8 +74,8 @@ class FiniteRange(click.FloatRange):
 
 def _local_workers(workers, address) -> None:
     if workers is not None and address is None and workers > util.max_local_workers():
-        fail(f"--workers {workers}: more than {util.max_local_workers()} (4 x this machine's {os.cpu_count() or 1} "
-             "cores); use --address to run more on a cluster")
+        fail(f"--workers {workers}: more than {util.max_local_workers()} (4 x the {util.usable_cpus()} cores this "
+             "process may use); use --address to run more on a cluster")
 
 
 def _checked(check, *args):
@@ -629,7 +629,7 @@ CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
                    "an earlier run has that one (an --out given is written into, its files replaced)")
 @click.option("--gif", is_flag=True, help="also write an animation of the rope after each curve")
 @click.option("--workers", default=None, type=CLUSTER_WORKERS,
-              help="simulator processes (default: all cores; at most 4 per core; with --address, Ray actors)")
+              help="simulator processes (default: one per core this process may use; at most 4 per core; with --address, Ray actors)")
 @click.option("--address", default=None, help="run the simulator workers as Ray actors on this existing cluster")
 @click.option("--max-curves", type=CURVES, default=None, help="also stop after this many simulated curves, or "
               "`paper` (the reference's 30 minutes); a hard limit: with it alone a seeded run does not depend on the load")
@@ -724,7 +724,7 @@ def replay_cmd(traj, points_out, as_json):
               help="trained policies, for skills and inverse (default: shipped ones)")
 @click.option("--out", default="runs/eval", show_default=True)
 @click.option("--workers", default=None, type=WORKERS,
-              help="simulator processes (default: all cores, or 1 per run with --parallel/--address; at most 4 per core)")
+              help="simulator processes (default: one per core this process may use, or 1 per run with --parallel/--address; at most 4 per core)")
 @click.option("--max-curves", type=CURVES, default=None,
               help="also stop each run after this many simulated curves, or `paper` (the reference's 30 minutes)")
 @click.option("--parallel", type=click.IntRange(1, 1024), default=None,
@@ -781,7 +781,7 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
 @click.option("--samples", default=4000, show_default=True, type=click.IntRange(10, 10**7),
               help="transitions that add one crossing")
 @click.option("--out", default="runs/inverse", show_default=True)
-@click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: all cores; at most 4 per core)")
+@click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: one per core this process may use; at most 4 per core)")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--epochs", default=300, show_default=True, type=click.IntRange(1, 10**6),
               help="at most; early stopping on validation")
@@ -800,7 +800,7 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
     out = _checked(util.check_out_dir, out)
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
-    with Pool(workers) as pool:
+    with Pool(workers or util.usable_cpus()) as pool:
         console.log(f"collecting {samples} transitions with {pool.workers} worker(s)")
         with display.samples_progress(samples, quiet) as progress:
             data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log, progress=progress)

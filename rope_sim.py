@@ -639,8 +639,8 @@ class Pool:
     every curve starts from a freshly reset MjData holding only the snapshot.
     """
 
-    def __init__(self, workers: int | None = None, cfg: PhysicsConfig | None = None):
-        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    def __init__(self, workers: int = 1, cfg: PhysicsConfig | None = None):
+        workers = int(workers)
         if workers < 1:
             raise ValueError(f"workers={workers} must be >= 1")
         self.workers = workers

@@ -224,9 +224,18 @@ MAX_CLUSTER_WORKERS = 256  # Ray actors on a cluster
 MAX_WIDTH, MAX_LAYERS = 4096, 16  # hidden layers of a network
 
 
+def usable_cpus() -> int:
+    """The cores this process may run on (`taskset -c 1 knot ...` gives it one); os.cpu_count()
+    where the platform cannot say."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def max_local_workers() -> int:
-    """Simulator processes on this machine at most: 4 per core."""
-    return 4 * (os.cpu_count() or 1)
+    """Simulator processes on this machine at most: 4 per core this process may use."""
+    return 4 * usable_cpus()
 
 
 def parse_seeds(text) -> list[int]:
@@ -266,7 +275,7 @@ def parse_workers(text, lo: int = 1, cluster: bool = False) -> int:
         raise BadInput(f"{text!r} is not an integer") from None
     hi = MAX_CLUSTER_WORKERS if cluster else max_local_workers()
     if not lo <= n <= hi:
-        raise BadInput(f"{n} is not between {lo} and {hi}" + ("" if cluster else f" (4 x this machine's {os.cpu_count() or 1} cores)"))
+        raise BadInput(f"{n} is not between {lo} and {hi}" + ("" if cluster else f" (4 x the {usable_cpus()} cores this process may use)"))
     return n
 
 

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+import util
+
 # Set before `import ray`: no usage stats, the legacy Tune reporter (so verbose=0 is silent),
 # trials keep the driver's cwd, and no TensorBoard logger (which would import torch into the
 # driver).
@@ -108,15 +110,6 @@ def private_token() -> None:
     os.environ["RAY_AUTH_MODE"] = "token"
 
 
-def usable_cpus() -> int:
-    """The cores this process may run on (`taskset -c 1 knot sweep ...` gives a local Ray instance
-    one core, so one trial at a time); os.cpu_count() where the platform cannot say."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
 def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir: str | None = None) -> bool:
     """Start Ray quietly: join `address`, or start a private local instance when it is None.
 
@@ -136,7 +129,7 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, temp_dir
         path = os.environ.get("PYTHONPATH", "")
         if str(ROOT) not in path.split(os.pathsep):
             os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), path) if p)
-        kwargs.update(num_cpus=num_cpus or usable_cpus(), include_dashboard=False,
+        kwargs.update(num_cpus=num_cpus or util.usable_cpus(), include_dashboard=False,
                       object_store_memory=256 * 2**20)
         private_token()
         if temp_dir is not None:
@@ -268,10 +261,11 @@ class RayPool:
 
 
 def make_pool(workers: int | None = None, address: str | None = None, cfg=None):
-    """The rope worker pool: `rope_sim.Pool(workers, cfg)` without an address (no Ray imported),
+    """The rope worker pool: `rope_sim.Pool(workers, cfg)` without an address (no Ray imported;
+    workers=None: one per core this process may use),
     a `RayPool` of `workers` actors on the cluster at `address` with one."""
     if address is None:
         import rope_sim
 
-        return rope_sim.Pool(workers, cfg)
+        return rope_sim.Pool(util.usable_cpus() if workers is None else workers, cfg)
     return RayPool(workers, cfg, address)

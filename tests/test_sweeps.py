@@ -773,11 +773,13 @@ def test_private_local_ray_refuses_connections_without_its_token(tmp_path):
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
 def test_a_local_ray_instance_gets_only_the_cores_this_process_may_use():
-    """`taskset -c K knot sweep ...` must give the local Ray instance one core (one trial at a time)."""
-    from sweeps.cluster import usable_cpus
+    """`taskset -c K knot ...` must give this process one core: one trial at a time for a local Ray
+    instance, one rope worker by default, and 4 workers at most."""
+    from util import usable_cpus
 
-    code = ("import os; os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]}); "
-            "from sweeps.cluster import usable_cpus; print(usable_cpus())")
+    code = ("import os, json; os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]}); "
+            "import util; from sweeps.cluster import make_pool; p = make_pool(); "
+            "print(json.dumps([util.usable_cpus(), util.max_local_workers(), p.workers])); p.close()")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "1"
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [1, 4, 1]
     assert usable_cpus() == len(os.sched_getaffinity(0))
