@@ -1,0 +1,54 @@
+"""Is a column's lead in runs solved beyond chance? For each set and seed of Table I's records
+(8,000-curve budget), runs solved by each column, and for each pair of columns the two-sided
+Fisher exact test's p on (solved, failed) — the probability, if both columns solved each run with
+the same odds, of a split at least as uneven as the one recorded. Pure standard library.
+Run from the repository root: python results/eval-paper/fisher.py [--seeds 0]"""
+import argparse
+import json
+from itertools import combinations
+from math import comb
+from pathlib import Path
+
+RUNS = Path(__file__).resolve().parent / "runs"
+BUDGET = "cap1800s_c8000"
+COLUMNS = ("skills-C", "inverse", "random")
+
+
+def fisher_p(a: int, n1: int, b: int, n2: int) -> float:
+    """Two-sided Fisher exact test: a of n1 against b of n2; sums the tables at most as likely."""
+    k, n = a + b, n1 + n2
+    prob = [comb(n1, x) * comb(n2, k - x) / comb(n, k) for x in range(max(0, k - n2), min(n1, k) + 1)]
+    seen = comb(n1, a) * comb(n2, b) / comb(n, k)
+    return min(1.0, sum(q for q in prob if q <= seen * (1 + 1e-9)))
+
+
+def solved(set_name: str, column: str, seeds: list[int]) -> tuple[int, int]:
+    recs = [json.loads(f.read_text()) for s in seeds
+            for f in sorted((RUNS / set_name / column / BUDGET).glob(f"g*_s{s}.json"))]
+    return sum(r["status"] == "solved" for r in recs), len(recs)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", default="0", help="comma-separated seeds to pool (default 0)")
+    ap.add_argument("--sets", default="3-easy,3-medium,3-hard,3-eval,4-eval")
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",")]
+    pooled = {c: [0, 0] for c in COLUMNS}
+    print(f"seeds {seeds}; p: two-sided Fisher exact test on runs solved")
+    for s in args.sets.split(","):
+        counts = {c: solved(s, c, seeds) for c in COLUMNS}
+        if len({n for _, n in counts.values()}) != 1 or not all(n for _, n in counts.values()):
+            print(f"{s}: columns not complete at these seeds {counts}, skipped")
+            continue
+        for c, (k, n) in counts.items():
+            pooled[c][0] += k
+            pooled[c][1] += n
+        pairs = ", ".join(f"{a} vs {b} p={fisher_p(*counts[a], *counts[b]):.2f}" for a, b in combinations(COLUMNS, 2))
+        print(f"{s}: " + ", ".join(f"{c} {k}/{n}" for c, (k, n) in counts.items()) + f"; {pairs}")
+    pairs = ", ".join(f"{a} vs {b} p={fisher_p(*pooled[a], *pooled[b]):.2f}" for a, b in combinations(COLUMNS, 2))
+    print("pooled: " + ", ".join(f"{c} {k}/{n}" for c, (k, n) in pooled.items()) + f"; {pairs}")
+
+
+if __name__ == "__main__":
+    main()
