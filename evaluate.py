@@ -259,14 +259,14 @@ def _store(job: dict, rec: dict, traj: dict | None) -> None:
 
 
 def _run_sequential(jobs, executors, workers, pool, report, done) -> None:
-    from rope_sim import Pool
+    from sweeps.cluster import make_pool
 
     own_pool = pool is None
     try:
         for job in jobs:
             report(job)
             if pool is None:
-                pool = Pool(workers or util.usable_cpus())
+                pool = make_pool(workers)
             rec, traj = _run_one(job, executors[job["executor"]], pool,
                                  progress=lambda search, job=job: report(job, search))
             if rec["status"] == "crash" and own_pool:  # the pool may be broken: start a fresh one
@@ -345,7 +345,7 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     under one budget (`cap_s`, `max_curves`). Writes the per-run records, the success tables and the
     anytime plots; returns the summary. `executor` may be a list: then every (goal, seed) runs with
     each executor in turn, side by side in one queue, and the result is the list of their summaries.
-    `parallel=1` without `address` runs in this process (on `pool`, or a `Pool(workers)` of its own);
+    `parallel=1` without `address` runs in this process (on `pool`, or a `make_pool(workers)` of its own);
     otherwise each run is a Ray task with a rope pool of `workers` (default 1) processes, at most
     `parallel` at a time (None: as many as the cluster fits). `progress(state)` is called as runs
     settle and while one runs in this process: state has 'done', 'total', 'solved', 'label', 'seed'

@@ -795,12 +795,11 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
     Example: knot train-inverse --samples 2000 --out runs/inverse
     """
     import inverse
-    from rope_sim import Pool
 
     out = _checked(util.check_out_dir, out)
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
-    with Pool(workers or util.usable_cpus()) as pool:
+    with _make_pool(workers, None) as pool:
         console.log(f"collecting {samples} transitions with {pool.workers} worker(s)")
         with display.samples_progress(samples, quiet) as progress:
             data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log, progress=progress)

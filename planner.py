@@ -581,7 +581,9 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
     plans = Plans(goals, edge_ok=executor.edge_ok)
     own_pool = pool is None
     if own_pool:
-        pool = Pool(workers or util.usable_cpus(), cfg=physics)
+        from sweeps.cluster import make_pool
+
+        pool = make_pool(workers, cfg=physics)
     try:
         search = Search(plans, executor, CurveBudget(pool, max_curves), seed=seed, cfg=cfg)
         search.t0 = t_start

@@ -28,6 +28,13 @@ def solved(set_name: str, column: str, seeds: list[int]) -> tuple[int, int]:
     return sum(r["status"] == "solved" for r in recs), len(recs)
 
 
+def line(counts: dict) -> str:
+    """Each column's runs solved, then p for each pair of columns."""
+    cols = ", ".join(f"{c} {k}/{n}" for c, (k, n) in counts.items())
+    pairs = ", ".join(f"{a} vs {b} p={fisher_p(*counts[a], *counts[b]):.2f}" for a, b in combinations(counts, 2))
+    return f"{cols}; {pairs}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="0", help="comma-separated seeds to pool (default 0)")
@@ -44,10 +51,8 @@ def main() -> None:
         for c, (k, n) in counts.items():
             pooled[c][0] += k
             pooled[c][1] += n
-        pairs = ", ".join(f"{a} vs {b} p={fisher_p(*counts[a], *counts[b]):.2f}" for a, b in combinations(COLUMNS, 2))
-        print(f"{s}: " + ", ".join(f"{c} {k}/{n}" for c, (k, n) in counts.items()) + f"; {pairs}")
-    pairs = ", ".join(f"{a} vs {b} p={fisher_p(*pooled[a], *pooled[b]):.2f}" for a, b in combinations(COLUMNS, 2))
-    print("pooled: " + ", ".join(f"{c} {k}/{n}" for c, (k, n) in pooled.items()) + f"; {pairs}")
+        print(f"{s}: {line(counts)}")
+    print(f"pooled: {line({c: tuple(kn) for c, kn in pooled.items()})}")
 
 
 if __name__ == "__main__":
