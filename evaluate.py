@@ -32,9 +32,10 @@ import knots
 import pictures
 import topology
 import util
-from planner import REPO, Executor, Plans, progress_info, tie
+from planner import REPO, Executor, Plans, SearchConfig, check_search, progress_info, tie
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
+DEFAULT_SEARCH = SearchConfig().search
 NAMED_SETS = ("overhand", "overhand-left", "overhand-right", "figure8")
 
 # The curves the reference TWISTED-RL evaluation loop simulates in its 30 minutes (README, "Curve
@@ -202,11 +203,17 @@ def _existing(out: Path, job: dict) -> dict | None:
     return None
 
 
+def column_for(executor: Executor, search: str = DEFAULT_SEARCH) -> str:
+    """A column of the tables: the executor, and the search when it is not the reference one (so the
+    reference records keep their columns and no search's rerun replaces another's)."""
+    return executor.describe() + ("" if search == "reference" else f"+{search}")
+
+
 def check_policies(out, set_name: str, executor: Executor, cap_s: float | None, max_curves: int | None,
-                   policies: str | None) -> None:
+                   policies: str | None, search: str = DEFAULT_SEARCH) -> None:
     """The budget's folder holds no records of other policies or weights (they would be replaced): ValueError."""
     cap_s = set_goals(set_name)[1] if cap_s is None else cap_s
-    folder = Path(out) / "runs" / set_name / executor.describe() / budget_dir(float(cap_s), max_curves)
+    folder = Path(out) / "runs" / set_name / column_for(executor, search) / budget_dir(float(cap_s), max_curves)
     _check_same_policies(folder, policies, executor.weights())
 
 
@@ -231,11 +238,13 @@ def _run_one(job: dict, executor: Executor, pool, progress=None) -> tuple[dict, 
     traj = None
     try:
         r = tie(job["diagrams"], executor, budget_s=job["cap_s"], seed=job["seed"], pool=pool, label=job["label"],
-                max_curves=job["max_curves"], progress=progress)
+                max_curves=job["max_curves"], progress=progress, cfg=SearchConfig(search=job["search"]))
         traj = r.trajectory
         rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
                    final_pdata=str(r.final_pdata), solution_curves=len(r.trajectory["steps"]),
-                   trajectory=str(Path(job["path"]).with_suffix(".traj.json")), reached=r.stats["reached"])
+                   trajectory=str(Path(job["path"]).with_suffix(".traj.json")), reached=r.stats["reached"],
+                   search=job["search"], breakdown=r.stats["breakdown"], search_s=r.stats["search_s"],
+                   sim_s=r.stats["sim_s"])
     except Exception as e:  # a crash is a failure, reported with its traceback
         rec.update(status="crash", seconds=time.monotonic() - t0, error=f"{e.__class__.__name__}: {e}",
                    traceback=traceback.format_exc())
@@ -340,7 +349,7 @@ def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str |
 def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | None = None,
              workers: int | None = None, goals=None, pool=None, log=None, policies: str | None = None,
              progress=None, max_curves: int | None = None, parallel: int | None = 1,
-             address: str | None = None):
+             address: str | None = None, search: str = DEFAULT_SEARCH):
     """Evaluate `executor` on a set (or on explicit `goals` = [(label, [PData])] under that name)
     under one budget (`cap_s`, `max_curves`). Writes the per-run records, the success tables and the
     anytime plots; returns the summary. `executor` may be a list: then every (goal, seed) runs with
@@ -349,7 +358,8 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     otherwise each run is a Ray task with a rope pool of `workers` (default 1) processes, at most
     `parallel` at a time (None: as many as the cluster fits). `progress(state)` is called as runs
     settle and while one runs in this process: state has 'done', 'total', 'solved', 'label', 'seed'
-    and maybe 'run' (`planner.progress_info` of its search)."""
+    and maybe 'run' (`planner.progress_info` of its search). `search` names the search loop
+    (planner.SEARCHES); its records go to their own columns (`column_for`)."""
     many = isinstance(executor, (list, tuple))
     executors = list(executor) if many else [executor]
     out = Path(out)
@@ -364,7 +374,8 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     if pool is not None and not in_process:
         raise ValueError("a pool is for the in-process path (parallel=1, no address)")
     cap_s, seeds = float(cap_s), [int(s) for s in seeds]
-    columns = [ex.describe() for ex in executors]
+    check_search(search)
+    columns = [column_for(ex, search) for ex in executors]
     weights = [ex.weights() for ex in executors]
     for column, w in zip(columns, weights):
         folder = out / "runs" / set_name / column / budget_dir(cap_s, max_curves)
@@ -372,7 +383,7 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
         util.write_json(folder / "manifest.json", _merged_manifest(folder, {
             "set": set_name, "column": column, "cap_s": cap_s, "max_curves": max_curves, "seeds": seeds,
             "goals": [[lab, [str(p) for p in g]] for lab, g in goals]}))
-    jobs = [{"set": set_name, "column": column, "executor": e, "goal": i, "label": label, "seed": seed,
+    jobs = [{"set": set_name, "column": column, "executor": e, "goal": i, "label": label, "seed": seed, "search": search,
              "cap_s": cap_s, "max_curves": max_curves, "policies": policies, "weights": weights[e],
              "diagrams": list(diagrams),
              "path": str(_record_path(out, set_name, column, i, seed, cap_s, max_curves))}

@@ -615,6 +615,8 @@ def _max_curves(text):
 
 
 CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
+SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), default="evidence", show_default=True,
+                      help="evidence: choose start, plan and configuration from the run's hit counts; reference: the paper's loop")
 
 
 @cli.command("tie")
@@ -633,9 +635,10 @@ CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
 @click.option("--address", default=None, help="run the simulator workers as Ray actors on this existing cluster")
 @click.option("--max-curves", type=CURVES, default=None, help="also stop after this many simulated curves, or "
               "`paper` (the reference's 30 minutes); a hard limit: with it alone a seeded run does not depend on the load")
+@SEARCH
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, max_curves, quiet, as_json):
+def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, max_curves, search, quiet, as_json):
     """Tie a knot: plan in the high-level graph and execute the moves on the simulated rope.
 
     Writes trajectory.json (the curves from the straight rope and the P-data after each), strip.png
@@ -664,7 +667,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
         console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
         with display.tie_progress(label, budget_s, quiet) as progress:
             res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
-                              progress=progress, max_curves=max_curves)
+                              progress=progress, max_curves=max_curves, cfg=planner.SearchConfig(search=search))
     finally:
         pool.close()
     traj_path = out / "trajectory.json"
@@ -731,9 +734,11 @@ def replay_cmd(traj, points_out, as_json):
               help="runs at a time, each a Ray task with its own --workers (default 1: in this process, no Ray; "
                    "with --address: as many as the cluster fits)")
 @click.option("--address", default=None, help="run the runs as Ray tasks on this existing cluster (HOST:PORT)")
+@SEARCH
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves, parallel, address, quiet, as_json):
+def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves, parallel, address, search, quiet,
+             as_json):
     """The evaluation protocol: every goal of a set × seeds, a budget per run; resumes where it stopped.
 
     Writes per-run JSON (one folder per budget and executor: reruns under another --cap or
@@ -755,14 +760,15 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     _checked(evaluate.check_parallel, parallel, workers, address)
     exs = [_planner_executor(x, policies) for x in (("skills", "random", "inverse") if executor == "all" else (executor,))]
     for ex in exs:
-        _checked(evaluate.check_policies, out, set_name, ex, cap, max_curves, policies)
+        _checked(evaluate.check_policies, out, set_name, ex, cap, max_curves, policies, search)
     if address is not None:
         console.log(f"eval on the Ray cluster {address}")
     try:
-        with display.eval_progress(set_name, ", ".join(ex.describe() for ex in exs), quiet) as progress:
+        with display.eval_progress(set_name, ", ".join(evaluate.column_for(ex, search) for ex in exs), quiet) as progress:
             summaries = evaluate.run_eval(set_name, exs, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
                                           policies=policies, progress=progress, max_curves=max_curves,
-                                          parallel=parallel if parallel or address else 1, address=address)
+                                          parallel=parallel if parallel or address else 1, address=address,
+                                          search=search)
     except (ConnectionError, RuntimeError) as e:  # the cluster cannot be reached
         if address is None:
             raise

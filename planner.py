@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+import evidence
 import inverse
 import knots
 import mdp
@@ -219,6 +220,7 @@ class CurveBudget:
     def __init__(self, pool, limit: int | None = None):
         self.pool, self.limit, self.used = pool, limit, 0
         self.cfg, self.workers = pool.cfg, pool.workers
+        self.sim_s = 0.0  # wall time inside the simulator pool
 
     def exhausted(self) -> bool:
         return self.limit is not None and self.used >= self.limit
@@ -226,7 +228,13 @@ class CurveBudget:
     def run(self, jobs) -> list:
         jobs = list(jobs) if self.limit is None else list(jobs)[: max(0, self.limit - self.used)]
         self.used += len(jobs)
-        return self.pool.run(jobs) if jobs else []
+        if not jobs:
+            return []
+        t = time.monotonic()
+        try:
+            return self.pool.run(jobs)
+        finally:
+            self.sim_s += time.monotonic() - t
 
 
 def single_curve_episodes(pool: Pool, snapshot: np.ndarray, curves) -> list[Episode]:
@@ -256,6 +264,7 @@ class Executor:
     name = "base"
     DEFAULT_BATCH = 6  # episodes per call; the reference executes 6 per transition
     batch = DEFAULT_BATCH
+    blind = False  # whether its curves ignore the planned move (then a batch tries every next state at once)
 
     def edge_ok(self, src: PData, dst: PData) -> bool:
         """Whether this executor can attempt the move src -> dst (restricts the plans)."""
@@ -293,6 +302,7 @@ class RandomExecutor(Executor):
     """Random curves, uniform over the curve ranges, blind to the planned move."""
 
     name = "random"
+    blind = True
 
     def __init__(self, batch: int = Executor.DEFAULT_BATCH):
         self.batch = int(batch)
@@ -394,15 +404,23 @@ def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) ->
 # ---------------------------------------------------------------------------------------------
 # the search
 # ---------------------------------------------------------------------------------------------
+SEARCHES = ("evidence", "reference")
+
+
 @dataclass
 class SearchConfig:
-    """Knobs of the TWISTED loop."""
+    """Knobs of the TWISTED loop. `search` picks the loop: `reference` is the paper's (start state,
+    plan and configuration by fixed rules, random exploration), `evidence` chooses all three by
+    Thompson sampling from the hit counts of the run so far (evidence.py) and does not explore apart."""
 
+    search: str = "evidence"
     explore_prob: float = 0.05  # chance that an iteration explores with random curves (reference: 0.05)
     explore_curves: int = 100  # random curves per exploration at most (reference: 100)
     explore_batch: int = 6  # random curves per exploration batch
     max_configs: int = 4000  # configurations per state kept for sampling (older ones stay in T)
     start_weight: str = "crossings+1"  # start state ∝ crossings + 1 (reference); or "uniform"
+    edge_prior: tuple = (1.0, 1.0)  # evidence: Beta(a, b) prior of an edge's hit rate per batch
+    config_strength: float = 2.0  # evidence: pseudo-batches the edge's rate counts for in a fresh configuration
 
 
 class Search:
@@ -419,6 +437,8 @@ class Search:
         snap = sim.reset()
         self.tree = Tree(snap, sim.points())
         self.stats = Counter()  # curves, batches, iterations, explorations, plan_hits
+        self.spent = {"by_crossings": Counter(), "by_moves_left": Counter(), "last_move": 0, "exploring": 0}
+        self.search_s = 0.0  # wall time of the search's own choices and bookkeeping
         self.starts = Counter()  # crossings of the chosen start states
         self.first_reached: dict[PData, float] = {self.tree.nodes[0].pdata: 0.0}
         self._configs: dict[PData, list[int]] = {self.tree.nodes[0].pdata: [0]}
@@ -495,6 +515,24 @@ class Search:
             self.follow_plan(deadline)
         self.stats["curves"] = self.pool.used
 
+    def _spend(self, src: PData, used_before: int, last_move: bool = False, exploring: bool = False) -> int:
+        """Account the curves of the batch just run from a configuration of src; returns them."""
+        k = self.pool.used - used_before
+        self.spent["by_crossings"][src.n] += k
+        self.spent["by_moves_left"][self.plans.dist.get(src, -1)] += k
+        self.spent["last_move"] += k if last_move else 0
+        self.spent["exploring"] += k if exploring else 0
+        return k
+
+    def breakdown(self) -> dict:
+        """Where the curves went: by the source's crossings and moves left to the goal, on last-move
+        attempts, on exploration; and the distinct configurations kept per reached state."""
+        configs = Counter(n.pdata for n in self.tree.nodes)
+        return {"by_crossings": {str(k): v for k, v in sorted(self.spent["by_crossings"].items())},
+                "by_moves_left": {str(k): v for k, v in sorted(self.spent["by_moves_left"].items())},
+                "last_move": self.spent["last_move"], "exploring": self.spent["exploring"],
+                "configs": {p.compact() or "unknot": configs[p] for p in sorted(configs, key=lambda p: (p.n, str(p)))}}
+
     def out_of_budget(self, deadline: float) -> bool:
         return time.monotonic() >= deadline or self.pool.exhausted()
 
@@ -508,8 +546,10 @@ class Search:
                 return
             src = self.tree.nodes[node].pdata
             self.last_batch_s = self.elapsed()
+            used = self.pool.used
             eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
                                          self.pool, deadline)
+            self._spend(src, used, last_move=self.plans.is_goal(dst))
             self.stats["batches"] += 1
             hits = [i for i, _ in self.absorb(node, eps) if self.tree.nodes[i].pdata == dst]
             if not hits:
@@ -527,7 +567,9 @@ class Search:
             k = min(left, self.cfg.explore_batch)
             left -= k
             self.last_batch_s = self.elapsed()
+            used = self.pool.used
             eps = single_curve_episodes(self.pool, self.tree.nodes[node].snapshot, [random_curve(self.rng) for _ in range(k)])
+            self._spend(self.tree.nodes[node].pdata, used, exploring=True)
             self.stats["batches"] += 1
             if any(new for _, new in self.absorb(node, eps)):
                 return
@@ -544,6 +586,83 @@ class Search:
     def reached(self) -> dict[int, int]:
         """Distinct useful states reached, by crossing count."""
         return dict(sorted(Counter(p.n for p in self._configs).items()))
+
+
+class EvidenceSearch(Search):
+    """The search that chooses from evidence (evidence.py): each iteration draws a hit rate per plan
+    edge from its Beta posterior, starts from the reached state whose best plan has the most drawn
+    success per expected curve, tries its first move from the configuration with the best draw, and
+    follows the plan while it hits. A blind executor's batch (random curves) counts as a try of every
+    next state of its source at once."""
+
+    def __init__(self, plans: Plans, executor: Executor, pool: Pool, seed: int = 0,
+                 cfg: SearchConfig | None = None, sim: RopeSim | None = None):
+        super().__init__(plans, executor, pool, seed, cfg, sim)
+        self.edges = evidence.EdgeModel(plans.succ, plans.goals, self.cfg.edge_prior)
+        self.config_evidence = evidence.ConfigEvidence(self.cfg.config_strength)
+
+    def step(self, deadline: float) -> None:
+        self.stats["iterations"] += 1
+        self.follow_plan(deadline)
+        self.stats["curves"] = self.pool.used
+
+    def _batch_cost(self) -> float:
+        b = self.stats["batches"]
+        return self.pool.used / b if b else float(self.executor.batch)
+
+    def _plan(self) -> list[PData]:
+        value, nxt = self.edges.draw(self.rng, self._batch_cost())
+        starts = [p for p in dict.fromkeys(self._start_states) if p in nxt]
+        s = max(starts, key=lambda p: value[p][0] / max(value[p][1], 1e-9))
+        plan = [s]
+        while plan[-1] not in self.plans.goals:
+            plan.append(nxt[plan[-1]])
+        return plan
+
+    def _record(self, node: int, dst: PData, reached: set, curves: int) -> None:
+        src = self.tree.nodes[node].pdata
+        for t in (self.plans.succ[src] if self.executor.blind else [dst]):
+            self.edges.record(src, t, t in reached, curves)
+        self.config_evidence.record(src, dst, node, dst in reached)
+
+    def follow_plan(self, deadline: float) -> None:
+        t0 = time.monotonic()
+        plan = self._plan()
+        self.starts[plan[0].n] += 1
+        node = self.config_evidence.choose(plan[0], plan[1], self._configs[plan[0]],
+                                           self.edges.mean(plan[0], plan[1]), self.rng)
+        self.search_s += time.monotonic() - t0
+        for dst in plan[1:]:
+            if self.goal_node is not None or self.out_of_budget(deadline):
+                return
+            src = self.tree.nodes[node].pdata
+            self.last_batch_s = self.elapsed()
+            used = self.pool.used
+            eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
+                                         self.pool, deadline)
+            t0 = time.monotonic()
+            curves = self._spend(src, used, last_move=self.plans.is_goal(dst))
+            self.stats["batches"] += 1
+            added = self.absorb(node, eps)
+            hits = [i for i, _ in added if self.tree.nodes[i].pdata == dst]
+            self._record(node, dst, {self.tree.nodes[i].pdata for i, _ in added}, curves)
+            self.search_s += time.monotonic() - t0
+            if not hits:
+                return
+            self.stats["plan_hits"] += 1
+            node = hits[-1]
+
+
+def make_search(plans: Plans, executor: Executor, pool, seed: int = 0, cfg: SearchConfig | None = None) -> Search:
+    """The search `cfg.search` names. ValueError for an unknown name."""
+    cfg = cfg or SearchConfig()
+    check_search(cfg.search)
+    return (EvidenceSearch if cfg.search == "evidence" else Search)(plans, executor, pool, seed=seed, cfg=cfg)
+
+
+def check_search(name: str) -> None:
+    if name not in SEARCHES:
+        raise ValueError(f"unknown search {name!r}: use {' or '.join(SEARCHES)}")
 
 
 def progress_info(search: Search) -> dict:
@@ -571,10 +690,12 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
     """Tie one of the goal diagrams within `budget_s` seconds of wall time (a hard limit: checked before
     every batch) and, if given, `max_curves` simulated curves (a hard limit: no curve past it runs);
     whichever comes first ends the run. Under a curve budget alone the run depends only on the seed.
-    Bad goals raise ValueError before anything runs; an executor's exception propagates.
+    `cfg.search` picks the loop (SearchConfig). Bad goals or an unknown search raise ValueError before
+    anything runs; an executor's exception propagates.
     `progress(search)` is called after every iteration (a display reads `progress_info(search)`)."""
     t_start = time.monotonic()
     deadline = t_start + float(budget_s)
+    check_search((cfg or SearchConfig()).search)
     if isinstance(executor, str):
         executor = make_executor(executor, policies)
     goals = list(goals)
@@ -585,7 +706,8 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
 
         pool = make_pool(workers, cfg=physics)
     try:
-        search = Search(plans, executor, CurveBudget(pool, max_curves), seed=seed, cfg=cfg)
+        cfg = cfg or SearchConfig()
+        search = make_search(plans, executor, CurveBudget(pool, max_curves), seed=seed, cfg=cfg)
         search.t0 = t_start
         next_log = t_start + log_every_s
         while search.goal_node is None and not search.out_of_budget(deadline):
@@ -604,12 +726,14 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
             success = seconds <= budget_s
         node = search.best_node()
         stats = dict(search.stats, reached=search.reached(), starts=dict(sorted(search.starts.items())),
-                     nodes=len(search.tree), total_seconds=search.elapsed(), last_batch_s=search.last_batch_s)
+                     nodes=len(search.tree), total_seconds=search.elapsed(), last_batch_s=search.last_batch_s,
+                     search=cfg.search, breakdown=search.breakdown(), search_s=round(search.search_s, 3),
+                     sim_s=round(search.pool.sim_s, 3))
         search.stats["curves"] = search.pool.used
         traj = trajectory_dict(search.tree.steps_to(node), success=success, seconds=seconds, goals=goals,
                                executor=executor.describe(), seed=seed, curves=search.stats["curves"],
                                budget_s=budget_s, physics=pool.cfg, label=label, workers=pool.workers,
-                               max_curves=max_curves)
+                               max_curves=max_curves, search=cfg.search)
         return TieResult(success, seconds, int(search.stats["curves"]), search.tree.nodes[node].pdata, traj, stats)
     finally:
         if own_pool:
@@ -620,7 +744,7 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
 # trajectories: file format, replay
 # ---------------------------------------------------------------------------------------------
 def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, budget_s, physics, label="",
-                    workers=None, max_curves=None) -> dict:
+                    workers=None, max_curves=None, search=None) -> dict:
     final = steps[-1].pdata if steps else topology.parse_pdata("")
     return {
         "format": TRAJECTORY_FORMAT,
@@ -629,6 +753,7 @@ def trajectory_dict(steps, *, success, seconds, goals, executor, seed, curves, b
         "success": bool(success),
         "seconds": round(float(seconds), 3),
         "executor": executor,
+        "search": search,
         "seed": int(seed),
         "workers": workers,
         "budget_s": float(budget_s),

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # Every module of the project, by layer: a module imports only modules of lower layers (and
 # never one of its own layer or above). knot.py, the CLI, is the top.
 LAYERS = [
-    ["util", "topology", "sac", "rope_sim"],
+    ["util", "topology", "sac", "rope_sim", "evidence"],
     ["knots", "mdp", "sweeps.cluster"],
     ["pictures", "skills", "prior"],
     ["train", "inverse"],
@@ -26,7 +26,7 @@ LAYERS = [
 ]
 LAYER = {m: i for i, ms in enumerate(LAYERS) for m in ms}
 # modules that import nothing of ours at all
-STANDALONE = ("util", "topology", "sac", "rope_sim")
+STANDALONE = ("util", "topology", "sac", "rope_sim", "evidence")
 
 
 def _path(module: str) -> Path:
