@@ -59,6 +59,11 @@ class EdgeModel:
                 a, b = a + c.hits, b + c.batches - c.hits
         return a, b
 
+    def to_json(self) -> dict:
+        """The counts, as {"src>dst" (compact P-data): [batches, hits, curves]}."""
+        return {f"{s.compact() or 'unknot'}>{t.compact()}": [c.batches, c.hits, c.curves]
+                for (s, t), c in sorted(self.counts.items(), key=lambda kv: (kv[0][0].n, str(kv[0][0]), str(kv[0][1])))}
+
     def mean(self, src, dst) -> float:
         a, b = self._ab((src, dst))
         return a / (a + b)

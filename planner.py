@@ -439,6 +439,8 @@ class Search:
         self.stats = Counter()  # curves, batches, iterations, explorations, plan_hits
         self.spent = {"by_crossings": Counter(), "by_moves_left": Counter(), "last_move": 0, "exploring": 0}
         self.search_s = 0.0  # wall time of the search's own choices and bookkeeping
+        self.edges = evidence.EdgeModel(plans.succ, plans.goals, self.cfg.edge_prior)
+        self.config_evidence = evidence.ConfigEvidence(self.cfg.config_strength)
         self.starts = Counter()  # crossings of the chosen start states
         self.first_reached: dict[PData, float] = {self.tree.nodes[0].pdata: 0.0}
         self._configs: dict[PData, list[int]] = {self.tree.nodes[0].pdata: [0]}
@@ -536,11 +538,18 @@ class Search:
     def out_of_budget(self, deadline: float) -> bool:
         return time.monotonic() >= deadline or self.pool.exhausted()
 
-    def follow_plan(self, deadline: float) -> None:
+    def choose(self) -> tuple[list[PData], int]:
+        """A plan and the configuration to start it from: start state ∝ crossings + 1, a uniform plan
+        and a uniform configuration (the reference)."""
         s = self.pick_start()
-        self.starts[s.n] += 1
         plan = self.plans.sample(s, self.rng)
-        node = self.pick_config(s)
+        return plan, self.pick_config(s)
+
+    def follow_plan(self, deadline: float) -> None:
+        t0 = time.monotonic()
+        plan, node = self.choose()
+        self.starts[plan[0].n] += 1
+        self.search_s += time.monotonic() - t0
         for dst in plan[1:]:
             if self.goal_node is not None or self.out_of_budget(deadline):
                 return
@@ -549,13 +558,25 @@ class Search:
             used = self.pool.used
             eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
                                          self.pool, deadline)
-            self._spend(src, used, last_move=self.plans.is_goal(dst))
+            t0 = time.monotonic()
+            curves = self._spend(src, used, last_move=self.plans.is_goal(dst))
             self.stats["batches"] += 1
-            hits = [i for i, _ in self.absorb(node, eps) if self.tree.nodes[i].pdata == dst]
+            added = self.absorb(node, eps)
+            hits = [i for i, _ in added if self.tree.nodes[i].pdata == dst]
+            self._record(node, dst, {self.tree.nodes[i].pdata for i, _ in added}, curves)
+            self.search_s += time.monotonic() - t0
             if not hits:
                 return  # plan dropped; the next iteration replans from whatever T holds now
             self.stats["plan_hits"] += 1
             node = hits[-1]  # the reference continues from the last hit
+
+    def _record(self, node: int, dst: PData, reached: set, curves: int) -> None:
+        """The evidence of one batch from `node` aimed at dst (kept by both searches; only the
+        evidence search chooses by it). A blind executor's batch tries every next state at once."""
+        src = self.tree.nodes[node].pdata
+        for t in (self.plans.succ[src] if self.executor.blind else [dst]):
+            self.edges.record(src, t, t in reached, curves)
+        self.config_evidence.record(src, dst, node, dst in reached)
 
     def explore(self, deadline: float) -> None:
         """Random curves from a random reached configuration, until a new useful state appears."""
@@ -598,59 +619,22 @@ class EvidenceSearch(Search):
     def __init__(self, plans: Plans, executor: Executor, pool: Pool, seed: int = 0,
                  cfg: SearchConfig | None = None, sim: RopeSim | None = None):
         super().__init__(plans, executor, pool, seed, cfg, sim)
-        self.edges = evidence.EdgeModel(plans.succ, plans.goals, self.cfg.edge_prior)
-        self.config_evidence = evidence.ConfigEvidence(self.cfg.config_strength)
 
     def step(self, deadline: float) -> None:
         self.stats["iterations"] += 1
         self.follow_plan(deadline)
         self.stats["curves"] = self.pool.used
 
-    def _batch_cost(self) -> float:
+    def choose(self) -> tuple[list[PData], int]:
         b = self.stats["batches"]
-        return self.pool.used / b if b else float(self.executor.batch)
-
-    def _plan(self) -> list[PData]:
-        value, nxt = self.edges.draw(self.rng, self._batch_cost())
-        starts = [p for p in dict.fromkeys(self._start_states) if p in nxt]
+        value, nxt = self.edges.draw(self.rng, self.pool.used / b if b else float(self.executor.batch))
+        starts = [p for p in self._start_states if p in nxt]
         s = max(starts, key=lambda p: value[p][0] / max(value[p][1], 1e-9))
         plan = [s]
         while plan[-1] not in self.plans.goals:
             plan.append(nxt[plan[-1]])
-        return plan
-
-    def _record(self, node: int, dst: PData, reached: set, curves: int) -> None:
-        src = self.tree.nodes[node].pdata
-        for t in (self.plans.succ[src] if self.executor.blind else [dst]):
-            self.edges.record(src, t, t in reached, curves)
-        self.config_evidence.record(src, dst, node, dst in reached)
-
-    def follow_plan(self, deadline: float) -> None:
-        t0 = time.monotonic()
-        plan = self._plan()
-        self.starts[plan[0].n] += 1
-        node = self.config_evidence.choose(plan[0], plan[1], self._configs[plan[0]],
-                                           self.edges.mean(plan[0], plan[1]), self.rng)
-        self.search_s += time.monotonic() - t0
-        for dst in plan[1:]:
-            if self.goal_node is not None or self.out_of_budget(deadline):
-                return
-            src = self.tree.nodes[node].pdata
-            self.last_batch_s = self.elapsed()
-            used = self.pool.used
-            eps = self.executor.episodes(self.tree.nodes[node], dst, self.plans.moves(src, dst), self.rng,
-                                         self.pool, deadline)
-            t0 = time.monotonic()
-            curves = self._spend(src, used, last_move=self.plans.is_goal(dst))
-            self.stats["batches"] += 1
-            added = self.absorb(node, eps)
-            hits = [i for i, _ in added if self.tree.nodes[i].pdata == dst]
-            self._record(node, dst, {self.tree.nodes[i].pdata for i, _ in added}, curves)
-            self.search_s += time.monotonic() - t0
-            if not hits:
-                return
-            self.stats["plan_hits"] += 1
-            node = hits[-1]
+        node = self.config_evidence.choose(s, plan[1], self._configs[s], self.edges.mean(s, plan[1]), self.rng)
+        return plan, node
 
 
 def make_search(plans: Plans, executor: Executor, pool, seed: int = 0, cfg: SearchConfig | None = None) -> Search:
@@ -727,7 +711,8 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
         node = search.best_node()
         stats = dict(search.stats, reached=search.reached(), starts=dict(sorted(search.starts.items())),
                      nodes=len(search.tree), total_seconds=search.elapsed(), last_batch_s=search.last_batch_s,
-                     search=cfg.search, breakdown=search.breakdown(), search_s=round(search.search_s, 3),
+                     search=cfg.search, breakdown=search.breakdown(), edges=search.edges.to_json(),
+                     search_s=round(search.search_s, 3),
                      sim_s=round(search.pool.sim_s, 3))
         search.stats["curves"] = search.pool.used
         traj = trajectory_dict(search.tree.steps_to(node), success=success, seconds=seconds, goals=goals,
