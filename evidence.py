@@ -11,9 +11,9 @@ sampling from them:
     crossings, so the DAG is acyclic and small). An edge that keeps failing is drawn low, and the
     search turns to the plans through the goal's other predecessors, or to making more
     configurations upstream.
-  * `ConfigEvidence`: per (configuration, planned next state), the batches tried and the hits. The
-    untried configurations of a state are one arm with the edge's rate as prior; each tried one is an
-    arm of its own. A configuration that keeps failing gets drawn low; one that hit is drawn high.
+  * `ConfigEvidence`: per (configuration, planned next state), the batches tried and the hits.
+    Untried configurations go first; one that hit competes with them by its posterior draw, and once
+    all are tried, one that keeps failing gets drawn low.
 
 Nothing here touches the rope: states and configurations are opaque keys (P-data, node ids).
 """
@@ -108,21 +108,23 @@ class ConfigEvidence:
         n[1] += int(bool(hit))
 
     def choose(self, src, dst, configs: list, edge_mean: float, rng: np.random.Generator) -> int:
-        """A configuration of src to try dst from: the tried ones and the untried pool are arms, each
-        drawn from its Beta posterior around the edge's mean rate; the best draw wins (from the pool:
-        a uniform untried configuration)."""
+        """A configuration of src to try dst from. Untried configurations go first: the untried pool is
+        one arm, drawn from the edge's mean rate, against each tried configuration that has hit; the
+        best draw wins (from the pool: a uniform untried configuration). With none untried, every tried
+        configuration is an arm, so one that keeps failing is drawn low."""
         tried = self.tried.get((src, dst), {})
         k, m = self.strength, min(max(edge_mean, 1e-6), 1 - 1e-6)
-        a0, b0 = m * k, (1 - m) * k
         members = set(configs) if tried else set()
         known = [i for i in tried if i in members]
-        untried = len(configs) - len(known)
-        arms = np.array([[a0 + tried[i][1], b0 + tried[i][0] - tried[i][1]] for i in known] + ([[a0, b0]] if untried else []))
-        draws = rng.beta(arms[:, 0], arms[:, 1])
-        j = int(np.argmax(draws))
-        if j < len(known):
-            return known[j]
-        return _pick_untried(configs, tried, rng)
+        untried = len(configs) > len(known)
+        if untried:
+            known = [i for i in known if tried[i][1] > 0]
+        if not known:
+            return _pick_untried(configs, tried, rng)
+        arms = np.array([[m * k + tried[i][1], (1 - m) * k + tried[i][0] - tried[i][1]] for i in known]
+                        + ([[m * k, (1 - m) * k]] if untried else []))
+        j = int(np.argmax(rng.beta(arms[:, 0], arms[:, 1])))
+        return known[j] if j < len(known) else _pick_untried(configs, tried, rng)
 
 
 def _pick_untried(configs: list, tried: dict, rng: np.random.Generator) -> int:

@@ -1,0 +1,127 @@
+"""The evidence search (evidence.py, planner.EvidenceSearch): its counts equal hand counts, its
+choices follow the evidence, it is deterministic under a curve budget, and the reference search
+still reproduces the committed Table I records curve for curve."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import evidence
+import planner
+import topology
+from rope_sim import Pool
+
+ROOT = Path(__file__).resolve().parents[1]
+P = topology.parse_pdata
+UNKNOT = P("")
+ONE = P("1: O 2 +\n2: U 1 +")
+ONE_B = P("1: U 2 -\n2: O 1 -")
+TWO = P("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with Pool(1) as p:
+        yield p
+
+
+def _diamond():
+    """unknot -> ONE -> TWO and unknot -> ONE_B -> TWO: two plans to one goal."""
+    return {UNKNOT: [ONE, ONE_B], ONE: [TWO], ONE_B: [TWO]}, [TWO]
+
+
+def test_edge_model_estimates_equal_hand_counts():
+    succ, goals = _diamond()
+    m = evidence.EdgeModel(succ, goals, prior=(1.0, 3.0))
+    trials = [(UNKNOT, ONE, True, 6), (UNKNOT, ONE, False, 6), (UNKNOT, ONE, False, 5), (ONE, TWO, False, 6),
+              (ONE, TWO, True, 4), (UNKNOT, ONE_B, False, 6)]
+    for src, dst, hit, curves in trials:
+        m.record(src, dst, hit, curves)
+    assert m.to_json() == {"unknot>1O2+_2U1+": [3, 1, 17], "unknot>1U2-_2O1-": [1, 0, 6],
+                           "1O2+_2U1+>1O4+_2U3+_3O2+_4U1+": [2, 1, 10]}
+    assert m.mean(UNKNOT, ONE) == pytest.approx((1 + 1) / (1 + 3 + 3))
+    assert m.mean(ONE, TWO) == pytest.approx((1 + 1) / (1 + 3 + 2))
+    assert m.mean(ONE_B, TWO) == pytest.approx(1 / 4)  # untried: the prior
+    assert m.cost(UNKNOT, ONE, default=6.0) == pytest.approx((6 + 17) / (1 + 3))
+    # an edge-model file's counts add to the prior before the run's own
+    m2 = evidence.EdgeModel(succ, goals, prior=(1.0, 3.0), prior_counts={(ONE_B, TWO): evidence.EdgeCounts(10, 5, 60)})
+    assert m2.mean(ONE_B, TWO) == pytest.approx(6 / 14)
+
+
+def test_thompson_draws_turn_from_an_edge_that_keeps_failing():
+    succ, goals = _diamond()
+    m = evidence.EdgeModel(succ, goals)
+    rng = np.random.default_rng(0)
+    first = [m.draw(rng, 6.0)[1][UNKNOT] for _ in range(400)]
+    assert 0.35 < first.count(ONE) / 400 < 0.65  # no evidence: both plans alike
+    for _ in range(60):
+        m.record(ONE, TWO, False, 6)  # the last move from ONE keeps failing
+    later = [m.draw(rng, 6.0)[1][UNKNOT] for _ in range(400)]
+    assert later.count(ONE_B) / 400 > 0.9
+    value, nxt = m.draw(rng, 6.0)
+    assert value[TWO] == (1.0, 0.0) and nxt[ONE] == TWO and set(value) == {UNKNOT, ONE, ONE_B, TWO}
+
+
+def test_configuration_choice_tries_fresh_ones_and_returns_to_one_that_hit():
+    ev = evidence.ConfigEvidence(strength=2.0)
+    rng = np.random.default_rng(1)
+    configs = list(range(10))
+    for c in configs[:9]:
+        for _ in range(5):
+            ev.record(ONE, TWO, c, False)  # nine configurations failed 5 times each
+    assert {ev.choose(ONE, TWO, configs, 0.2, rng) for _ in range(50)} == {9}  # the untried one first
+    ev.record(ONE, TWO, 3, True)
+    ev.record(ONE, TWO, 3, True)
+    picks = [ev.choose(ONE, TWO, configs, 0.2, rng) for _ in range(200)]
+    assert set(picks) == {3, 9} and picks.count(3) > picks.count(9)  # one that hit competes with it
+    ev.record(ONE, TWO, 9, False)
+    picks = [ev.choose(ONE, TWO, configs, 0.2, rng) for _ in range(200)]  # all tried: by their draws
+    assert max(set(picks), key=picks.count) == 3 and picks.count(0) < 20
+
+
+def test_evidence_search_ties_a_goal_deterministically_and_logs_where_curves_went(pool):
+    goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
+    runs = [planner.tie(goals, "random", budget_s=600, seed=5, pool=pool, max_curves=400) for _ in range(2)]
+    a, b = runs
+    assert a.stats["search"] == "evidence" and a.trajectory["search"] == "evidence"
+    assert a.curves == b.curves and a.trajectory["steps"] == b.trajectory["steps"]
+    assert a.stats["edges"] == b.stats["edges"] and a.stats["breakdown"] == b.stats["breakdown"]
+    bd = a.stats["breakdown"]
+    assert sum(bd["by_crossings"].values()) == sum(bd["by_moves_left"].values()) == a.curves
+    assert bd["exploring"] == 0 and 0 <= bd["last_move"] <= a.curves
+    # a blind executor's batch counts for every next state of its source
+    assert a.stats["edges"]["unknot>1O2+_2U1+"][0] == a.stats["edges"]["unknot>1U2+_2O1+"][0]
+    assert a.stats["search_s"] < a.stats["sim_s"]
+
+
+def _committed(rel: str) -> tuple[dict, dict]:
+    rec = json.loads((ROOT / rel).read_text())
+    traj = json.loads((ROOT / rel.replace(".json", ".traj.json")).read_text())
+    return rec, traj
+
+
+@pytest.mark.parametrize("rel", [
+    "results/eval-paper/runs/3-easy/skills-C/cap1800s_c8000/g01_s7.json",
+    "results/eval-paper/runs/3-easy/inverse/cap1800s_c8000/g06_s0.json",
+    "results/eval-paper/runs/3-easy/random/cap1800s_c8000/g06_s7.json",
+])
+def test_reference_search_reproduces_committed_table_records(rel, pool):
+    rec, traj = _committed(rel)
+    executor = {"skills-C": "skills", "inverse": "inverse", "random": "random"}[rec["column"]]
+    goals = [topology.parse_pdata(g) for g in rec["goals"]]
+    r = planner.tie(goals, executor, budget_s=rec["cap_s"], seed=rec["seed"], pool=pool,
+                    max_curves=rec["max_curves"], cfg=planner.SearchConfig(search="reference"))
+    assert r.success and r.curves == rec["curves"] and str(r.final_pdata) == rec["final_pdata"]
+    assert [s["curve"] for s in r.trajectory["steps"]] == [s["curve"] for s in traj["steps"]]
+
+
+def test_an_unknown_search_is_a_one_line_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "knot", "tie", "--target", "overhand", "--search", "greedy", "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 2 and "greedy" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    with pytest.raises(ValueError, match="unknown search"):
+        planner.tie([ONE], "random", cfg=planner.SearchConfig(search="greedy"))
+    assert not (tmp_path / "o").exists()
