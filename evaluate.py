@@ -24,6 +24,7 @@ import os
 import shutil
 import time
 import traceback
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -615,7 +616,54 @@ def _cell_text(x: dict) -> str:
     return txt
 
 
-def table_markdown(tab: dict, speedups: dict | None = None) -> str:
+def breakdown_summary(collected: dict) -> dict:
+    """Where the curves went, per budget, set and column, over the runs whose records hold a
+    breakdown: the shares of all their curves spent exploring, on last-move attempts and by moves
+    left to the goal, the mean distinct states reached, and the search's own time against the
+    simulator's."""
+    out: dict = {}
+    for budget, sets in collected.items():
+        for s, cols in sets.items():
+            for c, entry in cols.items():
+                recs = [r for r in entry["records"] if isinstance(r.get("breakdown"), dict)]
+                total = sum(r.get("curves", 0) for r in recs)
+                if not recs or not total:
+                    continue
+                left: Counter = Counter()
+                for r in recs:
+                    left.update({int(k): v for k, v in r["breakdown"]["by_moves_left"].items()})
+                sim = sum(r.get("sim_s", 0.0) for r in recs)
+                out.setdefault(budget, {}).setdefault(s, {})[c] = {
+                    "runs": len(recs), "curves": total,
+                    "exploring": sum(r["breakdown"]["exploring"] for r in recs) / total,
+                    "last_move": sum(r["breakdown"]["last_move"] for r in recs) / total,
+                    "by_moves_left": {str(k): v / total for k, v in sorted(left.items())},
+                    "states": float(np.mean([len(r["breakdown"]["configs"]) for r in recs])),
+                    "search_share": sum(r.get("search_s", 0.0) for r in recs) / sim if sim else None}
+    return out
+
+
+def _breakdown_markdown(bd: dict) -> list[str]:
+    if not bd:
+        return []
+    lines = ["", "Where the curves went (runs whose records hold a breakdown): shares of their curves; moves "
+             "left counts from the source of each batch; search time is the search's own choices against "
+             "the simulator's time.", "",
+             "| budget | set | column | runs | exploring | last move | 1 / 2 / 3+ moves left | states reached | search / sim time |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    pct = (lambda x: f"{100 * x:.0f} %")  # noqa: E731
+    for b, sets in bd.items():
+        for s in sorted(sets):
+            for c, x in sorted(sets[s].items()):
+                ml = x["by_moves_left"]
+                three = sum(v for k, v in ml.items() if int(k) >= 3)
+                lines.append(f"| {b} | {s} | {c} | {x['runs']} | {pct(x['exploring'])} | {pct(x['last_move'])} | "
+                             f"{pct(ml.get('1', 0))} / {pct(ml.get('2', 0))} / {pct(three)} | {x['states']:.1f} | "
+                             + ("–" if x["search_share"] is None else f"{100 * x['search_share']:.2f} %") + " |")
+    return lines
+
+
+def table_markdown(tab: dict, speedups: dict | None = None, breakdown: dict | None = None) -> str:
     """table.md: one table per budget (its heading and each column header name it), then the
     paired speedups per budget."""
     lines, paper = [], paper_success()
@@ -643,6 +691,7 @@ def table_markdown(tab: dict, speedups: dict | None = None) -> str:
                   + (f"{v['median_curve_speedup']:.2f}× |" if "median_curve_speedup" in v else "– |")
                   + (" {:.2f}–{:.2f}× |".format(*v["curve_speedup_ci"]) if "curve_speedup_ci" in v else " – |")
                   for b, s, k, v in pairs]
+    lines += _breakdown_markdown(breakdown or {})
     return "\n".join(lines) + "\n"
 
 
@@ -692,8 +741,9 @@ def write_reports(out) -> dict:
     collected = collect(out)  # every record, read once
     tab = table(out, collected)
     speedups = {b: {s: paired_speedups(cols) for s, cols in sets.items()} for b, sets in collected.items()}
-    util.write_json(out / "table.json", {"table": tab, "paired_speedups": speedups})
-    util.write_text(out / "table.md", table_markdown(tab, speedups))
+    bd = breakdown_summary(collected)
+    util.write_json(out / "table.json", {"table": tab, "paired_speedups": speedups, "breakdown": bd})
+    util.write_text(out / "table.md", table_markdown(tab, speedups, bd))
     per_set: dict = {}
     for b, sets in collected.items():
         for s, cols in sets.items():
