@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 
@@ -11,6 +10,8 @@ from rich.console import Console
 
 import display
 import util
+from options import (CLUSTER_WORKERS, DURATION, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand, FiniteRange, Parsed,
+                     apply_recipe, build_config)
 
 console = display.ERR  # logs and progress: stderr
 report = Console()  # results and tables: stdout, so that `knot targets | less` shows them
@@ -34,42 +35,6 @@ def interrupted(how_to_resume: str):
 
 
 one_line = util.one_line
-
-
-# ---- input checked before any work: each failure is one line naming the value (exit 2) ----
-class Parsed(click.ParamType):
-    """A click type from one of util's parsers: its ValueError becomes click's one-line usage error."""
-
-    def __init__(self, name: str, parse, **kw):
-        self.name, self.parse, self.kw = name, parse, kw
-
-    def convert(self, value, param, ctx):
-        if not isinstance(value, str):
-            return value
-        try:
-            return self.parse(value, **self.kw)
-        except ValueError as e:
-            self.fail(str(e), param, ctx)
-
-
-SEED = click.IntRange(0, util.MAX_SEED)
-SEEDS = Parsed("seeds", util.parse_seeds)
-DURATION = Parsed("duration", util.parse_duration)
-WIDTHS = Parsed("ints", util.parse_widths)
-# simulator workers: 1..4 x this machine's cores; up to 256 where the command also takes --address
-# (it then checks the local bound itself, `_local_workers`)
-WORKERS = Parsed("integer", util.parse_workers)
-CLUSTER_WORKERS = Parsed("integer", util.parse_workers, cluster=True)
-
-
-class FiniteRange(click.FloatRange):
-    """A float range that also refuses nan and inf (click's lets nan through)."""
-
-    def convert(self, value, param, ctx):
-        v = super().convert(value, param, ctx)
-        if not math.isfinite(v):
-            self.fail(f"{value!r} is not a finite number", param, ctx)
-        return v
 
 
 def _local_workers(workers, address) -> None:
@@ -344,92 +309,7 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
 
 
 # ---- skills commands (train.py, skills.py) ----
-# `knot train`'s settings are generated from the fields of train.TrainConfig and sac.SACConfig: the
-# option is the field's name (--reward-goal, --hidden, --sequential-update/--no-sequential-update),
-# its default is the field's default and its help is the field's docstring, so each setting has
-# exactly one home.
-
-
-def _field_docs(cls) -> dict:
-    """{field: its docstring} for a dataclass whose fields carry string literals below them."""
-    import ast
-    import inspect
-    import textwrap
-
-    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
-    return {a.target.id: " ".join(b.value.value.split()) for a, b in zip(body, body[1:])
-            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
-            and isinstance(b.value.value, str)}
-
-
-class FieldType(click.ParamType):
-    """A dataclass field's type as a click type: int, finite float, optional float ('auto' for None),
-    optional bool ('auto', 'on', 'off'), a tuple of ints ('256,256') or text (checked by the config)."""
-
-    def __init__(self, kind):
-        self.kind = kind
-        self.name = {int: "integer", float: "float", float | None: "float|auto", bool | None: "auto|on|off",
-                     tuple[int, ...]: "ints", str: "text"}[kind]
-
-    def convert(self, value, param, ctx):
-        if not isinstance(value, str) or self.kind is str:
-            return value
-        t = value.strip().lower()
-        try:
-            if self.kind is int:
-                return int(t)
-            if self.kind == (bool | None):
-                return {"auto": None, "on": True, "true": True, "off": False, "false": False}[t]
-            if self.kind == tuple[int, ...]:
-                return util.parse_widths(t)
-            v = None if self.kind == (float | None) and t in ("auto", "none") else float(t)
-        except (ValueError, KeyError) as e:
-            self.fail(str(e) if self.kind == tuple[int, ...] else f"{value!r} is not a valid {self.name}", param, ctx)
-        if v is not None and not math.isfinite(v):
-            self.fail(f"{value!r} must be finite", param, ctx)
-        return v
-
-
-def _field_options(cls) -> list:
-    """One click option per field of dataclass `cls`: its name, default and docstring."""
-    import dataclasses
-    import typing
-
-    hints, docs, out = typing.get_type_hints(cls), _field_docs(cls), []
-    for fld in dataclasses.fields(cls):
-        name, kind, opt = fld.name, hints[fld.name], "--" + fld.name.replace("_", "-")
-        if kind is bool:
-            out.append(click.Option([f"{opt}/--no-{opt[2:]}", name], default=fld.default, show_default=True,
-                                    help=docs.get(name, "")))
-        else:
-            shown = ",".join(map(str, fld.default)) if isinstance(fld.default, tuple) else (
-                "auto" if fld.default is None else True)
-            out.append(click.Option([opt, name], type=FieldType(kind), default=fld.default, show_default=shown,
-                                    help=docs.get(name, "")))
-    return out
-
-
-class ConfigCommand(click.Command):
-    """A command with one option per field of some dataclasses, built when first needed (the
-    classes' modules import torch, which `knot --help` and the other commands need not wait for)."""
-
-    def __init__(self, *args, config_classes, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._config_classes = config_classes
-
-    def get_params(self, ctx):
-        if self._config_classes is not None:
-            classes, self._config_classes = self._config_classes(), None
-            at = next(i for i, p in enumerate(self.params) if p.name == "quiet")
-            self.params[at:at] = [opt for cls in classes for opt in _field_options(cls)]
-        return super().get_params(ctx)
-
-
-def build_config(cls, values: dict):
-    """An instance of dataclass `cls` from a command's parsed options (those named after its fields)."""
-    import dataclasses
-
-    return cls(**{f.name: values.pop(f.name) for f in dataclasses.fields(cls)})
+# `knot train`'s settings are options generated from train.TrainConfig and sac.SACConfig (options.py).
 
 
 def _train_classes():
@@ -449,6 +329,9 @@ def _train_classes():
 @click.option("--workers", type=CLUSTER_WORKERS, default=1, show_default=True,
               help="Simulator worker processes (at most 4 per core; with --address, Ray actors).")
 @click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--config", "recipe", default=None, metavar="FILE",
+              help="A recipe (recipes/*.yaml, or a shipped one's bare name): its partition, level and settings; "
+                   "options given on the command line override it.")
 @click.option("--out", default=None,
               help="Policies folder (default runs/skills-PARTITION); the level writes OUT/levelK/.")
 @click.option("--resume", is_flag=True, help="Continue OUT/levelK/checkpoint.pt.")
@@ -459,16 +342,20 @@ def _train_classes():
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
-def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_time, quiet, address, as_json, **settings):
+def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archive, max_time, quiet, address, as_json,
+              **settings):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
-    Every option from --M on is a field of train.TrainConfig or sac.SACConfig, with its default.
+    Every option from --M on is a field of train.TrainConfig or sac.SACConfig, with its default
+    (or, with --config, the recipe's value).
 
-    Example: knot train --partition C --level 0 --steps 20000 --out runs/skills-C
+    Example: knot train --config recipes/skills-C-level0.yaml --steps 20000 --out runs/skills-C
     """
     import train
 
     tcls, scls = _train_classes()
+    if recipe is not None:
+        partition, level = apply_recipe(_checked(train.load_recipe, recipe), settings, partition, level)
     _local_workers(workers, _address(address))
     out = out or f"runs/skills-{partition}"
     _checked(util.check_out_dir, out)
@@ -477,8 +364,8 @@ def train_cmd(partition, level, steps, workers, seed, out, resume, archive, max_
         train.check_args(partition, level, steps, workers, cfg)
         pool = _make_pool(workers, address) if address else None
         try:
-            res = train.train(partition, level, steps, workers, seed, out, resume,
-                              archive, cfg, sac_cfg, progress=not quiet, max_seconds=max_time, pool=pool)
+            res = train.train(partition, level, steps, workers, seed, out, resume, archive, cfg, sac_cfg,
+                              progress=not quiet, max_seconds=max_time, pool=pool, recipe=recipe)
         finally:
             if pool is not None:
                 pool.close()

@@ -75,8 +75,7 @@ class SACConfig:
     sequential_update: bool = False
     """True: the critic takes its Adam step first and the actor's loss runs the updated critic
     (SB3, CleanRL, and knot-sac-v1 checkpoints, which load with it set).  False: the losses are
-    summed and take one backward pass and one Adam step.  Both run at the same rate (`knot bench
-    sac` prints both); the default was chosen on held-out Pendulum seeds (README, Performance)."""
+    summed and take one backward pass and one Adam step (`knot bench sac` compares both)."""
     n_critics: int = 2
     """Number of Q heads in the ensemble; the target uses the minimum over them."""
     init_alpha: float = 0.1
@@ -92,9 +91,8 @@ class SACConfig:
     bf16_matmul: bool | None = None
     """CPU: let oneDNN compute float32 matmuls with bfloat16 inputs and float32 accumulation (AMX),
     inside `act` and `update` only.  Every tensor, weight and optimiser state stays float32; the
-    products lose precision as with TF32 on GPUs (relative error ~3e-3).  None (`auto`) = on where the CPU
-    has AMX and every hidden layer is >= 128 wide (about 1.6x more updates/s at 256 wide, same
-    Pendulum returns; slower on narrow layers), else off."""
+    products lose precision as with TF32 on GPUs.  None (`auto`) = on where the CPU has AMX and every
+    hidden layer is >= 128 wide (where it pays), else off."""
 
     def validate(self) -> "SACConfig":
         if not self.hidden or any(int(h) < 1 for h in self.hidden):

@@ -169,8 +169,8 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
     """Write the actors of a `train` output folder SRC as a small policies folder DST that
     `Skills.load` reads: DST/level{K}/config.json and DST/level{K}/best/{key}.pt (actor-only
     `sac` files, about a tenth of a full agent), and DST/MANIFEST.json, written from what DST then
-    holds: per level, its keys, the last 'end' record of metrics.jsonl (steps, wall time, success)
-    and the file sizes. A non-empty DST is refused unless `force`."""
+    holds: per level, its keys, the recipe it was trained with (config.json's, if any), the last
+    'end' record of metrics.jsonl (steps, wall time, success) and the file sizes. A non-empty DST is refused unless `force`."""
     src, dst = Path(src), Path(dst)
     dirs = level_dirs(src)
     if not dirs:
@@ -187,7 +187,7 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
             raise ValueError(f"{d}: no agent files in {which}/")
         exports[d.name] = (conf, {k: sac.SAC.load(f).policy_state_dict() for k, f in files.items()})
         ends = [r for r in _jsonl_records(d / "metrics.jsonl") if r.get("kind") == "end"]
-        levels[d.name] = {"end": ends[-1] if ends else None, "source": str(d)}
+        levels[d.name] = {"recipe": conf.get("recipe"), "end": ends[-1] if ends else None, "source": str(d)}
     for name, (conf, actors) in exports.items():
         out = dst / name
         util.write_json(out / "config.json", conf)
@@ -231,7 +231,7 @@ def write_manifest(dst, records: dict, which: str = "best") -> dict:
     for d in level_dirs(dst):
         conf = read_config(d)
         files = sorted((d / "best").glob("*.pt"))
-        rec = records.get(d.name) or {k: old.get(d.name, {}).get(k) for k in ("end", "source")}
+        rec = records.get(d.name) or {k: old.get(d.name, {}).get(k) for k in ("recipe", "end", "source")}
         manifest["levels"][d.name] = {"level": conf["level"], "partition": conf["partition"],
                                       "keys": [f.stem for f in files], "bytes": {f.stem: f.stat().st_size for f in files},
                                       **rec}

@@ -69,14 +69,11 @@ class TrainConfig:
     """Also store every episode (and its hindsight copies) under the rope's mirror and reversal
     symmetries (4x the data per curve)."""
     augment_rotations: bool = False
-    """With augment: also under the quarter turns about z (16x the data per curve; mdp.ROTATIONS).
-    The rope on the table keeps its P-data under them (`bench.rotation_pairs`: 60 of 60 turned
-    pairs agreed). Off: not yet measured against the 4x recipe."""
+    """With augment: also under the quarter turns about z (16x the data per curve; mdp.ROTATIONS),
+    which keep the P-data of a rope lying on the table."""
     move_frame: bool = False
     """The agents also see where the move's segments lie: their middle links and centroids and the
-    vector between them (mdp.move_frame; 127 inputs instead of 115). Off: the recipe the shipped
-    G0 and G1 were trained with; at level 1 (seed 0) the frame did no better than it at equal curves
-    (RESULTS.md §10)."""
+    vector between them (mdp.move_frame; 127 inputs instead of 115)."""
     random_steps: int = 1000
     """Uniform random actions for the first this many real steps (curves) of a run."""
     random_frac: float = 0.2
@@ -120,14 +117,11 @@ class TrainConfig:
     warm_start: bool = False
     """C / AC, level k > 0: a new agent starts from the actor and critics (not alpha, which starts
     at init_alpha; fresh optimisers) of the previous levels' best agent serving the fewest-crossings
-    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch. Measured no better
-    than from scratch for C level 1, with alpha copied (0/64 eval goals at 3k, 6k and 9k steps) and
-    with it restarted (0, 1 and 0 of 64; alpha fell to 0.008 by itself), against 1/64 and 3/64 at
-    3k and 6k from scratch (RESULTS.md §1). Not used for the shipped policies."""
+    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch."""
     prior_curves: int = 0
     """Prior data (prior.py): this many single random curves from the level's start archive, each
     labelled in hindsight with every move it performs, before the online episodes; they count as
-    real steps (curves) of the run. 0: off (the recipe the shipped skills were trained with)."""
+    real steps (curves) of the run. 0: off."""
     prior_ratio: float = 0.5
     """With prior data: the share of every SAC batch drawn from it (RLPD's symmetric sampling)."""
     bc_steps: int = 0
@@ -137,6 +131,80 @@ class TrainConfig:
     @property
     def rewards(self) -> Rewards:
         return Rewards(self.reward_goal, self.reward_stay, self.reward_other, self.reward_lost)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A training recipe (recipes/*.yaml): the run's partition and level, and its full settings
+    (fields the file leaves out keep their defaults)."""
+
+    partition: str
+    level: int
+    train: TrainConfig
+    sac: "sac.SACConfig"
+
+
+RECIPE_KEYS = ("partition", "level", "train", "sac")
+
+
+def recipe_path(path) -> Path:
+    """The recipe file `path` names: a file, or the bare name of a shipped recipe (`skills-C-level0`)."""
+    p = Path(path)
+    if p.is_file():
+        return p
+    shipped = Path(__file__).parent / "recipes" / (p.name if p.suffix in (".yaml", ".yml") else f"{p.name}.yaml")
+    if p.parent == Path(".") and shipped.is_file():
+        return shipped
+    raise util.BadInput(f"{path}: no such recipe file")
+
+
+def load_recipe(path) -> Recipe:
+    """Read and check a recipe file (util.BadInput naming the file and the first bad key or value)."""
+    import yaml
+
+    p = recipe_path(path)
+    try:
+        doc = yaml.safe_load(util.read_text(p, "recipe", max_bytes=2**16))  # safe: no object tags
+    except yaml.YAMLError as e:
+        raise util.BadInput(f"{p}: not valid YAML ({util.one_line(e, 200)})") from None
+    try:
+        if not isinstance(doc, dict):
+            raise TypeError("expected a mapping of partition, level, train and sac")
+        unknown = sorted(str(k) for k in doc if k not in RECIPE_KEYS)
+        if unknown:
+            raise TypeError(f"{unknown[0]}: unknown key (known: {', '.join(RECIPE_KEYS)})")
+        partition, level = doc.get("partition", "C"), doc.get("level", 0)
+        if not isinstance(level, int) or isinstance(level, bool):
+            raise TypeError(f"level: {level!r} is not an integer")
+        tr, sc = _recipe_section(TrainConfig, doc.get("train"), "train"), _recipe_section(sac.SACConfig, doc.get("sac"), "sac")
+        cfg, sac_cfg = TrainConfig(**tr), sac.SACConfig(**sc).validate()
+        level_sources(partition, level)
+        _check_config(cfg)
+    except (TypeError, ValueError) as e:
+        raise util.BadInput(f"{p}: {util.one_line(e, 200)}") from None
+    return Recipe(partition, level, cfg, sac_cfg)
+
+
+def _recipe_section(cls, d, where: str) -> dict:
+    """A recipe's `train` or `sac` mapping as keyword arguments of `cls` (TypeError naming a bad key)."""
+    import typing
+
+    d = dict(util.check_types(cls, {} if d is None else d, where))
+    hints = typing.get_type_hints(cls)
+    number = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool)  # noqa: E731
+    for k, v in d.items():
+        kind = hints[k]
+        if kind in (float, float | None) and number(v):
+            d[k] = float(v)
+        elif kind == float | None and v is not None:
+            raise TypeError(f"{where}.{k}: {v!r} is not a float or null")
+        elif kind == bool | None and v is not None and not isinstance(v, bool):
+            raise TypeError(f"{where}.{k}: {v!r} is not true, false or null")
+        elif kind == tuple[int, ...]:
+            if not isinstance(v, list) or not all(isinstance(h, int) and not isinstance(h, bool) for h in v):
+                raise TypeError(f"{where}.{k}: {v!r} is not a list of integers")
+            d[k] = tuple(v)
+    return d
 
 
 def level_sources(partition: str, level: int) -> tuple[int, int]:
@@ -484,6 +552,7 @@ def train(
     progress: bool = True,
     max_seconds: float | None = None,
     pool=None,
+    recipe: str | None = None,
 ) -> dict:
     """Train the agents of `partition` on `level` for `steps` real curves (hindsight copies and
     evaluation curves not counted) and write DIR/level{K}/ (see the module docstring).
@@ -492,6 +561,7 @@ def train(
     variants), level k > 0 reads DIR/level{k-1}/archive.npz. resume: continue DIR/level{K}/checkpoint.pt
     up to `steps` in total. max_seconds: stop (saving everything) after this much wall time.
     pool: a rope worker pool to use (e.g. `sweeps.cluster.RayPool`); the caller keeps and closes it.
+    recipe: the recipe file the settings came from, recorded in config.json.
     Ctrl-C / SIGTERM save a checkpoint and return with 'interrupted': True.
     Returns {'out', 'steps', 'success_rate' (last evaluation), 'best_success_rate', 'curves_per_s',
     'updates_per_s', 'episodes', 'archive', 'interrupted', ...}."""
@@ -499,6 +569,7 @@ def train(
     sac_cfg = sac_cfg or sac.SACConfig()
     check_args(partition, level, steps, workers, cfg)
     tr = _Trainer(partition, level, Path(out), seed, workers, cfg, sac_cfg, archive, progress)
+    tr.recipe = None if recipe is None else str(recipe)
     if (tr.dir / "checkpoint.pt").exists() and not resume:
         raise ValueError(f"{tr.dir} already holds a run: pass --resume to continue it or choose another --out")
     resumed = resume and (tr.dir / "checkpoint.pt").exists()
@@ -597,6 +668,8 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
     config = {"partition": tr.partition, "level": level, "seed": seed, "workers": tr.workers,
               "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(tr.sac_cfg),
               "obs_dim": tr.obs_dim, "act_dim": ACT_DIM, "rho_dim": RHO_DIM}
+    if tr.recipe is not None:
+        config["recipe"] = tr.recipe
     util.write_json(d / "config.json", config)
     util.write_text(d / "metrics.jsonl", "")
 

@@ -19,7 +19,7 @@ LAYERS = [
     ["pictures", "skills", "prior"],
     ["train", "inverse"],
     ["rope_env", "planner"],
-    ["evaluate", "bench", "display", "sweeps.report"],
+    ["evaluate", "bench", "display", "options", "sweeps.report"],
     ["sweeps.trial"],
     ["sweeps.runner"],
     ["knot"],
@@ -73,7 +73,7 @@ def test_imports_go_down_only(module):
 
 def test_only_the_cli_imports_click():
     for module in LAYER:
-        if module == "knot":
+        if module in ("knot", "options"):  # the CLI and its option types
             continue
         tree = ast.parse(_path(module).read_text())
         mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
