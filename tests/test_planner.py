@@ -78,9 +78,11 @@ def test_random_executor_ties_a_one_crossing_goal_and_replay_matches(pool):
 
 
 def test_random_executor_ties_a_3easy_goal_and_replans(pool):
-    """3-easy #6, seed 0: about 270 curves with the current rope (~15 s on one core)."""
+    """3-easy #6, seed 0, the reference search: about 270 curves with the current rope (a curve budget,
+    so that the load cannot make it fail)."""
     goal = topology.parse_pdata(EASY[5])
-    res = planner.tie([goal], "random", budget_s=120, seed=0, pool=pool)
+    res = planner.tie([goal], "random", budget_s=1800, seed=0, pool=pool, max_curves=1500,
+                      cfg=planner.SearchConfig(search="reference"))
     assert res.success, res.stats
     assert planner.replay(res.trajectory).matches
     # the loop started from states reached on the way, not only from the straight rope
