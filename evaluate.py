@@ -242,9 +242,9 @@ def _run_one(job: dict, executor: Executor, pool, progress=None) -> tuple[dict, 
         traj = r.trajectory
         rec.update(status="solved" if r.success else "failed", seconds=r.seconds, curves=r.curves,
                    final_pdata=str(r.final_pdata), solution_curves=len(r.trajectory["steps"]),
-                   trajectory=str(Path(job["path"]).with_suffix(".traj.json")), reached=r.stats["reached"],
-                   search=job["search"], breakdown=r.stats["breakdown"], search_s=r.stats["search_s"],
-                   sim_s=r.stats["sim_s"])
+                   trajectory=Path(job["path"]).with_suffix(".traj.json").name,  # beside the record
+                   reached=r.stats["reached"], search=job["search"], breakdown=r.stats["breakdown"],
+                   search_s=r.stats["search_s"], sim_s=r.stats["sim_s"])
     except Exception as e:  # a crash is a failure, reported with its traceback
         rec.update(status="crash", seconds=time.monotonic() - t0, error=f"{e.__class__.__name__}: {e}",
                    traceback=traceback.format_exc())
