@@ -1,34 +1,18 @@
-#!/bin/bash
-# Table I at the paper-equivalent curve budget (`--max-curves paper` = 8,000 curves, the set's own
-# 30-minute cap behind it), one run at a time (one rope worker). Set by set, seed 0 of the five sets
-# first, then seed 7, then overhand and figure8 at all 5 seeds; within a set, the random and inverse
-# baselines, then the shipped skills, so that each set's three columns are side by side as soon as
-# it is done. Records land in results/eval-paper/ as each run finishes; a rerun resumes (a run
-# already recorded under the same budget and policies is skipped). PARALLEL=2 runs two at a time.
-# CODE=/path/to/a/checkout runs another checkout's code (so that editing this one does not touch it).
-# PART=sets runs only the test sets, PART=named only overhand and figure8 (default: both, in turn), so
-# that a second core can take the named knots beside the sets; a run one of them has recorded, the
-# other skips. EXECUTORS="random inverse" runs only those columns (default: all three), so that the
-# baselines, which no new skills change, can go first.
-set -u
-ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
-CODE=${CODE:-$ROOT}
-. "$ROOT/.venv/bin/activate"
-export PYTHONPATH="$CODE"
-OUT="$ROOT/results/eval-paper"
+#!/usr/bin/env bash
+# Table I at the paper's budget in curves (`--max-curves paper` = 8,000 curves a run, the set's
+# 30-minute cap behind it): every test set at seeds 0 and 7 and the named knots at seeds 0, 7, 42,
+# 101 and 324, each (goal, seed) with the shipped skills, random curves and the inverse model in
+# turn, one rope worker a run. Records, table.md, table.json and the anytime plots land in OUT
+# (default: this folder). A rerun resumes: runs already recorded are skipped, so on the committed
+# records it simulates no curve and only rewrites the tables (about a minute).
+# usage: results/eval-paper/run.sh [--help]   (OUT=DIR, PARALLEL=K: K runs at a time, SETS="3-easy ...")
+set -euo pipefail
+case "${1:-}" in -h|--help) sed -n '2,8p' "$0" | cut -c3-; exit 0;; esac
+cd "$(dirname "$0")/../.."
+OUT=${OUT:-results/eval-paper}
 E="python -m knot eval --max-curves paper --parallel ${PARALLEL:-1} --workers 1 --quiet --json --out $OUT"
-cd "$CODE"
-PART=${PART:-all}
-[ "$PART" = named ] || for SEEDS in 0 7; do
-  for S in 3-easy 3-medium 3-hard 3-eval 4-eval; do
-    for X in ${EXECUTORS:-random inverse skills}; do
-      $E --set $S --executor $X --seeds $SEEDS >> "$OUT/log.jsonl" 2>> "$OUT/log.err"
-    done
-  done
+for S in ${SETS:-3-easy 3-medium 3-hard 3-eval 4-eval overhand figure8}; do
+  case $S in overhand|figure8) SEEDS=0,7,42,101,324;; *) SEEDS=0,7;; esac
+  $E --set "$S" --seeds $SEEDS > /dev/null
 done
-[ "$PART" = sets ] || for S in overhand figure8; do
-  for X in ${EXECUTORS:-random inverse skills}; do
-    $E --set $S --executor $X --seeds 0,7,42,101,324 >> "$OUT/log.jsonl" 2>> "$OUT/log.err"
-  done
-done
-echo done > "$OUT/run-$PART.done"
+echo "Table I: $OUT/table.md"

@@ -6,10 +6,11 @@
 # that loses crossings of the start; stopped by --max-time. Then skill-eval on the shipped level-1
 # goals, against random curves and the inverse model. A rerun resumes (same --out).
 # CODE=/path/to/a/checkout runs another checkout's code; STEPS=, MAX_TIME= and EXTRA= (more train
-# options) let a variant of the recipe run through this script (results/skills/level1-explore/run.sh).
+# options) let a variant of the recipe run through this script.
+# usage: results/skills/level1-long/run.sh; uses the python on PATH (an activated venv).
+case "${1:-}" in -h|--help) sed -n '2,10p' "$0" | cut -c3-; exit 0;; esac
 ROOT="$(cd "$(dirname "$0")/../../.." && pwd)"
 CODE=${CODE:-$ROOT}
-. "$ROOT/.venv/bin/activate"
 export PYTHONPATH="$CODE"
 cd "$ROOT"
 OUT=${OUT:-runs/C-l1-long}

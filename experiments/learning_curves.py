@@ -1,8 +1,9 @@
-"""Learning curves of the skills: training-time evaluation success (the level's fixed goals) against
-curves spent and against wall time, the current recipe against the prior-data recipe, per level.
-Reads the committed metrics files beside the runs. Run from the repository root:
-    python results/skills/curves/plot.py
-"""
+"""Learning curves of the skills: training-time evaluation success (the level's 64 fixed goals)
+against curves spent and against wall time, per level, the shipped runs beside the recipes tried
+against them. Reads the committed metrics files under results/skills/ (seconds).
+
+    python -m experiments.learning_curves [--out results/skills/curves/learning_curves.png]"""
+import argparse
 import json
 from pathlib import Path
 
@@ -51,4 +52,6 @@ def main(out=R / "curves/learning_curves.png"):
 
 
 if __name__ == "__main__":
-    main()
+    ap = argparse.ArgumentParser(prog="python -m experiments.learning_curves", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(R / "curves/learning_curves.png"), help="the PNG to write")
+    main(Path(ap.parse_args().out))

@@ -1,0 +1,73 @@
+"""The measurement entry points RESULTS.md cites (experiments/ and results/eval-paper/fisher.py):
+each runs its smoke mode from the repository root and writes what it says; Fisher's test gives the
+exact p of small tables and RESULTS.md's pooled counts from the committed Table I records."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def _run(*args, timeout=300):
+    r = subprocess.run([PY, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r
+
+
+def test_reach_smoke_remakes_the_committed_rows(tmp_path):
+    """The first 2 level-1 goals at 128 curves each: the same counts as the committed run's rows."""
+    out = tmp_path / "reach.json"
+    _run("-m", "experiments.reach", "1", "128", str(out), "--smoke")
+    d = json.loads(out.read_text())
+    assert d["goals"] == 2 and d["curves_per_goal"] == 128
+    committed = json.loads((ROOT / "results" / "skills" / "multimodal" / "reach_l1.json").read_text())["rows"][:2]
+    assert d["rows"] == committed
+
+
+def test_reach_refuses_a_bad_count(tmp_path):
+    r = subprocess.run([PY, "-m", "experiments.reach", "1", "0", str(tmp_path / "x.json")], cwd=ROOT,
+                       capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 2 and "n: 0" in r.stderr and not (tmp_path / "x.json").exists()
+
+
+def test_random_draws_smoke_gives_one_rate_per_draw_and_level(tmp_path):
+    out = tmp_path / "draws.json"
+    _run("-m", "experiments.random_draws", "2", str(out), "--smoke")
+    d = json.loads(out.read_text())
+    assert sorted(d["levels"]) == ["0", "1", "2"]
+    for v in d["levels"].values():
+        assert len(v["rates"]) == 2 and all(r in (0.0, 0.5, 1.0) for r in v["rates"])
+
+
+def test_learning_curves_draw_from_the_committed_metrics(tmp_path):
+    out = tmp_path / "curves.png"
+    _run("-m", "experiments.learning_curves", "--out", str(out))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _fisher():
+    spec = importlib.util.spec_from_file_location("fisher", ROOT / "results" / "eval-paper" / "fisher.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fisher_p_of_small_tables():
+    f = _fisher()
+    assert abs(f.fisher_p(3, 3, 0, 3) - 0.1) < 1e-12  # each extreme table has p 1/20
+    assert f.fisher_p(5, 10, 5, 10) == 1.0
+    assert abs(f.fisher_p(10, 10, 0, 10) - 2 / 184756) < 1e-15
+
+
+def test_fisher_pools_table_one_as_results_md_says():
+    r = _run("results/eval-paper/fisher.py", "--seeds", "0,7", "--sets", "3-medium,3-hard,3-eval,4-eval")
+    pooled = [x for x in r.stdout.splitlines() if x.startswith("pooled:")]
+    assert pooled == ["pooled: skills-C 55/120, inverse 56/120, random 45/120; skills-C vs inverse p=1.00, "
+                      "skills-C vs random p=0.24, inverse vs random p=0.19"]
