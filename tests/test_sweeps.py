@@ -260,7 +260,7 @@ def test_bootstrap_ci_known_values():
     assert report.bootstrap_ci([0.5] * 4) == {"n": 4, "mean": 0.5, "lo": 0.5, "hi": 0.5}
     # two seeds, 0 and 1: resampled means 0, 0.5, 1 with chances 1/4, 1/2, 1/4 -> [0, 1]
     assert report.bootstrap_ci([0.0, 1.0]) == {"n": 2, "mean": 0.5, "lo": 0.0, "hi": 1.0}
-    # RESULTS.md section 4, partition C: 0.2 / 0.4 / 0.4 / 0.2 / 0.0
+    # docs/notebook.md section 4, partition C: 0.2 / 0.4 / 0.4 / 0.2 / 0.0
     vals = [0.2, 0.4, 0.4, 0.2, 0.0]
     ci = report.bootstrap_ci(vals)
     assert ci == report.bootstrap_ci(vals)  # the same every time
