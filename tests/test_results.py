@@ -82,8 +82,8 @@ def test_an_eval_record_names_its_trajectory_relative_to_its_folder(tmp_path):
     with Pool(1) as pool:
         s = evaluate.run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=[0], cap_s=60.0,
                               goals=[("one", [one])], pool=pool, max_curves=20)
-    folder = tmp_path / "runs" / "mine" / "random" / "cap60s_c20"
-    rec = json.loads((folder / "g00_s0.json").read_text())
+    [path] = (tmp_path / "runs" / "mine").glob("*/cap60s_c20/g00_s0.json")  # the column names the search
+    folder, rec = path.parent, json.loads(path.read_text())
     assert s["runs"][0]["trajectory"] == rec["trajectory"] == "g00_s0.traj.json"
     assert json.loads((folder / rec["trajectory"]).read_text())["steps"] is not None
 
