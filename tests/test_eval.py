@@ -4,6 +4,7 @@ layout, the tables and plots, resume, and runs as Ray tasks (local, on a cluster
 kill -9 and resumed). Nothing is mocked: the runs are real searches on the simulator."""
 from __future__ import annotations
 
+import functools
 import json
 import os
 import secrets
@@ -24,6 +25,11 @@ import topology
 import util
 from rope_sim import Pool
 from ray_head import ray_head as ray_head_cluster
+
+
+# the eval machinery under the reference search, whose columns carry no suffix (the CLI tests below
+# run the default search and check its columns)
+run_eval = functools.partial(evaluate.run_eval, search="reference")
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -68,7 +74,7 @@ def test_parse_max_curves():
 # ---- runs, records, resume ----
 def test_crash_inside_executor_counts_as_failure(tmp_path, pool):
     goals = [("easy1", [topology.parse_pdata(EASY[0])])]
-    s = evaluate.run_eval("crash-test", Boom(), tmp_path, seeds=[0], cap_s=30, goals=goals, pool=pool)
+    s = run_eval("crash-test", Boom(), tmp_path, seeds=[0], cap_s=30, goals=goals, pool=pool)
     assert s["success_rate"] == 0.0 and s["crashes"] == 1
     rec = s["runs"][0]
     assert rec["status"] == "crash" and not rec["success"]
@@ -78,12 +84,12 @@ def test_crash_inside_executor_counts_as_failure(tmp_path, pool):
 
 def test_eval_resume_skips_finished_runs(tmp_path, pool):
     goals = [("one", [ONE])]
-    s1 = evaluate.run_eval("resume-test", planner.RandomExecutor(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
+    s1 = run_eval("resume-test", planner.RandomExecutor(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
     assert s1["success_rate"] == 1.0 and not any(r.get("skipped") for r in s1["runs"])
     files = sorted((tmp_path / "runs" / "resume-test" / "random" / "cap60s").glob("g*_s*.json"))
     assert len(files) == 4  # two records, two trajectories
     mtimes = {f: f.stat().st_mtime_ns for f in files}
-    s2 = evaluate.run_eval("resume-test", Boom(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
+    s2 = run_eval("resume-test", Boom(), tmp_path, seeds=[0, 7], cap_s=60, goals=goals, pool=pool)
     assert all(r.get("skipped") for r in s2["runs"]) and s2["success_rate"] == 1.0  # Boom never ran
     assert {f: f.stat().st_mtime_ns for f in files} == mtimes
     tab = evaluate.table(tmp_path)
@@ -107,11 +113,11 @@ def test_settled_needs_the_same_budget_and_policies():
 def test_a_rerun_with_other_policies_never_replaces_records(tmp_path, pool):
     goals = [("one", [ONE])]
     ex = planner.RandomExecutor()
-    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
     folder = tmp_path / "runs" / "mine" / "random" / "cap3s_c5"
     first = _records(folder)
     with pytest.raises(ValueError, match="other policies"):
-        evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5,
+        run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5,
                           policies="runs/other")
     assert _records(folder) == first
 
@@ -133,19 +139,19 @@ def test_a_rerun_with_other_weights_never_replaces_records(tmp_path, pool):
 
     goals = [("one", [ONE])]
     ex = planner.make_executor("inverse")
-    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
     folder = tmp_path / "runs" / "mine" / "inverse" / "cap3s_c5"
     first = _records(folder)
     assert [r["weights"] for r in first.values()] == [ex.weights()] and ex.weights() is not None
     again = planner.InverseExecutor(copy.deepcopy(ex.net))
     assert again.weights() == ex.weights()
-    s = evaluate.run_eval("mine", again, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+    s = run_eval("mine", again, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
     assert all(r.get("skipped") for r in s["runs"])  # the same weights: resumed, nothing rerun
     with torch.no_grad():
         next(again.net.parameters()).view(-1)[0] += 1e-3
     assert again.weights() != ex.weights()
     with pytest.raises(ValueError, match="other weights"):
-        evaluate.run_eval("mine", again, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
+        run_eval("mine", again, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool, max_curves=5)
     with pytest.raises(ValueError, match="other weights"):  # what `knot eval` checks before it starts
         evaluate._check_same_policies(folder, None, again.weights())
     assert _records(folder) == first
@@ -160,10 +166,10 @@ def test_reruns_under_other_budgets_add_records_beside_the_old_ones(tmp_path, po
     goals = [("one", [ONE])]
     ex = planner.RandomExecutor()
     col = tmp_path / "runs" / "mine" / "random"
-    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool)
+    run_eval("mine", ex, tmp_path, seeds=[0], cap_s=3.0, goals=goals, pool=pool)
     first = _records(col / "cap3s")
-    evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
-    s = evaluate.run_eval("mine", ex, tmp_path, seeds=[0], cap_s=60.0, goals=goals, pool=pool, max_curves=20)
+    run_eval("mine", ex, tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
+    s = run_eval("mine", ex, tmp_path, seeds=[0], cap_s=60.0, goals=goals, pool=pool, max_curves=20)
     assert s["runs"][0]["max_curves"] == 20 and s["runs"][0]["curves"] <= 20 and not s["runs"][0].get("skipped")
     assert sorted(p.name for p in col.iterdir()) == ["cap2s", "cap3s", "cap60s_c20"]
     assert _records(col / "cap3s") == first
@@ -178,7 +184,7 @@ def test_reruns_under_other_budgets_add_records_beside_the_old_ones(tmp_path, po
     assert "### cap 1m, 20 curves" in md and "| set | random (cap 1m, 20 curves) |" in md and "0.0333" not in md
     assert set(json.loads((tmp_path / "table.json").read_text())["table"]) == set(tab)
     # and the same budget again is resumed, not rerun
-    again = evaluate.run_eval("mine", Boom(), tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
+    again = run_eval("mine", Boom(), tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
     assert all(r.get("skipped") for r in again["runs"])
 
 
@@ -197,7 +203,7 @@ def test_the_older_layout_is_read_and_resumed(tmp_path, pool):
     before = {p.name: p.read_bytes() for p in old.iterdir()}
     tab = evaluate.table(tmp_path)
     assert {b: t["mine"]["random"]["solved"] for b, t in tab.items()} == {"cap 5s": 1, "cap 1m": 1, "cap 1m, 40 curves": 1}
-    s = evaluate.run_eval("mine", Boom(), tmp_path, seeds=[0, 7], cap_s=60.0, goals=goals, pool=pool, max_curves=40)
+    s = run_eval("mine", Boom(), tmp_path, seeds=[0, 7], cap_s=60.0, goals=goals, pool=pool, max_curves=40)
     assert [r.get("skipped", False) for r in s["runs"]] == [True, False] and s["runs"][1]["status"] == "crash"
     assert {p.name: p.read_bytes() for p in old.iterdir() if p.is_file()} == before
     cell = evaluate.table(tmp_path)["cap 1m, 40 curves"]["mine"]["random"]
@@ -284,8 +290,8 @@ def test_eval_and_tie_cli_with_a_curve_budget_in_process(tmp_path):
     assert r.exit_code == 0, r.output[-2000:]
     res = json.loads(r.output.strip().splitlines()[-1])
     assert res["budget"] == "cap 1m, 30 curves" and [x["curves"] for x in res["runs"]] == [30]
-    assert (out / "runs" / "overhand" / "random" / "cap60s_c30" / "g00_s0.json").is_file()
-    assert "random (cap 1m, 30 curves)" in (out / "table.md").read_text()
+    assert (out / "runs" / "overhand" / "random+evidence" / "cap60s_c30" / "g00_s0.json").is_file()
+    assert "random+evidence (cap 1m, 30 curves)" in (out / "table.md").read_text()
     assert had_ray or "ray" not in sys.modules
     r = CliRunner().invoke(knot.cli, ["tie", "--target", "overhand", "--executor", "random", "--budget", "1s",
                                       "--max-curves", "paper", "--workers", "1", "--out", str(tmp_path / "tie"),
@@ -307,19 +313,20 @@ def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])
     assert r.exit_code == 0, r.output[-2000:]
     res = json.loads(r.output.strip().splitlines()[-1])
-    assert res["set"] == "overhand" and [x["column"] for x in res["executors"]] == ["skills-C", "random", "inverse"]
+    columns = ["skills-C+evidence", "random+evidence", "inverse+evidence"]
+    assert res["set"] == "overhand" and [x["column"] for x in res["executors"]] == columns
     assert {k: res[k] for k in ("column", "success_rate", "runs")} == {k: res["executors"][0][k]
                                                                        for k in ("column", "success_rate", "runs")}
     assert all([y["curves"] for y in x["runs"]] == [20] for x in res["executors"])
     table_md = (out / "table.md").read_text()
-    for column in ("skills-C", "random", "inverse"):
+    for column in columns:
         assert (out / "runs" / "overhand" / column / "cap60s_c20" / "g00_s0.json").is_file()
         assert f"{column} (cap 1m, 20 curves)" in table_md
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--executor", "inverse", "--out", str(alone)])
     assert r.exit_code == 0, r.output[-2000:]
     one = json.loads(r.output.strip().splitlines()[-1])
-    assert one["column"] == "inverse" and "executors" not in one
-    traj = [json.loads((d / "runs" / "overhand" / "inverse" / "cap60s_c20" / "g00_s0.traj.json").read_text())["steps"]
+    assert one["column"] == "inverse+evidence" and "executors" not in one
+    traj = [json.loads((d / "runs" / "overhand" / "inverse+evidence" / "cap60s_c20" / "g00_s0.traj.json").read_text())["steps"]
             for d in (out, alone)]
     assert traj[0] == traj[1]
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])  # everything recorded: all skipped
@@ -331,7 +338,7 @@ def test_a_rerun_with_other_seeds_adds_them_to_the_table(tmp_path, pool):
     (the second run's manifest adds its seeds; it does not replace the first's)."""
     goals = [("a", knots.named_targets()["overhand"])]
     for seeds in ([0], [7], [0]):
-        evaluate.run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=seeds, cap_s=60.0, goals=goals,
+        run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=seeds, cap_s=60.0, goals=goals,
                           pool=pool, max_curves=12)
     m = json.loads((tmp_path / "runs" / "mine" / "random" / "cap60s_c12" / "manifest.json").read_text())
     assert m["seeds"] == [0, 7]
@@ -340,7 +347,7 @@ def test_a_rerun_with_other_seeds_adds_them_to_the_table(tmp_path, pool):
     assert "seeds 0,7" in (tmp_path / "table.md").read_text()
     # another goal list (not an extension of the first) starts the manifest afresh
     other = [("b", knots.named_targets()["figure8"])]
-    evaluate.run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=[7], cap_s=60.0, goals=other, pool=pool,
+    run_eval("mine", planner.RandomExecutor(), tmp_path, seeds=[7], cap_s=60.0, goals=other, pool=pool,
                       max_curves=12)
     m = json.loads((tmp_path / "runs" / "mine" / "random" / "cap60s_c12" / "manifest.json").read_text())
     assert m["seeds"] == [7] and m["goals"][0][0] == "b"
@@ -459,7 +466,7 @@ def test_a_killed_parallel_eval_resumes_with_the_missing_runs_only(tmp_path):
     after = _all_records(out)
     assert len(after) == 12 and all(after[k] == v for k, v in kept.items())
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    assert [x["column"] for x in res["executors"]] == ["skills-C", "random", "inverse"]
+    assert [x["column"] for x in res["executors"]] == ["skills-C+evidence", "random+evidence", "inverse+evidence"]
     assert sum(x.get("skipped", False) for e in res["executors"] for x in e["runs"]) == len(kept)
     for x in ("skills", "random", "inverse"):
         seq = subprocess.run([PY, *eval_all, "--executor", x, "--seeds", "0,7,42,101", "--max-curves", "60",
