@@ -35,14 +35,12 @@ class EdgeModel:
     """Beta-Bernoulli hit rates per edge of a plan DAG, and plan choice by Thompson sampling.
 
     `succ[s]` lists the DAG successors of every non-goal state s; `goals` are terminal. `prior` is the
-    Beta(a, b) of an edge's per-batch hit rate before any evidence (a `prior_counts` entry, from an
-    edge-model file, adds its counts on top)."""
+    Beta(a, b) of an edge's per-batch hit rate before any evidence."""
 
-    def __init__(self, succ: dict, goals, prior=(1.0, 1.0), prior_counts: dict | None = None):
+    def __init__(self, succ: dict, goals, prior=(1.0, 1.0)):
         self.succ, self.goals = succ, frozenset(goals)
         self.a0, self.b0 = float(prior[0]), float(prior[1])
         self.counts: dict = {}
-        self.prior_counts = dict(prior_counts or {})
         # most crossings first: every successor of a state comes before it
         self.order = sorted(succ, key=lambda s: -s.n)
 
@@ -53,11 +51,8 @@ class EdgeModel:
         c.curves += int(curves)
 
     def _ab(self, edge) -> tuple[float, float]:
-        a, b = self.a0, self.b0
-        for c in (self.prior_counts.get(edge), self.counts.get(edge)):
-            if c is not None:
-                a, b = a + c.hits, b + c.batches - c.hits
-        return a, b
+        c = self.counts.get(edge)
+        return (self.a0, self.b0) if c is None else (self.a0 + c.hits, self.b0 + c.batches - c.hits)
 
     def to_json(self) -> dict:
         """The counts, as {"src>dst" (compact P-data): [batches, hits, curves]}."""

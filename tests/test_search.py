@@ -46,9 +46,6 @@ def test_edge_model_estimates_equal_hand_counts():
     assert m.mean(ONE, TWO) == pytest.approx((1 + 1) / (1 + 3 + 2))
     assert m.mean(ONE_B, TWO) == pytest.approx(1 / 4)  # untried: the prior
     assert m.cost(UNKNOT, ONE, default=6.0) == pytest.approx((6 + 17) / (1 + 3))
-    # an edge-model file's counts add to the prior before the run's own
-    m2 = evidence.EdgeModel(succ, goals, prior=(1.0, 3.0), prior_counts={(ONE_B, TWO): evidence.EdgeCounts(10, 5, 60)})
-    assert m2.mean(ONE_B, TWO) == pytest.approx(6 / 14)
 
 
 def test_thompson_draws_turn_from_an_edge_that_keeps_failing():
