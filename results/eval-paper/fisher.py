@@ -2,7 +2,10 @@
 (8,000-curve budget), runs solved by each column, and for each pair of columns the two-sided
 Fisher exact test's p on (solved, failed) — the probability, if both columns solved each run with
 the same odds, of a split at least as uneven as the one recorded. Pure standard library.
-Run from the repository root: python results/eval-paper/fisher.py [--seeds 0]"""
+With --columns, any columns of the records (say random,random+evidence: one executor under the two
+searches), counted over the (goal, seed) runs that all of them have recorded, so that a column still
+running is compared on the same runs.
+Run from the repository root: python results/eval-paper/fisher.py [--seeds 0] [--columns A,B]"""
 import argparse
 import json
 from itertools import combinations
@@ -22,10 +25,22 @@ def fisher_p(a: int, n1: int, b: int, n2: int) -> float:
     return min(1.0, sum(q for q in prob if q <= seen * (1 + 1e-9)))
 
 
-def solved(set_name: str, column: str, seeds: list[int]) -> tuple[int, int]:
-    recs = [json.loads(f.read_text()) for s in seeds
-            for f in sorted((RUNS / set_name / column / BUDGET).glob(f"g*_s{s}.json"))]
-    return sum(r["status"] == "solved" for r in recs), len(recs)
+def records(set_name: str, column: str, seeds: list[int]) -> dict:
+    """{(goal, seed): solved} of one column's records at these seeds."""
+    out = {}
+    for s in seeds:
+        for f in sorted((RUNS / set_name / column / BUDGET).glob(f"g*_s{s}.json")):
+            if not f.name.endswith(".traj.json"):
+                r = json.loads(f.read_text())
+                out[r["goal"], r["seed"]] = r["status"] == "solved"
+    return out
+
+
+def solved(set_name: str, column: str, seeds: list[int], runs=None) -> tuple[int, int]:
+    """(runs solved, runs) of one column, over `runs` (goal, seed) pairs if given."""
+    recs = records(set_name, column, seeds)
+    keys = recs if runs is None else [k for k in runs if k in recs]
+    return sum(recs[k] for k in keys), len(keys)
 
 
 def line(counts: dict) -> str:
@@ -39,12 +54,16 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="0", help="comma-separated seeds to pool (default 0)")
     ap.add_argument("--sets", default="3-easy,3-medium,3-hard,3-eval,4-eval")
+    ap.add_argument("--columns", default=None, help="comma-separated columns, compared on the runs all of them have "
+                    f"(default: {','.join(COLUMNS)}, each set only when complete)")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
-    pooled = {c: [0, 0] for c in COLUMNS}
+    columns = tuple(args.columns.split(",")) if args.columns else COLUMNS
+    pooled = {c: [0, 0] for c in columns}
     print(f"seeds {seeds}; p: two-sided Fisher exact test on runs solved")
     for s in args.sets.split(","):
-        counts = {c: solved(s, c, seeds) for c in COLUMNS}
+        common = set.intersection(*(set(records(s, c, seeds)) for c in columns)) if args.columns else None
+        counts = {c: solved(s, c, seeds, common) for c in columns}
         if len({n for _, n in counts.values()}) != 1 or not all(n for _, n in counts.values()):
             print(f"{s}: columns not complete at these seeds {counts}, skipped")
             continue
