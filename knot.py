@@ -383,8 +383,8 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archi
 
 
 @cli.command("skill-eval")
-@click.option("--policies", type=click.Path(exists=True, file_okay=False), required=True,
-              help="A `knot train` output folder (or one of its level folders).")
+@click.option("--policies", default="shipped", show_default=True,
+              help="A `knot train` output folder (or one of its level folders), or `shipped`: the skills that ship with knot.")
 @click.option("--level", type=click.IntRange(0, 100), default=0, show_default=True)
 @click.option("--episodes", type=click.IntRange(1, 100_000), default=100, show_default=True,
               help="Goals in the fixed set (one episode each).")
@@ -400,12 +400,16 @@ def skill_eval_cmd(policies, level, episodes, executor, inverse_path, workers, s
     """Success rate of trained skills, random curves or the inverse model (same M) on a level's fixed goals.
 
     The goals come from the level's start archive (a `knot train` folder) or from the goal set
-    shipped beside the policies (levelK/goals.npz), so `--policies policies` checks the shipped skills.
+    shipped beside the policies (levelK/goals.npz), so the default checks the shipped skills.
 
     Example: knot skill-eval --policies runs/skills-C --level 0 --episodes 200 --executor both --json
     """
     import evaluate
+    import planner
 
+    policies = _policies(policies) or planner.DEFAULT_POLICIES
+    if not os.path.isdir(policies):
+        fail(f"--policies {policies}: no such folder (`shipped` names the skills that ship with knot)")
     try:
         res = evaluate.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic,
                                   which=which, inverse_path=inverse_path)
@@ -472,6 +476,11 @@ def _make_pool(workers, address):
         fail(msg if address is None or address in msg else f"--address {address}: {msg}")
 
 
+def _policies(path):
+    """--policies: `shipped` (or left out) is the policies that ship with knot (None below), else a folder."""
+    return None if path in (None, "shipped") else path
+
+
 def _planner_executor(name, policies):
     import planner
 
@@ -508,7 +517,7 @@ SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), 
 
 @cli.command("tie")
 @click.option("--target", required=True, help="a named target (see `knot targets`) or a P-data string")
-@click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
+@click.option("--policies", default="shipped", show_default=True, help="trained policies: a folder, or `shipped`")
 @click.option("--executor", type=click.Choice(["skills", "random", "inverse"]), default="skills", show_default=True)
 @click.option("--budget", "budget_s", default="30m", show_default=True, type=DURATION,
               help="hard wall-clock limit, e.g. 90s, 10m, 1h")
@@ -539,6 +548,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
     import planner
 
     _local_workers(workers, _address(address))
+    policies = _policies(policies)
     if len(target) > 1000:  # a target is a name or a P-data string of a few crossings
         fail(f"--target of {len(target):,} characters: a target name or a P-data string has at most 1,000")
     try:
@@ -610,8 +620,8 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--cap", default=None, type=DURATION, help="wall-time cap per run (default: the set's, 30m or 60m)")
 @click.option("--executor", type=click.Choice(["all", "skills", "random", "inverse"]), default="all", show_default=True,
               help="all: skills, random and inverse, each (goal, seed) with the three side by side")
-@click.option("--policies", type=click.Path(), default=None,
-              help="trained policies, for skills and inverse (default: shipped ones)")
+@click.option("--policies", default="shipped", show_default=True,
+              help="trained policies for skills and inverse: a folder, or `shipped`")
 @click.option("--out", default="runs/eval", show_default=True)
 @click.option("--workers", default=None, type=WORKERS,
               help="simulator processes (default: one per core this process may use, or 1 per run with --parallel/--address; at most 4 per core)")
@@ -638,6 +648,7 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     import evaluate
 
     _address(address)
+    policies = _policies(policies)
     try:
         evaluate.set_goals(set_name)
         _checked(util.check_out_dir, out)

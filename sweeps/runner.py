@@ -500,7 +500,8 @@ def load_sweep(path) -> Sweep:
         if p.parent == Path(".") and shipped.is_file():
             p = shipped
         else:
-            raise SweepError(f"{path}: no such sweep file")
+            names = ", ".join(sorted(q.stem for q in Path(__file__).parent.glob("*.yaml")))
+            raise SweepError(f"{path}: no such sweep file (the shipped sweeps, by name: {names}; e.g. `knot sweep smoke`)")
     try:
         text = util.read_text(p, "sweep file", max_bytes=MAX_SWEEP_BYTES)
         raw = yaml.safe_load(text)  # safe: tags such as !!python/object are refused, never run
