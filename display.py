@@ -184,3 +184,22 @@ def tie_json(res, executor: str, traj_path) -> dict:
     return {"success": res.success, "executor": executor, "seconds": res.seconds, "curves": res.curves,
             "solution_curves": len(res.trajectory["steps"]), "final_pdata": str(res.final_pdata),
             "trajectory": str(traj_path), "max_curves": res.trajectory.get("max_curves")}
+
+
+def train_result(res: dict) -> str:
+    """The result line of `knot train` (rich markup)."""
+    return (f"[bold]{res['dir']}[/]: {res['steps']:,} steps, eval success {res['success_rate']:.3f}, "
+            f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
+
+
+def inverse_result(info: dict, curves_tried: int, out) -> str:
+    """The result line of `knot train-inverse`."""
+    return (f"{info['samples']} samples ({curves_tried} curves tried), {info['train_rows']} training rows with "
+            f"symmetric images, val loss {info['val_loss']:.3f} (link part {info['val_link_nll']:.3f} vs "
+            f"{info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
+
+
+def sweep_result(res: dict) -> str:
+    """The last line of `knot sweep`."""
+    return (f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
+            f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")

@@ -335,6 +335,7 @@ def _train_classes():
 @click.option("--out", default=None,
               help="Policies folder (default runs/skills-PARTITION); the level writes OUT/levelK/.")
 @click.option("--resume", is_flag=True, help="Continue OUT/levelK/checkpoint.pt.")
+@click.option("--force", is_flag=True, help="Clear a non-empty OUT/levelK/ first (without it such a folder is refused).")
 @click.option("--archive", default=None,
               help="Archive .npz to start from (default: level 0 builds one, level k reads OUT/level{k-1}/archive.npz).")
 @click.option("--max-time", type=DURATION, default=None,
@@ -342,8 +343,8 @@ def _train_classes():
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
-def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archive, max_time, quiet, address, as_json,
-              **settings):
+def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, force, archive, max_time, quiet, address,
+              as_json, **settings):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
     Every option from --M on is a field of train.TrainConfig or sac.SACConfig, with its default
@@ -359,9 +360,11 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archi
     _local_workers(workers, _address(address))
     out = out or f"runs/skills-{partition}"
     _checked(util.check_out_dir, out)
+    run_dir = _checked(train.check_run_dir, out, level, resume, force)
     try:
         cfg, sac_cfg = build_config(tcls, settings), build_config(scls, settings).validate()
         train.check_args(partition, level, steps, workers, cfg)
+        util.clear_dir(run_dir) if force else None
         pool = _make_pool(workers, address) if address else None
         try:
             res = train.train(partition, level, steps, workers, seed, out, resume, archive, cfg, sac_cfg,
@@ -371,8 +374,7 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archi
                 pool.close()
     except (ValueError, KeyError, FileNotFoundError, TypeError) as e:
         fail(one_line(e))
-    report.print(f"[bold]{res['dir']}[/]: {res['steps']} steps, eval success {res['success_rate']:.3f}, "
-                 f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
+    report.print(display.train_result(res))
     if as_json:
         emit_json(res)
     if res.get("interrupted"):
@@ -490,20 +492,6 @@ def _planner_executor(name, policies):
         fail(one_line(e))
 
 
-def _claim_out_dir(base):
-    """A new folder for a run's default output: `base`, else base-2, base-3, ... (made atomically,
-    so that runs started together do not share one)."""
-    base.parent.mkdir(parents=True, exist_ok=True)
-    for k in range(1, 100_000):
-        p = base if k == 1 else base.with_name(f"{base.name}-{k}")
-        try:
-            p.mkdir()
-            return p
-        except FileExistsError:
-            continue
-    fail(f"{base}: 100,000 earlier runs are there; pass --out")
-
-
 def _max_curves(text):
     import evaluate
 
@@ -523,8 +511,9 @@ SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), 
               help="hard wall-clock limit, e.g. 90s, 10m, 1h")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--out", default=None,
-              help="output folder; default runs/tie/<target>_<executor>_s<seed>, or with -2, -3, ... added when "
-                   "an earlier run has that one (an --out given is written into, its files replaced)")
+              help="output folder, new or empty (see --force); default runs/tie/<target>_<executor>_s<seed>, "
+                   "or with -2, -3, ... added when an earlier run has that one")
+@click.option("--force", is_flag=True, help="clear a non-empty --out first (a symbolic link is refused)")
 @click.option("--gif", is_flag=True, help="also write an animation of the rope after each curve")
 @click.option("--workers", default=None, type=CLUSTER_WORKERS,
               help="simulator processes (default: one per core this process may use; at most 4 per core; with --address, Ray actors)")
@@ -534,7 +523,8 @@ SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), 
 @SEARCH
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, max_curves, search, quiet, as_json):
+def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers, address, max_curves, search, quiet,
+            as_json):
     """Tie a knot: plan in the high-level graph and execute the moves on the simulated rope.
 
     Writes trajectory.json (the curves from the straight rope and the P-data after each), strip.png
@@ -556,11 +546,12 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
     except ValueError as e:
         fail(one_line(e))
     default = Path("runs") / "tie" / f"{label.replace('/', '_')}_{executor}_s{seed}"
-    _checked(util.check_out_dir, out if out is not None else default.parent)
+    _checked(*((util.check_fresh_dir, out, force) if out is not None else (util.check_out_dir, default.parent)))
     ex = _planner_executor(executor, policies)
     pool = _make_pool(workers, address)
     try:
-        out = Path(out) if out is not None else _claim_out_dir(default)
+        out = Path(out) if out is not None else util.claim_out_dir(default)
+        util.clear_dir(out) if force else None
         console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
         with display.tie_progress(label, budget_s, quiet) as progress:
             res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
@@ -684,14 +675,15 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
 @cli.command("train-inverse")
 @click.option("--samples", default=4000, show_default=True, type=click.IntRange(10, 10**7),
               help="transitions that add one crossing")
-@click.option("--out", default="runs/inverse", show_default=True)
+@click.option("--out", default="runs/inverse", show_default=True, help="output folder, new or empty (see --force)")
+@click.option("--force", is_flag=True, help="clear a non-empty --out first (a symbolic link is refused)")
 @click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: one per core this process may use; at most 4 per core)")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--epochs", default=300, show_default=True, type=click.IntRange(1, 10**6),
               help="at most; early stopping on validation")
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
+def train_inverse_cmd(samples, out, force, workers, seed, epochs, quiet, as_json):
     """Collect random-curve transitions that add one crossing and train TWISTED's inverse model.
 
     Writes DIR/data.npz and DIR/inverse.pt (use it with --executor inverse --policies DIR).
@@ -700,7 +692,8 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
     """
     import inverse
 
-    out = _checked(util.check_out_dir, out)
+    out = _checked(util.check_fresh_dir, out, force)
+    util.clear_dir(out) if force else None
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
     with _make_pool(workers, None) as pool:
@@ -710,9 +703,7 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
     util.save_npz(data_path, **data)
     ckpt, info = inverse.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
     inverse.save_inverse(ckpt, out / "inverse.pt")
-    report.print(f"{info['samples']} samples ({int(data['curves_tried'])} curves tried), "
-                  f"{info['train_rows']} training rows with symmetric images, val loss {info['val_loss']:.3f} "
-                  f"(link part {info['val_link_nll']:.3f} vs {info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
+    report.print(display.inverse_result(info, int(data["curves_tried"]), out))
     if as_json:
         emit_json({"out": str(out), "samples": info["samples"], "val_loss": info["val_loss"],
                    "val_link_nll": info["val_link_nll"], "curves_tried": int(data["curves_tried"])})
@@ -756,8 +747,7 @@ def sweep_cmd(file, address, out, results, as_json):
     except RuntimeError as e:  # e.g. the cluster cannot be reached
         fail(one_line(e))
     report.print(results_table(res))
-    report.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
-                 f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")
+    report.print(display.sweep_result(res))
     if as_json:
         emit_json({k: res[k] for k in ("out", "csv", "results", "table", "trials")})
     if res["interrupted"]:

@@ -413,6 +413,20 @@ def level_dir(out, level: int) -> Path:
     return Path(out) / f"level{int(level)}"
 
 
+def check_run_dir(out, level: int, resume: bool, force: bool) -> Path:
+    """`knot train`'s level folder OUT/levelK, checked before any work (util.BadInput otherwise): with
+    `resume` it holds a checkpoint; without, it is new or empty, or `force` (the caller clears it)."""
+    d = level_dir(out, level)
+    held = (d / "checkpoint.pt").is_file()
+    if resume and (force or not held):
+        raise util.BadInput("--resume and --force: continue the run, or clear it and start again, not both" if force
+                            else f"--resume: {d} holds no checkpoint.pt to continue; leave out --resume to start a new run")
+    if not resume and held and not force:
+        raise util.BadInput(f"{d} already holds a run: pass --resume to continue it, --force to clear it, or choose "
+                            "another --out")
+    return d if resume else util.check_fresh_dir(d, force, "--out level folder")
+
+
 class _Trainer:
     """The training state of one (partition, level) run; `train()` drives it."""
 

@@ -189,6 +189,48 @@ def check_out_file(path, what: str) -> Path:
     return p
 
 
+def check_fresh_dir(path, force: bool = False, what: str = "--out") -> Path:
+    """An output folder that must not mix runs: `check_out_dir`, and an existing non-empty folder is
+    refused unless `force` (then `clear_dir` empties it once every other check has passed). A
+    symbolic link is never cleared through. Nothing is changed here."""
+    p = check_out_dir(path, what)
+    if p.is_dir() and any(p.iterdir()):
+        if not force:
+            raise BadInput(f"{what} {path}: not empty; choose another folder, or pass --force to clear it first")
+        if p.is_symlink():
+            raise BadInput(f"{what} {path}: a symbolic link; --force clears only a real folder")
+    return p
+
+
+def claim_out_dir(base) -> Path:
+    """A new folder for a run's default output: `base`, else base-2, base-3, ... (made atomically,
+    so that runs started together do not share one)."""
+    base = Path(base)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 100_000):
+        p = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            p.mkdir()
+            return p
+        except FileExistsError:
+            continue
+    raise BadInput(f"{base}: 100,000 earlier runs are there; pass --out")
+
+
+def clear_dir(path) -> None:
+    """Remove everything inside the folder `path` (not the folder), following no symbolic link."""
+    import shutil
+
+    p = Path(path)
+    if p.is_symlink() or not p.is_dir():
+        return
+    for child in p.iterdir():
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
+
+
 def check_types(cls, d, where: str, unknown_ok: bool = False):
     """`d`, after checking that it is a mapping whose values for `cls`'s dataclass fields have the
     fields' annotated types (int, finite float, bool, str; other annotations are not checked) and,
