@@ -1,108 +1,203 @@
-"""What the CLI shows while long commands run: rich progress displays on stderr.
+"""What the CLI shows while long commands run (stderr), and its result lines and tables (stdout).
 
-Each display is a context manager that yields a callback for the command's `progress=` hook
-(`planner.tie`, `evaluate.run_eval`, `inverse.collect_inverse_data`); with `quiet` the callback
-does nothing. Redraws are throttled, so a callback made after every batch costs next to nothing.
-Results and tables go to stdout; these displays and the logs go to stderr.
+Each progress display is a context manager that yields a callback for the command's `progress=`
+hook (`planner.tie`, `evaluate.run_eval`, `inverse.collect_inverse_data`, `train.train`); with
+`quiet` the callback does nothing. On a terminal it is a few lines of at most 80 columns, every
+field labelled, redrawn at most twice a second; on a pipe or a file it is one plain line every
+PIPE_EVERY_S seconds. Either way the last frame, drawn as the display closes, shows the final
+numbers. Results go to stdout (`OUT`: never wrapped off a terminal, so one result is one line);
+the displays and the logs go to stderr (`ERR`: log lines carry the time, no source path).
 """
 from __future__ import annotations
 
+import sys
 import time
 from contextlib import contextmanager
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-ERR = Console(stderr=True)
-REDRAW_S = 0.5
+from rich.text import Text
 
 
-def _progress(*columns) -> Progress:
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), *columns, console=ERR, transient=False,
-                    refresh_per_second=2)
+class _LogConsole(Console):
+    """stderr: `log` without rich's source path, and off a terminal one unwrapped line per message."""
+
+    def log(self, *objects, sep=" ", **kw):
+        if self.is_terminal:
+            return super().log(*objects, sep=sep, **kw)
+        kw.pop("log_locals", None), kw.pop("_stack_offset", None)
+        self.print(time.strftime("[%X]"), *objects, sep=sep, soft_wrap=True, **kw)
 
 
-def _throttled(update):
-    last = [0.0]
+ERR = _LogConsole(stderr=True, log_path=False, soft_wrap=not sys.stderr.isatty())
+OUT = Console(soft_wrap=True) if sys.stdout.isatty() else Console(soft_wrap=True, width=100_000)
+REDRAW_S = 0.5  # a terminal display's redraws, at most
+PIPE_EVERY_S = 30.0  # a plain progress line on a pipe, at most this often
+WIDTH = 80  # a display line, at most
 
-    def call(*args):
+
+def plural(n, word: str, many: str | None = None) -> str:
+    """`1 crossing`, `2 crossings`, `1,234 curves`."""
+    return f"{n:,} {word if n == 1 else many or word + 's'}"
+
+
+def _clock(seconds) -> str:
+    if seconds is None or seconds != seconds or seconds == float("inf"):
+        return "?"
+    s = int(round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def _bar(frac: float, width: int = 16) -> str:
+    n = round(max(0.0, min(1.0, frac)) * width)
+    return "━" * n + "╌" * (width - n)
+
+
+def _times(elapsed: float, left) -> str:
+    return f"elapsed {_clock(elapsed)}  left {_clock(left)}"
+
+
+def _fit(line: str) -> str:
+    return line if len(line) <= WIDTH else line[:WIDTH - 1] + "…"
+
+
+class Display:
+    """A progress display drawn by `render(display, *args) -> lines` from the latest callback's arguments."""
+
+    def __init__(self, render, console: Console = ERR):
+        self.render, self.console, self.args = render, console, None
+        self.t0, self.drawn, self.live = time.monotonic(), 0.0, None
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+    def __call__(self, *args):
+        self.args = args
         now = time.monotonic()
-        if now - last[0] >= REDRAW_S:
-            last[0] = now
-            update(*args)
+        if now - self.drawn >= (REDRAW_S if self.console.is_terminal else PIPE_EVERY_S):
+            self.drawn = now
+            self._draw()
 
-    return call
+    def _draw(self):
+        if self.args is None:
+            return
+        lines = [_fit(x) for x in self.render(self, *self.args)]
+        if self.live is not None:
+            self.live.update(Text("\n".join(lines), no_wrap=True, overflow="ellipsis"), refresh=True)
+        else:
+            self.console.print("  ".join(x.strip() for x in lines), soft_wrap=True, markup=False, highlight=False)
+
+    @contextmanager
+    def shown(self):
+        if self.console.is_terminal:
+            from rich.live import Live
+
+            self.live = Live(Text(""), console=self.console, auto_refresh=False, transient=False)
+            self.live.start()
+        try:
+            yield self
+        finally:
+            self._draw()  # the last frame: the final numbers
+            if self.live is not None:
+                self.live.stop()
 
 
 @contextmanager
-def tie_progress(label: str, budget_s: float, quiet: bool = False):
-    """Progress of one `planner.tie`: the budget used (with the time left as ETA), the curves
-    simulated, the tree's size and the best state reached."""
+def _display(render, quiet: bool):
     if quiet:
-        yield lambda search: None
+        yield lambda *args: None
         return
+    with Display(render).shown() as d:
+        yield d
+
+
+def _left(done: float, total: float, since: float, elapsed: float):
+    """Time left at the rate of the work done since the display started (None: no rate yet)."""
+    rate = (done - since) / elapsed if elapsed > 0 else 0.0
+    return max(0.0, total - done) / rate if rate > 0 else None
+
+
+def _tie_lines(label: str, budget_s: float, max_curves, d: Display, search):
     import planner
 
-    prog = _progress(TimeElapsedColumn(), TextColumn("of {task.fields[budget]}"), TimeRemainingColumn(),
-                     TextColumn("{task.fields[stats]}"))
-    task = prog.add_task(f"tie {label}", total=budget_s, budget=_clock(budget_s), stats="")
-
-    def update(search):
-        info = planner.progress_info(search)
-        prog.update(task, completed=min(info["seconds"], budget_s), stats=_tie_stats(info))
-
-    with prog:
-        yield _throttled(update)
+    info = planner.progress_info(search)
+    frac = info["seconds"] / budget_s
+    if max_curves:
+        frac = max(frac, info["curves"] / max_curves)
+    left = max(0.0, budget_s - info["seconds"])
+    title = label if len(label) <= 16 else label[:15] + "…"
+    head = f"tie {title} {_bar(frac)} {100 * min(frac, 1):3.0f}%  {_times(info['seconds'], left)} of {_clock(budget_s)}"
+    return [head, "  " + _tie_stats(info, max_curves), f"  best state: {info['best']}"]
 
 
-def _tie_stats(info: dict) -> str:
-    left = "?" if info["moves_left"] is None else info["moves_left"]
-    return (f"{info['curves']} curves, {info['nodes']} nodes, best {info['best']} "
-            f"({info['best_crossings']} crossings, {left} moves to go)")
+def _tie_stats(info: dict, max_curves=None) -> str:
+    n = info["moves_left"]
+    togo = "moves to go: ?" if n is None else "solved" if n == 0 else f"{plural(n, 'move')} to go"
+    curves = plural(info["curves"], "curve") + (f" of {max_curves:,}" if max_curves else "")
+    return f"{curves}, {plural(info['nodes'], 'node')}; best: {plural(info['best_crossings'], 'crossing')}, {togo}"
 
 
-def _clock(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+@contextmanager
+def tie_progress(label: str, budget_s: float, quiet: bool = False, max_curves: int | None = None):
+    """Progress of one `planner.tie`: the budget used (time, and curves under --max-curves), the
+    curves simulated, the tree's size and the best state reached."""
+    with _display(lambda d, search: _tie_lines(label, budget_s, max_curves, d, search), quiet) as d:
+        yield d
+
+
+def _eval_lines(set_name: str, column: str, start: list, d: Display, state: dict):
+    if not start:
+        start.append(state["done"])
+    done, total = state["done"], state["total"]
+    head = (f"eval {set_name if len(set_name) <= 14 else set_name[:13] + '…'} {_bar(done / max(total, 1))} "
+            f"{done}/{total} runs  {_times(d.elapsed(), _left(done, total, start[0], d.elapsed()))}")
+    lines = [head, f"  solved: {state['solved']} of {done} runs settled ({column})"]
+    run = state.get("run")
+    if run and done < total:
+        lines.append(f"  running: {state['label']} seed {state['seed']}, {run['seconds']:.0f}s, "
+                     f"{plural(run['curves'], 'curve')}, best {run['best']}")
+    return lines
 
 
 @contextmanager
 def eval_progress(set_name: str, column: str, quiet: bool = False):
     """Progress of `evaluate.run_eval`: runs settled (solved so far), and the current run's time
     and curves."""
-    if quiet:
-        yield lambda state: None
-        return
-    prog = _progress(TextColumn("{task.fields[runs]} runs"), TimeElapsedColumn(), TimeRemainingColumn(),
-                     TextColumn("{task.fields[stats]}"))
-    task = prog.add_task(f"eval {set_name} / {column}", total=None, runs="", stats="")
-
-    def update(state):
-        run = state.get("run")
-        now = f" | {state['label']} seed {state['seed']}" + (
-            f": {run['seconds']:.0f}s, {run['curves']} curves, best {run['best']}" if run else "")
-        prog.update(task, total=state["total"], completed=state["done"], runs=f"{state['done']}/{state['total']}",
-                    stats=f"{state['solved']} solved{now}")
-
-    with prog:
-        yield _throttled(update)
+    start: list = []  # the runs settled when the display started (records found), for the time left
+    with _display(lambda d, state: _eval_lines(set_name, column, start, d, state), quiet) as d:
+        yield d
 
 
 @contextmanager
 def samples_progress(n_samples: int, quiet: bool = False):
     """Progress of `inverse.collect_inverse_data`: samples found of those asked for, curves tried."""
-    if quiet:
-        yield lambda samples, tried: None
-        return
-    prog = _progress(TextColumn("{task.completed:.0f}/{task.total:.0f} samples"), TimeElapsedColumn(),
-                     TimeRemainingColumn(), TextColumn("{task.fields[stats]}"))
-    task = prog.add_task("collect", total=n_samples, stats="")
+    def lines(d, samples, tried):
+        return [f"collect {_bar(samples / n_samples)} {samples:,}/{n_samples:,} samples  "
+                f"{_times(d.elapsed(), _left(samples, n_samples, 0, d.elapsed()))}",
+                f"  random curves tried: {tried:,}"]
 
-    def update(samples, tried):
-        prog.update(task, completed=samples, stats=f"{tried} curves tried")
+    with _display(lines, quiet) as d:
+        yield d
 
-    with prog:
-        yield _throttled(update)
+
+@contextmanager
+def train_progress(quiet: bool = False):
+    """Progress of `train.train` (its `progress(state)` hook): real curves of --steps, the rates,
+    each agent's rolling success, the last evaluation and the archive's size."""
+    start: list = []  # the step the run started (or resumed) at, for the time left
+
+    def lines(d, s):
+        if not start:
+            start.append(s["step"])
+        head = (f"train {s['tag']} {_bar(s['step'] / s['steps'])} {s['step']:,}/{s['steps']:,} curves  "
+                f"{_times(d.elapsed(), _left(s['step'], s['steps'], start[0], d.elapsed()))}")
+        rolling = " ".join(f"{k} {v:.2f}" for k, v in sorted(s["rolling"].items())) or "-"
+        last = "-" if s["eval"] is None else f"{s['eval']:.2f}"
+        return [head, f"  {s['curves_per_s']:.1f} curves/s, {s['updates_per_s']:.0f} updates/s; archive: "
+                      f"{plural(s['archive_states'], 'state')}",
+                f"  success: rolling {rolling}; last eval {last}"]
+
+    with _display(lines, quiet) as d:
+        yield d
 
 
 # ---------------------------------------------------------------------------------------------

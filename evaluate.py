@@ -403,7 +403,7 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
         runs[key(job)] = rec
         report(job)
         if log:
-            log(f"{job['label']} seed {job['seed']}{_who(job, columns)}: {rec['status']} in {rec['seconds']:.1f}s"
+            log(f"{job['label']} seed {job['seed']}{_who(job, columns)}: {_said(rec)} in {rec['seconds']:.1f}s"
                 + (f", {rec.get('curves')} curves" if "curves" in rec else f" ({rec.get('error')})"))
 
     todo = []
@@ -414,7 +414,7 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
             continue
         runs[key(job)] = dict(rec, skipped=True)
         if log:
-            log(f"{job['label']} seed {job['seed']}{_who(job, columns)}: {rec['status']} (recorded, skipped)")
+            log(f"{job['label']} seed {job['seed']}{_who(job, columns)}: {_said(rec)} (recorded, skipped)")
     if todo and in_process:
         _run_sequential(todo, executors, workers, pool, report, done)
     elif todo:
@@ -424,6 +424,11 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
                           [runs[job_key] for job_key in map(key, jobs) if job_key[0] == e])
                  for e, column in enumerate(columns)]
     return summaries if many else summaries[0]
+
+
+def _said(rec: dict) -> str:
+    """A record's status in a log line: a run that ran out of budget is `unsolved` (its record says failed)."""
+    return "unsolved" if rec.get("status") == "failed" else str(rec.get("status"))
 
 
 def _merged_manifest(folder: Path, m: dict) -> dict:

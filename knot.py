@@ -6,15 +6,13 @@ import os
 import sys
 
 import click
-from rich.console import Console
-
 import display
 import util
 from options import (CLUSTER_WORKERS, DURATION, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand, FiniteRange, Parsed,
                      apply_recipe, build_config)
 
 console = display.ERR  # logs and progress: stderr
-report = Console()  # results and tables: stdout, so that `knot targets | less` shows them
+report = display.OUT  # results and tables: stdout, so that `knot targets | less` shows them
 
 
 def emit_json(obj) -> None:
@@ -367,8 +365,9 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, force
         util.clear_dir(run_dir) if force else None
         pool = _make_pool(workers, address) if address else None
         try:
-            res = train.train(partition, level, steps, workers, seed, out, resume, archive, cfg, sac_cfg,
-                              progress=not quiet, max_seconds=max_time, pool=pool, recipe=recipe)
+            with display.train_progress(quiet) as progress:
+                res = train.train(partition, level, steps, workers, seed, out, resume, archive, cfg, sac_cfg,
+                                  progress=progress, max_seconds=max_time, pool=pool, recipe=recipe)
         finally:
             if pool is not None:
                 pool.close()
@@ -553,7 +552,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers
         out = Path(out) if out is not None else util.claim_out_dir(default)
         util.clear_dir(out) if force else None
         console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
-        with display.tie_progress(label, budget_s, quiet) as progress:
+        with display.tie_progress(label, budget_s, quiet, max_curves) as progress:
             res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
                               progress=progress, max_curves=max_curves, cfg=planner.SearchConfig(search=search))
     finally:

@@ -563,7 +563,7 @@ def train(
     archive: str | os.PathLike | None = None,
     cfg: TrainConfig | None = None,
     sac_cfg=None,
-    progress: bool = True,
+    progress=None,
     max_seconds: float | None = None,
     pool=None,
     recipe: str | None = None,
@@ -573,7 +573,9 @@ def train(
 
     archive: the .npz to start from; default: level 0 builds its own (straight rope + random-curve
     variants), level k > 0 reads DIR/level{k-1}/archive.npz. resume: continue DIR/level{K}/checkpoint.pt
-    up to `steps` in total. max_seconds: stop (saving everything) after this much wall time.
+    up to `steps` in total (a run stops after the round of n_envs episodes that reaches `steps`, so it can
+    overrun by up to n_envs x M - 1 curves). max_seconds: stop (saving everything) after this much wall time.
+    progress: called with a dict of what a display shows (`display.train_progress`) after every round.
     pool: a rope worker pool to use (e.g. `sweeps.cluster.RayPool`); the caller keeps and closes it.
     recipe: the recipe file the settings came from, recorded in config.json.
     Ctrl-C / SIGTERM save a checkpoint and return with 'interrupted': True.
@@ -753,21 +755,6 @@ def _result(tr: _Trainer, out, wall, interrupted) -> dict:
     }
 
 
-def _progress(tr: _Trainer, steps: int):
-    """A rich progress display on stderr (None when switched off)."""
-    if not tr.progress:
-        return None
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-    prog = Progress(TextColumn("[bold]train {task.fields[tag]}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-                    TextColumn("{task.fields[stats]}"), TimeRemainingColumn(), console=Console(stderr=True),
-                    transient=False, refresh_per_second=2)
-    prog.start()
-    prog.add_task("train", total=steps, completed=tr.step, tag=f"{tr.partition} L{tr.level}", stats="")
-    return prog
-
-
 def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
     """One round: n_envs episodes (some with random actions), archived, stored with their hindsight
     and symmetric copies. Returns {agent key: real curves it got}."""
@@ -801,49 +788,51 @@ def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
 
 def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_seconds):
     cfg = tr.cfg
-    prog = _progress(tr, steps)
+    prog = tr.progress if callable(tr.progress) else None  # the caller's display (`display.train_progress`)
     win_t, win_steps, win_upd = time.time(), tr.step, sum(a.n_updates for a in tr.agents.values())
     last_log = 0.0
     last_ck_t = time.time()
     next_eval = (tr.step // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every > 0 else None
     next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
     rates = (0.0, 0.0)
-    try:
-        while tr.step < steps:
-            if max_seconds is not None and time.time() - t0 > max_seconds:
-                break
-            for key, n in _collect(tr, pool, rewards).items():
-                tr.agents[key].update(tr.learn_from.get(key, tr.buffers[key]), env_steps=n)
-            now = time.time()
-            if now - win_t >= 5.0:
-                upd = sum(a.n_updates for a in tr.agents.values())
-                rates = ((tr.step - win_steps) / (now - win_t), (upd - win_upd) / (now - win_t))
-                win_t, win_steps, win_upd = now, tr.step, upd
-            roll = {k: float(np.mean(v)) for k, v in tr.rolling.items() if v}
-            if prog is not None:
-                rs = " ".join(f"{k}:{v:.2f}" for k, v in sorted(roll.items()))
-                ev = f" eval {tr.last_eval['success_rate']:.2f}" if tr.last_eval else ""
-                prog.update(prog.task_ids[0], completed=min(tr.step, steps),
-                            stats=f"{rates[0]:.1f} curves/s {rates[1]:.0f} upd/s | roll {rs}{ev} | arch {len(tr.archive.states())} st")
-            if now - last_log >= cfg.log_seconds:
-                last_log = now
-                _jsonl(metrics, {"kind": "train", "time": now, "seconds": tr.elapsed + now - t0, "step": tr.step,
-                                 "episodes": tr.episodes, "curves_per_s": rates[0], "updates_per_s": rates[1],
-                                 "rolling_success": roll, "alpha": {k: a.alpha for k, a in tr.agents.items()},
-                                 "buffer": {k: len(b) for k, b in tr.buffers.items()},
-                                 "archive_states": len(tr.archive.states()), "archive_configurations": len(tr.archive)})
-            if next_eval is not None and tr.step >= next_eval:
-                next_eval += cfg.eval_every
-                _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
-            if tr.step >= next_ck or now - last_ck_t >= cfg.checkpoint_seconds:
-                next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-                last_ck_t = now
-                tr.save_checkpoint(tr.elapsed + now - t0)
-        if not tr.last_eval or tr.last_eval.get("step") != tr.step:
-            _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
-    finally:
+    while tr.step < steps:
+        if max_seconds is not None and time.time() - t0 > max_seconds:
+            break
+        for key, n in _collect(tr, pool, rewards).items():
+            tr.agents[key].update(tr.learn_from.get(key, tr.buffers[key]), env_steps=n)
+        now = time.time()
+        if now - win_t >= 5.0:
+            upd = sum(a.n_updates for a in tr.agents.values())
+            rates = ((tr.step - win_steps) / (now - win_t), (upd - win_upd) / (now - win_t))
+            win_t, win_steps, win_upd = now, tr.step, upd
+        roll = {k: float(np.mean(v)) for k, v in tr.rolling.items() if v}
         if prog is not None:
-            prog.stop()
+            prog(_shown(tr, steps, rates, roll))
+        if now - last_log >= cfg.log_seconds:
+            last_log = now
+            _jsonl(metrics, {"kind": "train", "time": now, "seconds": tr.elapsed + now - t0, "step": tr.step,
+                             "episodes": tr.episodes, "curves_per_s": rates[0], "updates_per_s": rates[1],
+                             "rolling_success": roll, "alpha": {k: a.alpha for k, a in tr.agents.items()},
+                             "buffer": {k: len(b) for k, b in tr.buffers.items()},
+                             "archive_states": len(tr.archive.states()), "archive_configurations": len(tr.archive)})
+        if next_eval is not None and tr.step >= next_eval:
+            next_eval += cfg.eval_every
+            _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
+        if tr.step >= next_ck or now - last_ck_t >= cfg.checkpoint_seconds:
+            next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+            last_ck_t = now
+            tr.save_checkpoint(tr.elapsed + now - t0)
+    if not tr.last_eval or tr.last_eval.get("step") != tr.step:
+        _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
+    if prog is not None:  # the last frame: the final step and evaluation
+        prog(_shown(tr, steps, rates, {k: float(np.mean(v)) for k, v in tr.rolling.items() if v}))
+
+
+def _shown(tr: _Trainer, steps: int, rates, roll: dict) -> dict:
+    """What a progress display shows of a training run."""
+    return {"tag": f"{tr.partition} level {tr.level}", "step": tr.step, "steps": steps, "rolling": roll,
+            "curves_per_s": rates[0], "updates_per_s": rates[1], "archive_states": len(tr.archive.states()),
+            "eval": tr.last_eval["success_rate"] if tr.last_eval else None}
 
 
 def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
