@@ -63,6 +63,7 @@ NOT_REACHED = 3  # the exit code of a run that did not reach its goal (see `knot
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="knot", prog_name="knot", message="%(prog)s %(version)s")
 def cli():
     """knot: teach a simulated robot to tie knots with TWISTED-RL skills.
 

@@ -32,7 +32,7 @@ class Parsed(click.ParamType):
 
 SEED = click.IntRange(0, util.MAX_SEED)
 SEEDS = Parsed("seeds", util.parse_seeds)
-DURATION = Parsed("duration", util.parse_duration)
+DURATION = Parsed("duration", util.parse_duration, need_unit=True)  # `10` could be seconds or minutes
 WIDTHS = Parsed("ints", util.parse_widths)
 # simulator workers: 1..4 x this machine's cores; up to 256 where the command also takes --address
 # (it then checks the local bound itself, `_local_workers`)

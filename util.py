@@ -78,9 +78,12 @@ def save_npy(path, array) -> None:
         np.save(f, array)
 
 
-def parse_duration(text) -> float:
-    """`90s`, `10m`, `1h` or a bare number of seconds -> seconds (> 0 and finite, else BadInput)."""
+def parse_duration(text, need_unit: bool = False) -> float:
+    """`90s`, `10m`, `1h` or (unless `need_unit`: the command line's `10` could mean minutes) a bare
+    number of seconds -> seconds (> 0 and finite, else BadInput)."""
     t = str(text).strip().lower()
+    if need_unit and t[-1:].isdigit():
+        raise BadInput(f"duration {text!r} has no unit: write e.g. {t}s or {t}m")
     mult = {"s": 1, "m": 60, "h": 3600}
     try:
         seconds = float(t[:-1]) * mult[t[-1]] if t and t[-1] in mult else float(t)
