@@ -202,7 +202,7 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
         emit_json(out)
         return
     kn = k.name + (f" ({k.chirality})" if k.chirality else "") + ("  [ambiguous: over|under closure]" if k.ambiguous else "")
-    report.print(f"[bold]{p.n} crossings[/bold], closure {kn}, Jones {k.jones}")
+    report.print(f"[bold]{display.plural(p.n, 'crossing')}[/bold], closure {kn}, Jones {k.jones}")
     report.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
     click.echo(str(p) if p.n else "(no crossings)")
     if png_out:
@@ -242,9 +242,9 @@ def graph_cmd(max_crossings, list_states, reference, as_json):
     if as_json:
         emit_json(out)
         return
-    report.print(f"{out['move_set']} move set, up to {max_crossings} crossings, built in {secs:.2f} s")
+    report.print(f"{out['move_set']} move set, up to {display.plural(max_crossings, 'crossing')}, built in {secs:.2f} s")
     for n, c in counts.items():
-        report.print(f"  {n} crossings: {c} states")
+        report.print(f"  {display.plural(int(n), 'crossing')}: {display.plural(c, 'state')}")
     report.print(f"  {G.number_of_nodes()} states, {G.number_of_edges()} edges "
                   f"({by_kind['R1']} R1, {by_kind['R2']} R2, {by_kind['Cross']} Cross moves)")
 
@@ -552,7 +552,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers
     try:
         out = Path(out) if out is not None else util.claim_out_dir(default)
         util.clear_dir(out) if force else None
-        console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
+        console.log(f"tie {label} ({display.plural(len(goals), 'diagram')}) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
         with display.tie_progress(label, budget_s, quiet, max_curves) as progress:
             res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
                               progress=progress, max_curves=max_curves, cfg=planner.SearchConfig(search=search))
@@ -697,7 +697,7 @@ def train_inverse_cmd(samples, out, force, workers, seed, epochs, quiet, as_json
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
     with _make_pool(workers, None) as pool:
-        console.log(f"collecting {samples} transitions with {pool.workers} worker(s)")
+        console.log(f"collecting {samples} transitions with {display.plural(pool.workers, 'worker')}")
         with display.samples_progress(samples, quiet) as progress:
             data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log, progress=progress)
     util.save_npz(data_path, **data)
@@ -751,7 +751,7 @@ def sweep_cmd(file, address, out, results, as_json):
     if as_json:
         emit_json({k: res[k] for k in ("out", "csv", "results", "table", "trials")})
     if res["interrupted"]:
-        interrupted(f"{res['interrupted']} trial(s) did not finish; rerun the same command to resume them")
+        interrupted(f"{display.plural(res['interrupted'], 'trial')} did not finish; rerun the same command to resume them")
     if res["failed"]:
         sys.exit(NOT_REACHED)
 
