@@ -613,7 +613,7 @@ def replay_cmd(traj, points_out, as_json):
               help="all: skills, random and inverse, each (goal, seed) with the three side by side")
 @click.option("--policies", default="shipped", show_default=True,
               help="trained policies for skills and inverse: a folder, or `shipped`")
-@click.option("--out", default="runs/eval", show_default=True)
+@click.option("--out", default="runs/eval", show_default=True, help="records folder: a rerun resumes there")
 @click.option("--workers", default=None, type=WORKERS,
               help="simulator processes (default: one per core this process may use, or 1 per run with --parallel/--address; at most 4 per core)")
 @click.option("--max-curves", type=CURVES, default=None,
@@ -717,9 +717,9 @@ def train_inverse_cmd(samples, out, force, workers, seed, epochs, quiet, as_json
 @click.option("--address", default=None,
               help="Run on an existing Ray cluster (its head's HOST:PORT, or auto) instead of a private local one.")
 @click.option("--out", default="runs/sweeps", show_default=True,
-              help="Trial folders (checkpoints, buffers) go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
-@click.option("--results", default="results/sweeps", show_default=True, help="The small files to commit go to "
-              "RESULTS/NAME/: one per finished trial (a rerun skips it), learning curves, table.md, success.png.")
+              help="Trial folders (checkpoints, buffers): OUT/NAME/ (NAME from the file); a rerun resumes there.")
+@click.option("--results", default=None, help="The small files to commit go to RESULTS/NAME/ (default OUT/results): "
+              "one per finished trial (a rerun skips it), learning curves, table.md, success.png.")
 @click.option("--json", "as_json", is_flag=True, help="Print {out, csv, results, table, trials: [...]} as JSON on the last line.")
 def sweep_cmd(file, address, out, results, as_json):
     """Run the Ray Tune sweep FILE.yaml: every grid point trains skills then evaluates them.
@@ -730,7 +730,7 @@ def sweep_cmd(file, address, out, results, as_json):
     (the others still run), 130 if trials were interrupted (rerun to resume them), 2 on a bad file
     or an unreachable cluster.
 
-    Example: knot sweep sweeps/smoke.yaml --out runs/sweeps
+    Example: knot sweep smoke --out runs/sweeps
     """
     from sweeps.runner import SweepError, load_sweep, results_table, run_sweep
 
@@ -740,7 +740,7 @@ def sweep_cmd(file, address, out, results, as_json):
     except (SweepError, util.BadInput) as e:
         fail(one_line(e))
     _checked(util.check_out_dir, out)
-    _checked(util.check_out_dir, results, "--results")
+    results = _checked(util.check_out_dir, results or os.path.join(out, "results"), "--results")
     try:
         res = run_sweep(sweep, out, address=address, log=lambda msg: console.print(msg, markup=False, highlight=False),
                         results=results)

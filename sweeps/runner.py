@@ -534,6 +534,15 @@ def _dirname(trial) -> str:
     return trial.config["trial"]["key"]
 
 
+def _train_progress_line(key: str, r: dict) -> str:
+    """A trial's training, as the sweep's driver shows it: curves, rolling success, rate, time left."""
+    num = lambda k: r.get(k) if isinstance(r.get(k), (int, float)) and not math.isnan(r.get(k)) else None  # noqa: E731
+    step, steps, rate, roll = int(num("step") or 0), int(num("level_steps") or 0), num("curves_per_s") or 0.0, num("rolling_success")
+    left = f"{(steps - step) / rate / 60:.0f} min" if rate > 0 and steps > step else "?"
+    return (f"{key}: level {r.get('level')} training, {step:,}/{steps:,} curves, rolling success "
+            f"{'-' if roll is None else f'{roll:.2f}'}, {rate:.1f} curves/s, level left ~{left}")
+
+
 def _progress_callback(log: Callable[[str], None], on_done: Callable[[str], None]):
     from ray import tune
 
@@ -551,6 +560,11 @@ def _progress_callback(log: Callable[[str], None], on_done: Callable[[str], None
             self.log(f"{_dirname(trial)}: started")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
+            if result.get("phase") == "train_progress":
+                self.log(_train_progress_line(_dirname(trial), result))
+            if result.get("phase") == "eval":
+                self.log(f"{_dirname(trial)}: eval {result.get('eval_runs_done')}/{result.get('eval_runs')} runs: "
+                         f"{result.get('eval_last')}")
             if result.get("phase") == "train_eval":
                 self.log(f"{_dirname(trial)}: level {result.get('level')}, {result.get('step')} curves: "
                          f"skill success {result.get('skill_success', 0):.2f}")

@@ -10,6 +10,7 @@ skill evaluation of training to the end.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -53,14 +54,16 @@ def _level0_start(train_dir: Path, cfg, workers: int, seed: int) -> str:
 class _EvalTail:
     """While a level trains, a thread reads the new lines of its metrics.jsonl and passes each
     `eval` line (one per skill evaluation of training) to `emit`, so Tune records the learning curve
-    as it grows. A resumed run rewrites the file: it is then read from the start again, and the
-    steps already passed on are skipped."""
+    as it grows, and a `train` line (curves, rolling success, rate) at most every PROGRESS_S to
+    `progress`, so a person watching the sweep sees each trial move. A resumed run rewrites the
+    file: it is then read from the start again, and the steps already passed on are skipped."""
 
     POLL_S = 1.0
+    PROGRESS_S = 30.0
 
-    def __init__(self, path: Path, emit: Callable[[dict], None]):
-        self.path, self.emit = Path(path), emit
-        self.offset, self.inode, self.last = 0, None, -1
+    def __init__(self, path: Path, emit: Callable[[dict], None], progress: Callable[[dict], None] | None = None):
+        self.path, self.emit, self.progress = Path(path), emit, progress
+        self.offset, self.inode, self.last, self.shown = 0, None, -1, 0.0
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="eval-tail", daemon=True)
 
@@ -98,6 +101,13 @@ class _EvalTail:
             if isinstance(rec, dict) and rec.get("kind") == "eval" and int(rec.get("step", -1)) > self.last:
                 self.last = int(rec["step"])
                 self.emit(rec)
+            elif (isinstance(rec, dict) and rec.get("kind") == "train" and self.progress is not None
+                  and time.monotonic() - self.shown >= self.PROGRESS_S):
+                self.shown = time.monotonic()
+                self.progress(rec)
+
+
+TRIAL_CHECKPOINT_S = 120.0
 
 
 def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> dict:
@@ -113,6 +123,8 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
     trial_dir = Path(trial_dir)
     params, tr = config["params"], config["train"]
     cfg = train.TrainConfig(**config["train_config"])
+    # a checkpoint at least every TRIAL_CHECKPOINT_S: a stopped sweep loses at most that of a trial
+    cfg = dataclasses.replace(cfg, checkpoint_seconds=min(cfg.checkpoint_seconds, TRIAL_CHECKPOINT_S))
     sac_cfg = sac.SACConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["sac"].items()}).validate()
     train_dir = trial_dir / "train"
     metrics: dict = {"train_steps": 0, "train_seconds": 0.0, "levels_trained": []}
@@ -126,7 +138,13 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
             report(dict(metrics, phase="train_eval", level=level, step=rec["step"], train_steps=base + rec["step"],
                         skill_success=rec.get("success_rate"), seconds=time.time() - t0))
 
-        with _EvalTail(train.level_dir(train_dir, level) / "metrics.jsonl", curve_point):
+        def moving(rec, level=level, steps=steps):
+            roll = [v for v in (rec.get("rolling_success") or {}).values() if isinstance(v, (int, float))]
+            report(dict(metrics, phase="train_progress", level=level, step=rec.get("step"), level_steps=steps,
+                        rolling_success=sum(roll) / len(roll) if roll else None,
+                        curves_per_s=rec.get("curves_per_s"), seconds=time.time() - t0))
+
+        with _EvalTail(train.level_dir(train_dir, level) / "metrics.jsonl", curve_point, moving):
             r = train.train(params["partition"], level, steps, tr["workers"], params["seed"], out=train_dir,
                             resume=resume, archive=start, cfg=cfg, sac_cfg=sac_cfg, progress=False, max_seconds=cap)
         if r.get("interrupted"):
@@ -237,7 +255,7 @@ def execute_trial(config: dict, report: Callable[[dict], None]) -> dict:
 
 # What every report to Tune holds (NaN or "" until known): Tune's CSV logger takes its columns
 # from a trial's first report, so they are all there from the first one.
-REPORT_NUMBERS = ("level", "step", "train_steps", "skill_success", "train_seconds", "train_success_rate",
+REPORT_NUMBERS = ("level", "step", "level_steps", "rolling_success", "train_steps", "skill_success", "train_seconds", "train_success_rate",
                   "curves_per_s", "archive_states", "skill_eval_success_rate", "eval_runs_done", "eval_runs",
                   "eval_success_rate", "eval_solved", "seconds")
 REPORT_TEXTS = ("phase", "eval_set", "eval_last")

@@ -678,9 +678,9 @@ def test_smoke_sweep_on_a_cluster(ray_head, tmp_path):
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert len(res["trials"]) == 2 and all(t["status"] == "ok" for t in res["trials"])
     assert "cluster " + ray_head["address"] in r.stderr
-    # the driver wrote the results folder as the trials ended (the default: results/sweeps/NAME)
-    assert all(report.read_record(tmp_path / "results" / "sweeps" / "smoke", t["trial"]) for t in res["trials"])
-    assert (tmp_path / "results" / "sweeps" / "smoke" / "table.md").is_file()
+    # the driver wrote the results folder as the trials ended (the default: OUT/results/NAME), none in the cwd
+    assert all(report.read_record(out / "results" / "smoke", t["trial"]) for t in res["trials"])
+    assert (out / "results" / "smoke" / "table.md").is_file() and not (tmp_path / "results").exists()
 
 
 def test_cli_reports_an_unreachable_cluster(tmp_path):
