@@ -3,7 +3,6 @@
   * `draw_points` / `draw_pdata`: one state as a PNG, from the rope's points (top view) or from its
     P-data alone (a schematic planar layout of the diagram).
   * `draw_strip` / `draw_gif`: a trajectory as a PNG strip or an animated GIF, from its saved points.
-  * `anytime_plot`: cumulative success against wall time, one curve per evaluated column.
 
 Every file is written atomically (`save_fig`, through util).
 """
@@ -238,7 +237,10 @@ def draw_pdata(p, out: str, title: str | None = None) -> str:
 # --------------------------------------------------------------------------------------------
 # Trajectories
 # --------------------------------------------------------------------------------------------
-def _draw_rope(ax, points, title="", half_width=0.3):
+HEAD_COLOUR, TAIL_COLOUR = "#d62728", "#2ca02c"
+
+
+def _draw_rope(ax, points, title="", half_width=0.3, lw=4.5, marker=4, fontsize=7):
     """The rope seen from above, centred in the panel. Segments are painted from low to high, each
     with a white rim around its middle, so the upper strand visibly hides the lower one."""
     pts = np.asarray(points, dtype=float)
@@ -248,16 +250,16 @@ def _draw_rope(ax, points, title="", half_width=0.3):
     for rank, i in enumerate(np.argsort(z, kind="stable")):
         a, b = xy[i], xy[i + 1]
         mid = np.stack([a + 0.2 * (b - a), a + 0.8 * (b - a)])
-        ax.plot(mid[:, 0], mid[:, 1], color="white", lw=9, solid_capstyle="butt", zorder=2 * rank)
-        ax.plot([a[0], b[0]], [a[1], b[1]], color="#1f77b4", lw=4.5, solid_capstyle="round", zorder=2 * rank + 1)
-    ax.plot(*xy[0], "o", color="#d62728", ms=4, zorder=10_000)  # link 0's end
-    ax.plot(*xy[-1], "s", color="#2ca02c", ms=4, zorder=10_000)  # link 20's end
+        ax.plot(mid[:, 0], mid[:, 1], color="white", lw=2 * lw, solid_capstyle="butt", zorder=2 * rank)
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="#1f77b4", lw=lw, solid_capstyle="round", zorder=2 * rank + 1)
+    ax.plot(*xy[0], "o", color=HEAD_COLOUR, ms=marker, zorder=10_000)  # link 0's end
+    ax.plot(*xy[-1], "s", color=TAIL_COLOUR, ms=marker, zorder=10_000)  # link 20's end
     ax.set_xlim(-half_width, half_width)
     ax.set_ylim(-half_width, half_width)
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_title(title, fontsize=7)
+    ax.set_title(title, fontsize=fontsize)
 
 
 def _half_width(frames) -> float:
@@ -265,13 +267,50 @@ def _half_width(frames) -> float:
     return 0.55 * max(float(np.ptp(np.asarray(f[0])[:, :2], axis=0).max()) for f in frames) + 0.03
 
 
+def move_made(p: PData, q: PData) -> str:
+    """What one curve did to the diagram: `no change`, the move (R1, R2, Cross) that takes ``p`` to
+    ``q``, such a move undone, or `2+ moves` (no single move does it) with the crossing counts."""
+    from topology import moves_between
+
+    if p == q:
+        return "no change"
+    if abs(p.n - q.n) <= 2 and max(p.n, q.n) <= 8:
+        for a, b, how in ((p, q, "{}"), (q, p, "{} undone")):
+            kinds = sorted({m.kind for m in moves_between(a, b)})
+            if kinds:
+                return how.format("/".join(kinds))
+    return f"2+ moves ({p.n}→{q.n} crossings)"
+
+
+def _knot_name(p: PData) -> str:
+    k = knots.knot_type(p)
+    return k.name + (f" {k.chirality}" if k.chirality else "") + (" (ambiguous)" if k.ambiguous else "")
+
+
 def _frames(traj: dict, start_points):
-    """(points, title) for the straight rope (``start_points``) and after each curve."""
-    out = [(np.asarray(start_points, dtype=float), "start: unknot")]
+    """(points, title) for the straight rope (``start_points``) and after each curve: the curve's
+    number, the move it made, the P-data; the last one also names the knot (its closure's type)."""
+    out = [(np.asarray(start_points, dtype=float), "start\nstraight rope, unknot")]
+    prev = parse_pdata("")
     for k, s in enumerate(traj["steps"]):
         p = parse_pdata(s["pdata"])
-        out.append((np.asarray(s["points"]), f"{k + 1}: {p.compact() or 'unknot'}"))
+        title = f"curve {k + 1}: {move_made(prev, p)}\n{p.compact() or 'unknot'}"
+        if k == len(traj["steps"]) - 1:
+            target = traj.get("target") or ""
+            tied = f"{target} tied" if traj.get("success") and target else "end"
+            title += f"\n= {tied}: knot {_knot_name(p)}"
+        out.append((np.asarray(s["points"]), title))
+        prev = p
     return out
+
+
+def _legend(fig, fontsize=8, loc="upper right"):
+    """The end markers: link 0's end (circle) and link 20's end (square)."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], ls="", marker="o", color=HEAD_COLOUR, label="rope end at link 0"),
+               Line2D([], [], ls="", marker="s", color=TAIL_COLOUR, label="rope end at link 20")]
+    fig.legend(handles=handles, loc=loc, fontsize=fontsize, frameon=False, ncol=2)
 
 
 def draw_strip(traj: dict, path, start_points) -> None:
@@ -281,66 +320,49 @@ def draw_strip(traj: dict, path, start_points) -> None:
     frames = _frames(traj, start_points)
     cols = min(len(frames), 6)
     rows = math.ceil(len(frames) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.6 * rows + 0.4), squeeze=False)
     for ax in axes.flat:
         ax.axis("off")
     for ax, (pts, title) in zip(axes.flat, frames):  # each panel zoomed on its rope, so knots stay legible
         ax.axis("on")
-        _draw_rope(ax, pts, title, _half_width([(pts, title)]))
+        head, _, knot = title.partition("\n= ")  # the last panel names the knot below it
+        _draw_rope(ax, pts, head, _half_width([(pts, title)]))
+        if knot:
+            ax.set_xlabel(knot, fontsize=8, fontweight="bold", color=TAIL_COLOUR if traj.get("success") else "black")
     fig.suptitle(f"{traj.get('target') or ''}  {'solved' if traj['success'] else 'not solved'}  "
-                 f"({len(traj['steps'])} curves)", fontsize=9)
-    fig.tight_layout()
+                 f"({len(traj['steps'])} curves; each panel: the rope at rest after that curve)", fontsize=9,
+                 x=0.02, ha="left")
+    h = fig.get_figheight()  # room for the two-line panel titles, the legend and the knot's name
+    fig.subplots_adjust(left=0.01, right=0.99, top=1 - 0.75 / h, bottom=0.3 / h, wspace=0.08, hspace=0.3)
+    _legend(fig)
     try:
         save_fig(fig, path)
     finally:
         plt.close(fig)
 
 
+GIF_PIXELS = 560  # a GIF frame's side
+
+
 def draw_gif(traj: dict, path, start_points, seconds_per_frame: float = 0.8) -> None:
     """An animated GIF of the rest configurations, rendered from the saved points (no MuJoCo
-    renderer); the first frame is the straight rope, ``start_points``."""
+    renderer); the first frame is the straight rope, ``start_points``. Each frame is cropped to its
+    rope with a margin, GIF_PIXELS square, so the crossings stay visible."""
     from PIL import Image
 
     plt = _pyplot()
     frames = _frames(traj, start_points)
-    hw = _half_width(frames)
     images = []
     for pts, title in frames:
-        fig, ax = plt.subplots(figsize=(3.2, 3.2))
-        _draw_rope(ax, pts, title, hw)
+        fig = plt.figure(figsize=(GIF_PIXELS / 100, GIF_PIXELS / 100))
+        ax = fig.add_axes((0.03, 0.07, 0.94, 0.76))
+        _draw_rope(ax, pts, title.replace("\n= ", "\n"), _half_width([(pts, title)]), lw=7, marker=7, fontsize=12)
+        _legend(fig, fontsize=10, loc="lower center")
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=80)
+        fig.savefig(buf, format="png", dpi=100)
         plt.close(fig)
         buf.seek(0)
         images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE))
     with util.atomic_write(path) as f:
         images[0].save(f, format="GIF", save_all=True, append_images=images[1:],
                        duration=int(1000 * seconds_per_frame), loop=0)
-
-
-# --------------------------------------------------------------------------------------------
-# Evaluation
-# --------------------------------------------------------------------------------------------
-def anytime_plot(columns: dict, set_name: str, path) -> None:
-    """Cumulative success (solved / total) against wall time, one step curve per column.
-    ``columns``: {column: (wall times in seconds of the runs solved within the cap, total runs
-    (goals x seeds), cap in seconds)}. Times are the runs' own, unscaled; each curve ends at its cap."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for column, (seconds, total, cap_s) in sorted(columns.items()):
-        times = sorted(seconds)
-        xs = [0.0] + [t / 60 for t in times] + [cap_s / 60]
-        ys = [0.0] + [(k + 1) / total for k in range(len(times))] + [len(times) / total]
-        ax.step(xs, ys, where="post", label=f"{column} ({len(times)}/{total})")
-    ax.set_xlabel("wall time (min)")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(0, 1.02)
-    ax.set_xlim(left=0)
-    ax.set_title(f"{set_name}: cumulative success vs wall time")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    try:
-        save_fig(fig, path)
-    finally:
-        plt.close(fig)

@@ -41,15 +41,30 @@ def test_strip_and_gif(tmp_path):
     assert (tmp_path / "strip.png").read_bytes()[:4] == PNG
     assert (tmp_path / "tie.gif").read_bytes()[:4] == GIF
     assert only(tmp_path) == ["strip.png", "tie.gif"]
+    from PIL import Image
+
+    with Image.open(tmp_path / "tie.gif") as im:  # big enough to see the crossings
+        assert min(im.size) >= 480 and im.n_frames == 2
 
 
-def test_anytime_plot_and_save_fig_format(tmp_path):
-    cols = {"random": ([30.0, 600.0], 4, 1800.0), "skills-C": ([], 4, 1800.0)}
-    pictures.anytime_plot(cols, "a set", tmp_path / "anytime.png")
-    assert (tmp_path / "anytime.png").read_bytes()[:4] == PNG
+def test_each_panel_names_the_move_its_curve_made():
+    none, one = topology.parse_pdata(""), topology.parse_pdata("1U2+_2O1+")
+    flipped = topology.parse_pdata("1U2-_2O1-")
+    assert pictures.move_made(none, none) == "no change"
+    assert pictures.move_made(none, one) == "R1" and pictures.move_made(one, none) == "R1 undone"
+    assert pictures.move_made(one, flipped) == "2+ moves (1→1 crossings)"
+    pts = loop()
+    traj = {"target": "test", "success": True,
+            "steps": [{"pdata": str(topology.pdata_from_points(pts)), "points": pts.tolist()}]}
+    titles = [t for _, t in pictures._frames(traj, straight())]
+    assert titles[0].startswith("start") and titles[-1].startswith("curve 1: ")
+    assert "test tied: knot 0_1" in titles[-1]  # the last panel names the knot
+
+
+def test_save_fig_format(tmp_path):
     plt = pictures._pyplot()
     fig = plt.figure()
     pictures.save_fig(fig, tmp_path / "no-suffix", format="png")
     plt.close(fig)
     assert (tmp_path / "no-suffix").read_bytes()[:4] == PNG
-    assert only(tmp_path) == ["anytime.png", "no-suffix"]
+    assert only(tmp_path) == ["no-suffix"]
