@@ -120,10 +120,10 @@ def _tie_lines(label: str, budget_s: float, max_curves, d: Display, search):
     import planner
 
     info = planner.progress_info(search)
-    frac = info["seconds"] / budget_s
-    if max_curves:
-        frac = max(frac, info["curves"] / max_curves)
-    left = max(0.0, budget_s - info["seconds"])
+    frac, left = info["seconds"] / budget_s, max(0.0, budget_s - info["seconds"])
+    if max_curves and info["curves"] / max_curves > frac:  # the curve budget binds first: its pace
+        frac = info["curves"] / max_curves
+        left = info["seconds"] * (1 - frac) / frac
     title = label if len(label) <= 16 else label[:15] + "…"
     head = f"tie {title} {_bar(frac)} {100 * min(frac, 1):3.0f}%  {_times(info['seconds'], left)} of {_clock(budget_s)}"
     return [head, "  " + _tie_stats(info, max_curves), f"  best state: {info['best']}"]
