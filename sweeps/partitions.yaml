@@ -24,7 +24,7 @@
 # (random curves, at 2,500 curves: 3-medium 1/10, 3-hard 1/10 at seed 0), so the sweep would compare
 # untrained skills. It waits for a recipe that learns at a budget a sweep can afford (issue 13).
 # The paper's Table I, 3-medium (30 min): G 28 %, A 28 %, C 44 %, AC 26 %; results/sweeps/partitions/
-# table.md puts it beside ours. Run it with:   knot sweep sweeps/partitions.yaml
+# table.md puts it beside ours. Run it with:   knot sweep partitions --results results/sweeps
 #
 # Schema (sweeps/runner.py has the full list):
 #   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names),
@@ -39,8 +39,9 @@
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
 # Results: the run folder (--out, default runs/sweeps/NAME/: checkpoints, never committed) and the
-# results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
-# success.png; committed). A rerun of the same command skips every trial recorded in either.
+# results folder (--results RESULTS, default OUT/results; RESULTS/NAME/: one file per finished trial,
+# table.md, success.png; committed in results/sweeps/NAME/). A rerun of the same command skips every
+# trial recorded in either.
 name: partitions
 description: partitions G, A, C, AC x 3 seeds, 24,000 training curves per trial (the paper's Table I question)
 grid:

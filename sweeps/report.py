@@ -1,8 +1,8 @@
 """A sweep's committed results: one small file per finished trial, and a table and a bar chart
 that people can judge (mean and 95 % bootstrap interval over seeds).
 
-`knot sweep FILE --results results/sweeps` (the default) keeps, beside the run folder (`--out`,
-which holds the checkpoints and replay buffers and is never committed), `results/sweeps/NAME/`:
+`knot sweep FILE --results RESULTS` (default OUT/results; `results/sweeps` for the committed ones) keeps,
+beside the run folder (`--out`, which holds the checkpoints and replay buffers and is never committed), `RESULTS/NAME/`:
 
     sweep.json              the validated sweep
     trials/KEY.json         one finished trial: key, params, metrics (training, skill evaluation,

@@ -8,7 +8,7 @@
 # its trial G seed 0 (1.7 h on one core: 1,960 s of training at 12.3 curves/s, 4,252 s for the 40 eval
 # runs of at most 2,500 curves); 9 trials ~ 16 core-hours, ~8 h on both cores. At this budget the
 # default recipe's skills do not learn (G: 3 % on skill-eval), so the sweep waits for issue 13's recipe.
-# Run it with:   knot sweep sweeps/rewards.yaml
+# Run it with:   knot sweep rewards --results results/sweeps
 #
 # Schema (sweeps/runner.py has the full list):
 #   grid:      axes partition, seed, reward_goal, reward_stay, reward_other, M (TrainConfig's names),
@@ -23,8 +23,9 @@
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
 # Results: the run folder (--out, default runs/sweeps/NAME/: checkpoints, never committed) and the
-# results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
-# success.png; committed). A rerun of the same command skips every trial recorded in either.
+# results folder (--results RESULTS, default OUT/results; RESULTS/NAME/: one file per finished trial,
+# table.md, success.png; committed in results/sweeps/NAME/). A rerun of the same command skips every
+# trial recorded in either.
 name: rewards
 description: the paper's rewards (+1/0/-1), the shipped ones (+1/-0.05/-0.25), and the shipped ones with -1 for losing a start crossing; partition C, 3 seeds
 grid:

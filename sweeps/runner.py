@@ -1,6 +1,6 @@
 """Sweeps: a YAML grid of `knot train` + `knot eval` trials, run on Ray Tune.
 
-    knot sweep sweeps/partitions.yaml [--address ADDR] [--out DIR] [--results DIR] [--json]
+    knot sweep partitions [--address ADDR] [--out DIR] [--results DIR] [--json]
 
 The YAML schema (every key is checked before Ray starts; an unknown key, a wrong type or an empty
 grid is a one-line error naming the key, e.g. `grid.seed: empty list`):
@@ -52,7 +52,7 @@ Run folder (`OUT/NAME/`, OUT defaults to runs/sweeps; large, never committed):
     tune/<stamp>/           Ray Tune's own experiment folder for each invocation (progress.csv and
                             result.json per trial hold every report: each skill evaluation of
                             training as it happens (phase train_eval), each level, each eval run)
-Results folder (`RESULTS/NAME/`, RESULTS defaults to results/sweeps; small, committed): one JSON
+Results folder (`RESULTS/NAME/`; `knot sweep` defaults RESULTS to OUT/results; small, committed): one JSON
 file and one learning curve per finished trial, written as each trial ends, and table.md,
 table.json, success.png (mean and 95 % bootstrap interval over seeds): see sweeps/report.py.
 A trial's key names its grid values and ends with a hash of all its settings, so editing the YAML

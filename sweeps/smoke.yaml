@@ -17,8 +17,9 @@
 #   resources: cpu per trial
 # Write floats with a dot (1.0e-3): YAML 1.1 reads 1e-3 as a string.
 # Results: the run folder (--out, default runs/sweeps/NAME/: checkpoints, never committed) and the
-# results folder (--results, default results/sweeps/NAME/: one file per finished trial, table.md,
-# success.png; committed). A rerun of the same command skips every trial recorded in either.
+# results folder (--results RESULTS, default OUT/results; RESULTS/NAME/: one file per finished trial,
+# table.md, success.png; committed in results/sweeps/NAME/). A rerun of the same command skips every
+# trial recorded in either.
 name: smoke
 description: two tiny trials for the tests
 grid:
