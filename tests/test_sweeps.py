@@ -482,7 +482,10 @@ def test_smoke_sweep_end_to_end(tmp_path):
     assert len(progress) == 2
     for p in progress:
         with open(p) as f:
-            tune_rows = list(csv.DictReader(f))
+            rows = list(csv.DictReader(f))
+        moving = [x for x in rows if x["phase"] == "train_progress"]  # training's progress (at most every 30 s)
+        assert moving and int(float(moving[0]["level_steps"])) == 120 and float(moving[0]["step"]) > 0
+        tune_rows = [x for x in rows if x["phase"] != "train_progress"]
         assert [x["phase"] for x in tune_rows] == ["train_eval", "train_eval", "train", "skill_eval", "eval", "done"]
         assert float(tune_rows[0]["step"]) >= 60 and 0.0 <= float(tune_rows[1]["skill_success"]) <= 1.0
         assert tune_rows[-1]["eval_success_rate_3-easy"] != "nan"
