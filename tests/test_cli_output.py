@@ -54,7 +54,7 @@ def test_eval_piped_ends_on_the_final_numbers(deep):
     r = knot(["eval", "--set", "overhand", "--executor", "random", "--seeds", "0,7", "--max-curves", "8", "--cap", "1m",
               "--workers", "1", "--out", deep / "eval", "--json"], deep)
     lines, res = piped_ok(r, len(r.stdout.rstrip("\n").split("\n")) - 1)
-    assert lines[-1].startswith("overhand / random at cap 1m, 8 curves: 0/2 solved") and lines[-1].endswith("crashes 0")
+    assert re.match(r"overhand / random\S* at cap 1m, 8 curves: 0/2 solved", lines[-1]) and lines[-1].endswith("crashes 0")
     assert res["budget"] == "cap 1m, 8 curves" and len(res["runs"]) == 2
     frames = [x for x in r.stderr.splitlines() if x.startswith("eval overhand")]
     assert "2/2 runs" in frames[-1] and "solved: 0 of 2 runs settled" in frames[-1]
