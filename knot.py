@@ -6,15 +6,13 @@ import os
 import sys
 
 import click
-from rich.console import Console
-
 import display
 import util
 from options import (CLUSTER_WORKERS, DURATION, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand, FiniteRange, Parsed,
                      apply_recipe, build_config)
 
 console = display.ERR  # logs and progress: stderr
-report = Console()  # results and tables: stdout, so that `knot targets | less` shows them
+report = display.OUT  # results and tables: stdout, so that `knot targets | less` shows them
 
 
 def emit_json(obj) -> None:
@@ -65,6 +63,7 @@ NOT_REACHED = 3  # the exit code of a run that did not reach its goal (see `knot
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="knot", prog_name="knot", message="%(prog)s %(version)s")
 def cli():
     """knot: teach a simulated robot to tie knots with TWISTED-RL skills.
 
@@ -203,7 +202,7 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
         emit_json(out)
         return
     kn = k.name + (f" ({k.chirality})" if k.chirality else "") + ("  [ambiguous: over|under closure]" if k.ambiguous else "")
-    report.print(f"[bold]{p.n} crossings[/bold], closure {kn}, Jones {k.jones}")
+    report.print(f"[bold]{display.plural(p.n, 'crossing')}[/bold], closure {kn}, Jones {k.jones}")
     report.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
     click.echo(str(p) if p.n else "(no crossings)")
     if png_out:
@@ -243,9 +242,9 @@ def graph_cmd(max_crossings, list_states, reference, as_json):
     if as_json:
         emit_json(out)
         return
-    report.print(f"{out['move_set']} move set, up to {max_crossings} crossings, built in {secs:.2f} s")
+    report.print(f"{out['move_set']} move set, up to {display.plural(max_crossings, 'crossing')}, built in {secs:.2f} s")
     for n, c in counts.items():
-        report.print(f"  {n} crossings: {c} states")
+        report.print(f"  {display.plural(int(n), 'crossing')}: {display.plural(c, 'state')}")
     report.print(f"  {G.number_of_nodes()} states, {G.number_of_edges()} edges "
                   f"({by_kind['R1']} R1, {by_kind['R2']} R2, {by_kind['Cross']} Cross moves)")
 
@@ -335,6 +334,7 @@ def _train_classes():
 @click.option("--out", default=None,
               help="Policies folder (default runs/skills-PARTITION); the level writes OUT/levelK/.")
 @click.option("--resume", is_flag=True, help="Continue OUT/levelK/checkpoint.pt.")
+@click.option("--force", is_flag=True, help="Clear a non-empty OUT/levelK/ first (without it such a folder is refused).")
 @click.option("--archive", default=None,
               help="Archive .npz to start from (default: level 0 builds one, level k reads OUT/level{k-1}/archive.npz).")
 @click.option("--max-time", type=DURATION, default=None,
@@ -342,8 +342,8 @@ def _train_classes():
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option("--address", default=None, help="Run the --workers rope workers as Ray actors on this existing cluster.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary as the last line.")
-def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archive, max_time, quiet, address, as_json,
-              **settings):
+def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, force, archive, max_time, quiet, address,
+              as_json, **settings):
     """Train TWISTED-RL skills (SAC, multi-step episodes, hindsight) for one curriculum level.
 
     Every option from --M on is a field of train.TrainConfig or sac.SACConfig, with its default
@@ -359,20 +359,22 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archi
     _local_workers(workers, _address(address))
     out = out or f"runs/skills-{partition}"
     _checked(util.check_out_dir, out)
+    run_dir = _checked(train.check_run_dir, out, level, resume, force)
     try:
         cfg, sac_cfg = build_config(tcls, settings), build_config(scls, settings).validate()
         train.check_args(partition, level, steps, workers, cfg)
+        util.clear_dir(run_dir) if force else None
         pool = _make_pool(workers, address) if address else None
         try:
-            res = train.train(partition, level, steps, workers, seed, out, resume, archive, cfg, sac_cfg,
-                              progress=not quiet, max_seconds=max_time, pool=pool, recipe=recipe)
+            with display.train_progress(quiet) as progress:
+                res = train.train(partition, level, steps, workers, seed, out, resume, archive, cfg, sac_cfg,
+                                  progress=progress, max_seconds=max_time, pool=pool, recipe=recipe)
         finally:
             if pool is not None:
                 pool.close()
     except (ValueError, KeyError, FileNotFoundError, TypeError) as e:
         fail(one_line(e))
-    report.print(f"[bold]{res['dir']}[/]: {res['steps']} steps, eval success {res['success_rate']:.3f}, "
-                 f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
+    report.print(display.train_result(res))
     if as_json:
         emit_json(res)
     if res.get("interrupted"):
@@ -383,8 +385,8 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, archi
 
 
 @cli.command("skill-eval")
-@click.option("--policies", type=click.Path(exists=True, file_okay=False), required=True,
-              help="A `knot train` output folder (or one of its level folders).")
+@click.option("--policies", default="shipped", show_default=True,
+              help="A `knot train` output folder (or one of its level folders), or `shipped`: the skills that ship with knot.")
 @click.option("--level", type=click.IntRange(0, 100), default=0, show_default=True)
 @click.option("--episodes", type=click.IntRange(1, 100_000), default=100, show_default=True,
               help="Goals in the fixed set (one episode each).")
@@ -400,12 +402,16 @@ def skill_eval_cmd(policies, level, episodes, executor, inverse_path, workers, s
     """Success rate of trained skills, random curves or the inverse model (same M) on a level's fixed goals.
 
     The goals come from the level's start archive (a `knot train` folder) or from the goal set
-    shipped beside the policies (levelK/goals.npz), so `--policies policies` checks the shipped skills.
+    shipped beside the policies (levelK/goals.npz), so the default checks the shipped skills.
 
     Example: knot skill-eval --policies runs/skills-C --level 0 --episodes 200 --executor both --json
     """
     import evaluate
+    import planner
 
+    policies = _policies(policies) or planner.DEFAULT_POLICIES
+    if not os.path.isdir(policies):
+        fail(f"--policies {policies}: no such folder (`shipped` names the skills that ship with knot)")
     try:
         res = evaluate.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic,
                                   which=which, inverse_path=inverse_path)
@@ -472,6 +478,11 @@ def _make_pool(workers, address):
         fail(msg if address is None or address in msg else f"--address {address}: {msg}")
 
 
+def _policies(path):
+    """--policies: `shipped` (or left out) is the policies that ship with knot (None below), else a folder."""
+    return None if path in (None, "shipped") else path
+
+
 def _planner_executor(name, policies):
     import planner
 
@@ -479,20 +490,6 @@ def _planner_executor(name, policies):
         return planner.make_executor(name, policies)
     except ValueError as e:
         fail(one_line(e))
-
-
-def _claim_out_dir(base):
-    """A new folder for a run's default output: `base`, else base-2, base-3, ... (made atomically,
-    so that runs started together do not share one)."""
-    base.parent.mkdir(parents=True, exist_ok=True)
-    for k in range(1, 100_000):
-        p = base if k == 1 else base.with_name(f"{base.name}-{k}")
-        try:
-            p.mkdir()
-            return p
-        except FileExistsError:
-            continue
-    fail(f"{base}: 100,000 earlier runs are there; pass --out")
 
 
 def _max_curves(text):
@@ -508,14 +505,15 @@ SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), 
 
 @cli.command("tie")
 @click.option("--target", required=True, help="a named target (see `knot targets`) or a P-data string")
-@click.option("--policies", type=click.Path(), default=None, help="trained policies (default: shipped ones)")
+@click.option("--policies", default="shipped", show_default=True, help="trained policies: a folder, or `shipped`")
 @click.option("--executor", type=click.Choice(["skills", "random", "inverse"]), default="skills", show_default=True)
 @click.option("--budget", "budget_s", default="30m", show_default=True, type=DURATION,
               help="hard wall-clock limit, e.g. 90s, 10m, 1h")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--out", default=None,
-              help="output folder; default runs/tie/<target>_<executor>_s<seed>, or with -2, -3, ... added when "
-                   "an earlier run has that one (an --out given is written into, its files replaced)")
+              help="output folder, new or empty (see --force); default runs/tie/<target>_<executor>_s<seed>, "
+                   "or with -2, -3, ... added when an earlier run has that one")
+@click.option("--force", is_flag=True, help="clear a non-empty --out first (a symbolic link is refused)")
 @click.option("--gif", is_flag=True, help="also write an animation of the rope after each curve")
 @click.option("--workers", default=None, type=CLUSTER_WORKERS,
               help="simulator processes (default: one per core this process may use; at most 4 per core; with --address, Ray actors)")
@@ -525,7 +523,8 @@ SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), 
 @SEARCH
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, address, max_curves, search, quiet, as_json):
+def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers, address, max_curves, search, quiet,
+            as_json):
     """Tie a knot: plan in the high-level graph and execute the moves on the simulated rope.
 
     Writes trajectory.json (the curves from the straight rope and the P-data after each), strip.png
@@ -539,6 +538,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
     import planner
 
     _local_workers(workers, _address(address))
+    policies = _policies(policies)
     if len(target) > 1000:  # a target is a name or a P-data string of a few crossings
         fail(f"--target of {len(target):,} characters: a target name or a P-data string has at most 1,000")
     try:
@@ -546,13 +546,14 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, gif, workers, addre
     except ValueError as e:
         fail(one_line(e))
     default = Path("runs") / "tie" / f"{label.replace('/', '_')}_{executor}_s{seed}"
-    _checked(util.check_out_dir, out if out is not None else default.parent)
+    _checked(*((util.check_fresh_dir, out, force) if out is not None else (util.check_out_dir, default.parent)))
     ex = _planner_executor(executor, policies)
     pool = _make_pool(workers, address)
     try:
-        out = Path(out) if out is not None else _claim_out_dir(default)
-        console.log(f"tie {label} ({len(goals)} diagram(s)) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
-        with display.tie_progress(label, budget_s, quiet) as progress:
+        out = Path(out) if out is not None else util.claim_out_dir(default)
+        util.clear_dir(out) if force else None
+        console.log(f"tie {label} ({display.plural(len(goals), 'diagram')}) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
+        with display.tie_progress(label, budget_s, quiet, max_curves) as progress:
             res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
                               progress=progress, max_curves=max_curves, cfg=planner.SearchConfig(search=search))
     finally:
@@ -610,9 +611,9 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--cap", default=None, type=DURATION, help="wall-time cap per run (default: the set's, 30m or 60m)")
 @click.option("--executor", type=click.Choice(["all", "skills", "random", "inverse"]), default="all", show_default=True,
               help="all: skills, random and inverse, each (goal, seed) with the three side by side")
-@click.option("--policies", type=click.Path(), default=None,
-              help="trained policies, for skills and inverse (default: shipped ones)")
-@click.option("--out", default="runs/eval", show_default=True)
+@click.option("--policies", default="shipped", show_default=True,
+              help="trained policies for skills and inverse: a folder, or `shipped`")
+@click.option("--out", default="runs/eval", show_default=True, help="records folder: a rerun resumes there")
 @click.option("--workers", default=None, type=WORKERS,
               help="simulator processes (default: one per core this process may use, or 1 per run with --parallel/--address; at most 4 per core)")
 @click.option("--max-curves", type=CURVES, default=None,
@@ -638,6 +639,7 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     import evaluate
 
     _address(address)
+    policies = _policies(policies)
     try:
         evaluate.set_goals(set_name)
         _checked(util.check_out_dir, out)
@@ -673,14 +675,15 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
 @cli.command("train-inverse")
 @click.option("--samples", default=4000, show_default=True, type=click.IntRange(10, 10**7),
               help="transitions that add one crossing")
-@click.option("--out", default="runs/inverse", show_default=True)
+@click.option("--out", default="runs/inverse", show_default=True, help="output folder, new or empty (see --force)")
+@click.option("--force", is_flag=True, help="clear a non-empty --out first (a symbolic link is refused)")
 @click.option("--workers", default=None, type=WORKERS, help="simulator processes (default: one per core this process may use; at most 4 per core)")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--epochs", default=300, show_default=True, type=click.IntRange(1, 10**6),
               help="at most; early stopping on validation")
 @click.option("--quiet", is_flag=True, help="no progress display (the log lines stay on stderr)")
 @click.option("--json", "as_json", is_flag=True, help="print a JSON object as the last line")
-def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
+def train_inverse_cmd(samples, out, force, workers, seed, epochs, quiet, as_json):
     """Collect random-curve transitions that add one crossing and train TWISTED's inverse model.
 
     Writes DIR/data.npz and DIR/inverse.pt (use it with --executor inverse --policies DIR).
@@ -689,19 +692,18 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
     """
     import inverse
 
-    out = _checked(util.check_out_dir, out)
+    out = _checked(util.check_fresh_dir, out, force)
+    util.clear_dir(out) if force else None
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
     with _make_pool(workers, None) as pool:
-        console.log(f"collecting {samples} transitions with {pool.workers} worker(s)")
+        console.log(f"collecting {samples} transitions with {display.plural(pool.workers, 'worker')}")
         with display.samples_progress(samples, quiet) as progress:
             data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log, progress=progress)
     util.save_npz(data_path, **data)
     ckpt, info = inverse.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
     inverse.save_inverse(ckpt, out / "inverse.pt")
-    report.print(f"{info['samples']} samples ({int(data['curves_tried'])} curves tried), "
-                  f"{info['train_rows']} training rows with symmetric images, val loss {info['val_loss']:.3f} "
-                  f"(link part {info['val_link_nll']:.3f} vs {info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
+    report.print(display.inverse_result(info, int(data["curves_tried"]), out))
     if as_json:
         emit_json({"out": str(out), "samples": info["samples"], "val_loss": info["val_loss"],
                    "val_link_nll": info["val_link_nll"], "curves_tried": int(data["curves_tried"])})
@@ -715,9 +717,9 @@ def train_inverse_cmd(samples, out, workers, seed, epochs, quiet, as_json):
 @click.option("--address", default=None,
               help="Run on an existing Ray cluster (its head's HOST:PORT, or auto) instead of a private local one.")
 @click.option("--out", default="runs/sweeps", show_default=True,
-              help="Trial folders (checkpoints, buffers) go to OUT/NAME/ (NAME from the file); a rerun resumes there.")
-@click.option("--results", default="results/sweeps", show_default=True, help="The small files to commit go to "
-              "RESULTS/NAME/: one per finished trial (a rerun skips it), learning curves, table.md, success.png.")
+              help="Trial folders (checkpoints, buffers): OUT/NAME/ (NAME from the file); a rerun resumes there.")
+@click.option("--results", default=None, help="The small files to commit go to RESULTS/NAME/ (default OUT/results): "
+              "one per finished trial (a rerun skips it), learning curves, table.md, success.png.")
 @click.option("--json", "as_json", is_flag=True, help="Print {out, csv, results, table, trials: [...]} as JSON on the last line.")
 def sweep_cmd(file, address, out, results, as_json):
     """Run the Ray Tune sweep FILE.yaml: every grid point trains skills then evaluates them.
@@ -728,7 +730,7 @@ def sweep_cmd(file, address, out, results, as_json):
     (the others still run), 130 if trials were interrupted (rerun to resume them), 2 on a bad file
     or an unreachable cluster.
 
-    Example: knot sweep sweeps/smoke.yaml --out runs/sweeps
+    Example: knot sweep smoke --out runs/sweeps
     """
     from sweeps.runner import SweepError, load_sweep, results_table, run_sweep
 
@@ -738,19 +740,18 @@ def sweep_cmd(file, address, out, results, as_json):
     except (SweepError, util.BadInput) as e:
         fail(one_line(e))
     _checked(util.check_out_dir, out)
-    _checked(util.check_out_dir, results, "--results")
+    results = _checked(util.check_out_dir, results or os.path.join(out, "results"), "--results")
     try:
         res = run_sweep(sweep, out, address=address, log=lambda msg: console.print(msg, markup=False, highlight=False),
                         results=results)
     except RuntimeError as e:  # e.g. the cluster cannot be reached
         fail(one_line(e))
     report.print(results_table(res))
-    report.print(f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
-                 f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")
+    report.print(display.sweep_result(res))
     if as_json:
         emit_json({k: res[k] for k in ("out", "csv", "results", "table", "trials")})
     if res["interrupted"]:
-        interrupted(f"{res['interrupted']} trial(s) did not finish; rerun the same command to resume them")
+        interrupted(f"{display.plural(res['interrupted'], 'trial')} did not finish; rerun the same command to resume them")
     if res["failed"]:
         sys.exit(NOT_REACHED)
 

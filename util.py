@@ -78,9 +78,12 @@ def save_npy(path, array) -> None:
         np.save(f, array)
 
 
-def parse_duration(text) -> float:
-    """`90s`, `10m`, `1h` or a bare number of seconds -> seconds (> 0 and finite, else BadInput)."""
+def parse_duration(text, need_unit: bool = False) -> float:
+    """`90s`, `10m`, `1h` or (unless `need_unit`: the command line's `10` could mean minutes) a bare
+    number of seconds -> seconds (> 0 and finite, else BadInput)."""
     t = str(text).strip().lower()
+    if need_unit and t[-1:].isdigit():
+        raise BadInput(f"duration {text!r} has no unit: write e.g. {t}s or {t}m")
     mult = {"s": 1, "m": 60, "h": 3600}
     try:
         seconds = float(t[:-1]) * mult[t[-1]] if t and t[-1] in mult else float(t)
@@ -187,6 +190,48 @@ def check_out_file(path, what: str) -> Path:
         raise BadInput(f"{what} {path}: is a folder, not a file")
     check_out_dir(p.parent if str(p.parent) else ".", f"{what} {path}: its folder")
     return p
+
+
+def check_fresh_dir(path, force: bool = False, what: str = "--out") -> Path:
+    """An output folder that must not mix runs: `check_out_dir`, and an existing non-empty folder is
+    refused unless `force` (then `clear_dir` empties it once every other check has passed). A
+    symbolic link is never cleared through. Nothing is changed here."""
+    p = check_out_dir(path, what)
+    if p.is_dir() and any(p.iterdir()):
+        if not force:
+            raise BadInput(f"{what} {path}: not empty; choose another folder, or pass --force to clear it first")
+        if p.is_symlink():
+            raise BadInput(f"{what} {path}: a symbolic link; --force clears only a real folder")
+    return p
+
+
+def claim_out_dir(base) -> Path:
+    """A new folder for a run's default output: `base`, else base-2, base-3, ... (made atomically,
+    so that runs started together do not share one)."""
+    base = Path(base)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 100_000):
+        p = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            p.mkdir()
+            return p
+        except FileExistsError:
+            continue
+    raise BadInput(f"{base}: 100,000 earlier runs are there; pass --out")
+
+
+def clear_dir(path) -> None:
+    """Remove everything inside the folder `path` (not the folder), following no symbolic link."""
+    import shutil
+
+    p = Path(path)
+    if p.is_symlink() or not p.is_dir():
+        return
+    for child in p.iterdir():
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
 
 
 def check_types(cls, d, where: str, unknown_ok: bool = False):

@@ -1,6 +1,6 @@
 """Sweeps: a YAML grid of `knot train` + `knot eval` trials, run on Ray Tune.
 
-    knot sweep sweeps/partitions.yaml [--address ADDR] [--out DIR] [--results DIR] [--json]
+    knot sweep partitions [--address ADDR] [--out DIR] [--results DIR] [--json]
 
 The YAML schema (every key is checked before Ray starts; an unknown key, a wrong type or an empty
 grid is a one-line error naming the key, e.g. `grid.seed: empty list`):
@@ -52,7 +52,7 @@ Run folder (`OUT/NAME/`, OUT defaults to runs/sweeps; large, never committed):
     tune/<stamp>/           Ray Tune's own experiment folder for each invocation (progress.csv and
                             result.json per trial hold every report: each skill evaluation of
                             training as it happens (phase train_eval), each level, each eval run)
-Results folder (`RESULTS/NAME/`, RESULTS defaults to results/sweeps; small, committed): one JSON
+Results folder (`RESULTS/NAME/`; `knot sweep` defaults RESULTS to OUT/results; small, committed): one JSON
 file and one learning curve per finished trial, written as each trial ends, and table.md,
 table.json, success.png (mean and 95 % bootstrap interval over seeds): see sweeps/report.py.
 A trial's key names its grid values and ends with a hash of all its settings, so editing the YAML
@@ -500,7 +500,8 @@ def load_sweep(path) -> Sweep:
         if p.parent == Path(".") and shipped.is_file():
             p = shipped
         else:
-            raise SweepError(f"{path}: no such sweep file")
+            names = ", ".join(sorted(q.stem for q in Path(__file__).parent.glob("*.yaml")))
+            raise SweepError(f"{path}: no such sweep file (the shipped sweeps, by name: {names}; e.g. `knot sweep smoke`)")
     try:
         text = util.read_text(p, "sweep file", max_bytes=MAX_SWEEP_BYTES)
         raw = yaml.safe_load(text)  # safe: tags such as !!python/object are refused, never run
@@ -533,6 +534,15 @@ def _dirname(trial) -> str:
     return trial.config["trial"]["key"]
 
 
+def _train_progress_line(key: str, r: dict) -> str:
+    """A trial's training, as the sweep's driver shows it: curves, rolling success, rate, time left."""
+    num = lambda k: r.get(k) if isinstance(r.get(k), (int, float)) and not math.isnan(r.get(k)) else None  # noqa: E731
+    step, steps, rate, roll = int(num("step") or 0), int(num("level_steps") or 0), num("curves_per_s") or 0.0, num("rolling_success")
+    left = f"{(steps - step) / rate / 60:.0f} min" if rate > 0 and steps > step else "?"
+    return (f"{key}: level {r.get('level')} training, {step:,}/{steps:,} curves, rolling success "
+            f"{'-' if roll is None else f'{roll:.2f}'}, {rate:.1f} curves/s, level left ~{left}")
+
+
 def _progress_callback(log: Callable[[str], None], on_done: Callable[[str], None]):
     from ray import tune
 
@@ -550,6 +560,11 @@ def _progress_callback(log: Callable[[str], None], on_done: Callable[[str], None
             self.log(f"{_dirname(trial)}: started")
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
+            if result.get("phase") == "train_progress":
+                self.log(_train_progress_line(_dirname(trial), result))
+            if result.get("phase") == "eval":
+                self.log(f"{_dirname(trial)}: eval {result.get('eval_runs_done')}/{result.get('eval_runs')} runs: "
+                         f"{result.get('eval_last')}")
             if result.get("phase") == "train_eval":
                 self.log(f"{_dirname(trial)}: level {result.get('level')}, {result.get('step')} curves: "
                          f"skill success {result.get('skill_success', 0):.2f}")
