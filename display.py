@@ -15,6 +15,7 @@ import time
 from contextlib import contextmanager
 
 from rich.console import Console
+from rich.markup import escape
 from rich.text import Text
 
 
@@ -33,6 +34,11 @@ OUT = Console(soft_wrap=True) if sys.stdout.isatty() else Console(soft_wrap=True
 REDRAW_S = 0.5  # a terminal display's redraws, at most
 PIPE_EVERY_S = 30.0  # a plain progress line on a pipe, at most this often
 WIDTH = 80  # a display line, at most
+
+
+def log(msg) -> None:
+    """A log line on stderr, shown as given: paths and names in it are never read as rich markup."""
+    ERR.log(msg, markup=False, highlight=False, _stack_offset=2)
 
 
 def plural(n, word: str, many: str | None = None) -> str:
@@ -225,7 +231,7 @@ def skill_eval_table(res: dict, level: int):
 def archive_table(s: dict):
     from rich.table import Table
 
-    t = Table(title=f"{s['path']}: {s['states']} states, {s['configurations']} configurations (cap {s['cap']})")
+    t = Table(title=f"{escape(str(s['path']))}: {s['states']} states, {s['configurations']} configurations (cap {s['cap']})")
     for col in ("crossings", "states", "configurations"):
         t.add_column(col, justify="right")
     for n, v in sorted(s["by_crossings"].items(), key=lambda kv: int(kv[0])):
@@ -242,12 +248,12 @@ def eval_table(tab: dict, out):
     tables = []
     for budget, rows in tab.items():
         cols = sorted({c for row in rows.values() for c in row})
-        t = Table(title=f"success rate (Table I layout) at {budget}, {out}")
+        t = Table(title=f"success rate (Table I layout) at {budget}, {escape(str(out))}")
         t.add_column("set")
         for c in cols:
-            t.add_column(f"{c} ({budget})")
+            t.add_column(f"{escape(str(c))} ({budget})")
         for s in sorted(rows):
-            t.add_row(s, *[_eval_cell(rows[s][c]) if c in rows[s] else "–" for c in cols])
+            t.add_row(escape(str(s)), *[_eval_cell(rows[s][c]) if c in rows[s] else "–" for c in cols])
         tables.append(t)
     return Group(*tables)
 
@@ -261,7 +267,7 @@ def _eval_cell(x: dict) -> str:
 def eval_summary(summary: dict) -> str:
     """The last line of `knot eval`: one set, column and budget."""
     med = summary["median_seconds_solved"]
-    return (f"{summary['set']} / {summary['column']} at {summary['budget']}: {summary['solved']}/{summary['total']} "
+    return (f"{escape(str(summary['set']))} / {escape(str(summary['column']))} at {summary['budget']}: {summary['solved']}/{summary['total']} "
             f"solved ({100 * summary['success_rate']:.0f}%), median time per solve "
             f"{'-' if med is None else f'{med:.1f}s'}, crashes {summary['crashes']}")
 
@@ -271,7 +277,7 @@ def tie_result(res, out) -> str:
     msg = "solved" if res.success else "not solved"
     return (f"[bold]{msg}[/bold] in {res.seconds:.1f}s after {res.curves} curves; solution "
             f"{len(res.trajectory['steps'])} curves; final {res.final_pdata.compact() or 'unknot'}; "
-            f"reached {res.stats['reached']}; wrote {out}")
+            f"reached {res.stats['reached']}; wrote {escape(str(out))}")
 
 
 def tie_json(res, executor: str, traj_path) -> dict:
@@ -283,7 +289,7 @@ def tie_json(res, executor: str, traj_path) -> dict:
 
 def train_result(res: dict) -> str:
     """The result line of `knot train` (rich markup)."""
-    return (f"[bold]{res['dir']}[/]: {res['steps']:,} steps, eval success {res['success_rate']:.3f}, "
+    return (f"[bold]{escape(str(res['dir']))}[/]: {res['steps']:,} steps, eval success {res['success_rate']:.3f}, "
             f"{res['curves_per_s']:.1f} curves/s, {res['updates_per_s']:.1f} updates/s")
 
 
@@ -291,10 +297,10 @@ def inverse_result(info: dict, curves_tried: int, out) -> str:
     """The result line of `knot train-inverse`."""
     return (f"{info['samples']} samples ({curves_tried} curves tried), {info['train_rows']} training rows with "
             f"symmetric images, val loss {info['val_loss']:.3f} (link part {info['val_link_nll']:.3f} vs "
-            f"{info['uniform_link_nll']:.3f} for a uniform link); wrote {out}")
+            f"{info['uniform_link_nll']:.3f} for a uniform link); wrote {escape(str(out))}")
 
 
 def sweep_result(res: dict) -> str:
     """The last line of `knot sweep`."""
-    return (f"results: {res['csv']}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
+    return (f"results: {escape(str(res['csv']))}  ({res['ran']} run now, {res['resumed']} reused, {res['failed']} failed, "
             f"{res['interrupted']} interrupted, {res['seconds']:.0f}s)")

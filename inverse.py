@@ -297,12 +297,7 @@ def load_inverse(path):
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"no inverse model at {path}: train one with `knot train-inverse --out DIR`")
-    try:
-        with warnings.catch_warnings():  # e.g. on foreign pickles: we raise below
-            warnings.simplefilter("ignore")
-            ckpt = torch.load(path, map_location="cpu", weights_only=True)  # never runs pickled code
-    except Exception as e:  # corrupt or not a torch file
-        raise ValueError(f"{path} is not a readable inverse-model checkpoint ({util.torch_load_reason(e)})") from None
+    ckpt = util.torch_load(path, "inverse-model checkpoint")  # never runs pickled code
     if not isinstance(ckpt, dict) or ckpt.get("format") != INVERSE_FORMAT:
         raise ValueError(f"{path} is not a {INVERSE_FORMAT} checkpoint")
     if ckpt.get("enc_max_crossings") != ENC_MAX_CROSSINGS:

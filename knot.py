@@ -6,6 +6,8 @@ import os
 import sys
 
 import click
+from rich.markup import escape
+
 import display
 import util
 from options import (CLUSTER_WORKERS, DURATION, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand, FiniteRange, Parsed,
@@ -75,6 +77,7 @@ def cli():
       3    ran to the end without reaching its goal: `tie` not solved within --budget,
            `eval` with a crashed run, `replay` ending in another state than its trajectory,
            `sweep` with a failed trial, `train` stopped by --max-time before --steps
+      4    the machine's state: a full disk or quota (no half-written file left), a closed stdout
       130  interrupted (Ctrl-C): a line on stderr says how to resume
     Results and tables go to stdout; logs and progress go to stderr.
     """
@@ -106,7 +109,7 @@ def bench_sim_cmd(curves, workers, seed, as_json):
     """
     import bench as bench_mod
 
-    fig = bench_mod.bench_sim(curves=curves, seed=seed, workers=workers, log=lambda msg: console.log(msg))
+    fig = bench_mod.bench_sim(curves=curves, seed=seed, workers=workers, log=lambda msg: display.log(msg))
     report.print(bench_mod.sim_report(fig))
     if as_json:
         emit_json(fig)
@@ -206,7 +209,7 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
     report.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
     click.echo(str(p) if p.n else "(no crossings)")
     if png_out:
-        report.print(f"picture: {png_out}")
+        report.print(f"picture: {escape(png_out)}")
 
 
 @cli.command("graph")
@@ -294,13 +297,9 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
     Example: knot bench sac --json
     """
     import bench as bench_mod
-    from util import BadInput
 
-    try:
-        res = bench_mod.bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3,
-                                  sequential_update, log=console.print)
-    except BadInput as e:
-        fail(str(e))
+    res = bench_mod.bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3,  # BadInput: exit 2
+                              sequential_update, log=display.log)
     for item in bench_mod.sac_report(res):
         report.print(item)
     if as_json:
@@ -443,7 +442,7 @@ def export_policies_cmd(src, dst, which, force, as_json):
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(one_line(e))
     for name, lv in m["levels"].items():
-        report.print(f"{name}: {', '.join(f'{k} ({b / 1e3:.0f} kB)' for k, b in lv['bytes'].items())}")
+        report.print(f"{escape(name)}: {', '.join(f'{k} ({b / 1e3:.0f} kB)' for k, b in lv['bytes'].items())}")
     if as_json:
         emit_json(m)
 
@@ -552,9 +551,9 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers
     try:
         out = Path(out) if out is not None else util.claim_out_dir(default)
         util.clear_dir(out) if force else None
-        console.log(f"tie {label} ({display.plural(len(goals), 'diagram')}) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
+        display.log(f"tie {label} ({display.plural(len(goals), 'diagram')}) with {ex.describe()}, budget {budget_s:g}s, seed {seed}")
         with display.tie_progress(label, budget_s, quiet, max_curves) as progress:
-            res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=console.log, label=label,
+            res = planner.tie(goals, ex, budget_s=budget_s, seed=seed, pool=pool, log=display.log, label=label,
                               progress=progress, max_curves=max_curves, cfg=planner.SearchConfig(search=search))
     finally:
         pool.close()
@@ -586,6 +585,8 @@ def replay_cmd(traj, points_out, as_json):
 
     if points_out:
         _checked(util.check_out_file, points_out, "--points-out")
+        if as_json and util.is_stdout(points_out):
+            fail(f"--points-out {points_out} is stdout, where --json writes too: give one of them")
     try:
         t = planner.load_trajectory(traj)
         r = planner.replay(t)
@@ -594,11 +595,12 @@ def replay_cmd(traj, points_out, as_json):
         fail(msg if msg.startswith(str(traj)) else f"{traj}: {msg}")
     if points_out:
         util.save_npy(points_out, r.points)
-    report.print(f"replayed {len(t['steps'])} curves: final {r.final_pdata.compact() or 'unknot'} "
-                 f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
+    (console if points_out and util.is_stdout(points_out) else report).print(  # the .npy alone on stdout
+        f"replayed {len(t['steps'])} curves: final {r.final_pdata.compact() or 'unknot'} "
+        f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
     if not r.same_code:
-        console.print("warning: the trajectory was recorded with a different rope_sim.py/topology.py "
-                      f"({t.get('code')} vs {planner.CODE_DIGEST})")
+        click.echo("warning: the trajectory was recorded with a different rope_sim.py/topology.py "
+                   f"({str(t.get('code'))[:40]!r} vs {planner.CODE_DIGEST})", err=True)
     if as_json:
         emit_json({"final_pdata": str(r.final_pdata), "matches": r.matches, "same_code": r.same_code})
     if not r.matches:
@@ -651,10 +653,10 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     for ex in exs:
         _checked(evaluate.check_policies, out, set_name, ex, cap, max_curves, policies, search)
     if address is not None:
-        console.log(f"eval on the Ray cluster {address}")
+        display.log(f"eval on the Ray cluster {address}")
     try:
         with display.eval_progress(set_name, ", ".join(evaluate.column_for(ex, search) for ex in exs), quiet) as progress:
-            summaries = evaluate.run_eval(set_name, exs, out, seeds=seeds, cap_s=cap, workers=workers, log=console.log,
+            summaries = evaluate.run_eval(set_name, exs, out, seeds=seeds, cap_s=cap, workers=workers, log=display.log,
                                           policies=policies, progress=progress, max_curves=max_curves,
                                           parallel=parallel if parallel or address else 1, address=address,
                                           search=search)
@@ -697,11 +699,11 @@ def train_inverse_cmd(samples, out, force, workers, seed, epochs, quiet, as_json
     out.mkdir(parents=True, exist_ok=True)
     data_path = out / "data.npz"
     with _make_pool(workers, None) as pool:
-        console.log(f"collecting {samples} transitions with {display.plural(pool.workers, 'worker')}")
+        display.log(f"collecting {samples} transitions with {display.plural(pool.workers, 'worker')}")
         with display.samples_progress(samples, quiet) as progress:
-            data = inverse.collect_inverse_data(samples, pool, seed=seed, log=console.log, progress=progress)
+            data = inverse.collect_inverse_data(samples, pool, seed=seed, log=display.log, progress=progress)
     util.save_npz(data_path, **data)
-    ckpt, info = inverse.train_inverse(data, seed=seed, epochs=epochs, log=console.log)
+    ckpt, info = inverse.train_inverse(data, seed=seed, epochs=epochs, log=display.log)
     inverse.save_inverse(ckpt, out / "inverse.pt")
     report.print(display.inverse_result(info, int(data["curves_tried"]), out))
     if as_json:
@@ -763,13 +765,13 @@ RESUME = {"train": "rerun the same command with --resume to continue from the la
 
 def main():
     """The entry point: bad usage is one line and exit 2, Ctrl-C is exit 130 with a line on
-    resuming, and anything unexpected one line and exit 1 (KNOT_TRACEBACK=1: the traceback)."""
+    resuming, the machine's state (a full disk, a closed stdout) exit 4, and anything unexpected
+    one line and exit 1 (KNOT_TRACEBACK=1: the traceback)."""
     try:
+        util.check_stdout()  # `knot ... >&-`: the results would be lost, and a later file would be fd 1
         code = cli.main(prog_name="knot", standalone_mode=False)
-    except click.UsageError as e:
-        click.echo(f"error: {' '.join(e.format_message().split())}", err=True)
-        sys.exit(2)
-    except click.ClickException as e:
+        sys.stdout.flush()  # a stdout on a full disk or /dev/full fails here, not silently at exit
+    except click.ClickException as e:  # a usage error: exit 2
         click.echo(f"error: {' '.join(e.format_message().split())}", err=True)
         sys.exit(e.exit_code)
     except (click.Abort, KeyboardInterrupt):
@@ -777,10 +779,10 @@ def main():
         interrupted(RESUME.get(command, "rerun the same command to start again"))
     except util.BadInput as e:  # bad input found below the command's own checks
         fail(one_line(e))
-    except BrokenPipeError:  # `knot targets | head`: the reader has gone
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(0)
     except Exception as e:  # the safety net: a bug, never a traceback unless asked for
+        known = util.os_error_exit(e) if isinstance(e, OSError) else None  # a full disk, a broken stdout
+        if known:
+            fail(*known)
         if os.environ.get("KNOT_TRACEBACK"):
             raise
         click.echo(f"error: internal error: {type(e).__name__}: {one_line(e)} (set KNOT_TRACEBACK=1 for the traceback)",

@@ -307,8 +307,7 @@ def named_targets(use_cache: bool = True) -> dict[str, list[PData]]:
     res = None
     if use_cache and os.path.exists(path):
         try:
-            with open(path) as fh:
-                raw = json.load(fh)
+            raw = util.read_json(path, "targets cache", 2**20)
             res = {k: [parse_pdata(s) for s in raw[k]] for k in TARGET_NAMES}
         except Exception:
             res = None

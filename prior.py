@@ -240,7 +240,7 @@ def _collect_args(tr) -> dict:
 def _cache_ident(tr, args: dict) -> str:
     """What the prior data depends on: `collect`'s arguments, and the start archive."""
     start = tr.dir / "archive_start.npz"
-    digest = hashlib.sha256(start.read_bytes()).hexdigest() if start.is_file() else ""
+    digest = hashlib.sha256(util.read_bytes(start, "knot archive", 2**31)).hexdigest() if start.is_file() else ""
     args = {**args, "policy": args["policy"].__name__} if "policy" in args else args  # uniform: as before
     return json.dumps({"format": "knot-prior-v1", **args, "rewards": dataclasses.astuple(args["rewards"]),
                        "start": digest}, sort_keys=True)
@@ -258,14 +258,14 @@ def load_cache(path, ident: str) -> PriorData | None:
     """The PriorData `save_cache` wrote, if `path` holds one made with the same `ident`; else None
     (missing, damaged or other settings: the caller collects again)."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            if meta.get("ident") != ident:
-                return None
-            data = PriorData(curves=int(meta["curves"]), invalid=int(meta["invalid"]),
-                             success_curves=int(meta["success_curves"]), by_type=dict(meta["by_type"]))
-            for i, k in enumerate(meta["keys"]):
-                data.transitions[k] = tuple(np.asarray(z[f"t{j}_{i}"], dtype=np.float32) for j in range(5))
+        z = util.load_npz(path, "prior cache")
+        meta = json.loads(str(z["meta"]))
+        if meta.get("ident") != ident:
+            return None
+        data = PriorData(curves=int(meta["curves"]), invalid=int(meta["invalid"]),
+                         success_curves=int(meta["success_curves"]), by_type=dict(meta["by_type"]))
+        for i, k in enumerate(meta["keys"]):
+            data.transitions[k] = tuple(np.asarray(z[f"t{j}_{i}"], dtype=np.float32) for j in range(5))
     except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
         return None
     return data

@@ -562,16 +562,12 @@ def _opt_from_v1(sd: dict) -> dict:
 def load_checkpoint(path: str | os.PathLike) -> dict:
     """torch.load(weights_only=True) of a SAC checkpoint, with a one-line ValueError for anything
     that is not one (FileNotFoundError if the file is missing)."""
+    import util
+
     path = os.fspath(path)
     if not os.path.exists(path):
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        with warnings.catch_warnings():  # e.g. "pickle protocol 4" on foreign files: we raise below
-            warnings.simplefilter("ignore")
-            sd = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # pickle/zip errors of every kind
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ValueError(f"{path}: not a readable torch checkpoint ({first[:200]})") from None
+    sd = util.torch_load(path, "torch checkpoint")
     if not isinstance(sd, dict) or sd.get("format") not in (CHECKPOINT_FORMAT, _OLD_FORMAT, POLICY_FORMAT):
         raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (foreign file)")
     return sd

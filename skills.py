@@ -188,6 +188,10 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
         exports[d.name] = (conf, {k: sac.SAC.load(f).policy_state_dict() for k, f in files.items()})
         ends = [r for r in _jsonl_records(d / "metrics.jsonl") if r.get("kind") == "end"]
         levels[d.name] = {"recipe": conf.get("recipe"), "end": ends[-1] if ends else None, "source": str(d)}
+    for name in exports:  # --force writes over DST's files: never through a link
+        best = dst / name / "best"
+        util.no_links(dst, best, *(best / f"{k}.pt" for k in exports[name][1]), *best.glob("*"),
+                      dst / name / "config.json", dst / "MANIFEST.json", what="policies folder")
     for name, (conf, actors) in exports.items():
         out = dst / name
         util.write_json(out / "config.json", conf)
@@ -202,8 +206,8 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
 def _jsonl_records(path) -> list:
     """The JSON objects of a metrics.jsonl (damaged lines skipped)."""
     try:
-        lines = Path(path).read_text(errors="replace").splitlines() if Path(path).is_file() else []
-    except OSError:
+        lines = util.read_bytes(path, "metrics log", 256 * 2**20).decode(errors="replace").splitlines()
+    except (OSError, ValueError):
         return []
     out = []
     for ln in lines:
@@ -319,6 +323,7 @@ def evaluate_goals(pool, goals, policy, M, rewards, partition, batch: int = 64, 
 # ---------------------------------------------------------------------------------------------
 GOALS_FILE = "goals.npz"  # in a level folder, beside config.json
 MAX_GOALS = 10_000
+MAX_GOALS_BYTES = 256 * 2**20  # 10,000 goals unpack to about 60 MB
 
 
 def save_goals(path, goals) -> None:
@@ -338,12 +343,16 @@ def load_goals(path) -> list:
 
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            snaps, pts, src, idx, target = (z[k] for k in ("snapshots", "points", "src", "move_index", "target"))
+        z = util.load_npz(path, "goal set", max_unpacked=MAX_GOALS_BYTES)
+        snaps, pts, src, idx, target = (z[k] for k in ("snapshots", "points", "src", "move_index", "target"))
         n = len(src)
+        if any(a.dtype.kind not in "iuf" for a in (snaps, pts, idx)) or any(a.dtype.kind != "U" for a in (src, target)):
+            raise ValueError("arrays of the wrong types")
         if not 0 < n <= MAX_GOALS or pts.shape != (n, mdp.N_POINTS, 3) or len(snaps) != n or len(idx) != n \
                 or len(target) != n or not np.isfinite(pts).all() or not np.isfinite(snaps).all():
             raise ValueError("arrays of the wrong shape or with non-finite values")
+        if np.abs(pts).max() > 100 or np.abs(snaps).max() > 1e6:
+            raise ValueError("values far outside a rope's configuration")
         goals = []
         for i in range(n):
             p = topology.parse_pdata(str(src[i]))

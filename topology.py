@@ -430,6 +430,8 @@ def passage_params(points) -> np.ndarray:
 #: `crossings_from_points` to exact rational arithmetic, quadratic in the points: about 10 s
 #: for 1,000 collinear points, 85 s for 3,000.
 MAX_FILE_POINTS = 1000
+MAX_COORDINATE = 1e6  # larger coordinates overflow the exact crossing arithmetic's float steps
+MAX_POINTS_FILE_BYTES = 2**20  # 1,000 points of float64 and a header are 24 kB
 
 
 def load_points(path, max_points: int = MAX_FILE_POINTS) -> np.ndarray:
@@ -437,8 +439,10 @@ def load_points(path, max_points: int = MAX_FILE_POINTS) -> np.ndarray:
     Pickled objects are never loaded. ValueError (one line, naming the file) otherwise."""
     import os
 
+    import util
+
     try:
-        with open(path, "rb") as f:
+        with util.open_input(path, "points file", MAX_POINTS_FILE_BYTES) as f:
             if f.read(6) != b"\x93NUMPY":
                 f.seek(0)
                 kind = "an .npz archive" if f.read(4) == b"PK\x03\x04" else "not a .npy file"
@@ -471,9 +475,13 @@ def load_points(path, max_points: int = MAX_FILE_POINTS) -> np.ndarray:
         if isinstance(e, ValueError) and str(e).startswith(f"{path}:"):
             raise
         raise ValueError(f"{path}: not a readable .npy file ({' '.join(str(e).split())[:200]})") from None
-    pts = np.asarray(pts, dtype=np.float64)
+    with np.errstate(all="ignore"):  # an int64 or float value too large for float64 is refused below
+        pts = np.asarray(pts, dtype=np.float64)
     if not np.isfinite(pts).all():
         raise ValueError(f"{path}: the points contain NaN or inf")
+    if np.abs(pts).max() > MAX_COORDINATE:
+        raise ValueError(f"{path}: a coordinate of {np.abs(pts).max():.3g}, more than the {MAX_COORDINATE:g} "
+                         "a points file may hold")
     return pts
 
 

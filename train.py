@@ -318,12 +318,12 @@ class Archive:
         if not path.is_file():
             raise ValueError(f"no archive at {path}")
         try:
-            with open(path, "rb") as f:
+            with util.open_input(path, "knot archive") as f:
                 if f.read(4) != b"PK\x03\x04":
                     raise ValueError("not an .npz file")
-            with np.load(path, allow_pickle=False) as z:  # pickled objects are refused, never loaded
-                cap, keys = z["cap"], z["states"]
-                snaps, pts, idx, seen = z["snapshots"], z["points"], z["state_index"], z["seen"]
+            z = util.load_npz(path, "knot archive")  # pickled objects are refused, never loaded
+            cap, keys = z["cap"], z["states"]
+            snaps, pts, idx, seen = z["snapshots"], z["points"], z["state_index"], z["seen"]
             _check_archive_arrays(cap, keys, snaps, pts, idx, seen)
             a = cls(cap=int(cap), seed=seed)
             states = [topology.parse_pdata(str(k)) for k in keys]
@@ -521,10 +521,7 @@ class _Trainer:
 
     def load_checkpoint(self) -> None:
         path = self.dir / "checkpoint.pt"
-        try:
-            ck = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as e:
-            raise ValueError(f"{path}: not a readable checkpoint ({util.torch_load_reason(e)})") from None
+        ck = util.torch_load(path, "checkpoint")
         if not isinstance(ck, dict) or ck.get("format") != "knot-skills-train-v1":
             raise ValueError(f"{path}: not a knot skills checkpoint")
         if ck.get("partition") != self.partition or ck.get("level") != self.level:
@@ -548,8 +545,7 @@ class _Trainer:
 
 
 def _jsonl(path: Path, obj: dict) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(obj, default=float) + "\n")
+    util.append_line(path, json.dumps(obj, default=float))
 
 
 def train(
@@ -690,6 +686,9 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
     util.write_text(d / "metrics.jsonl", "")
 
 
+MAX_METRICS_BYTES = 256 * 2**20  # one line per evaluation and per stage: a long run writes a few MB
+
+
 def _resume(tr: _Trainer) -> None:
     """Continue from checkpoint.pt with the run's own settings; metrics.jsonl loses the lines the
     killed segment wrote after the checkpoint, so that its steps never go backwards. The run's
@@ -699,7 +698,7 @@ def _resume(tr: _Trainer) -> None:
     tr.archive_start = Archive.load(d / "archive_start.npz", seed=tr.seed)
     tr.archive = Archive.load(d / "archive.npz", seed=tr.seed + tr.step)
     metrics = d / "metrics.jsonl"
-    lines = metrics.read_text().splitlines() if metrics.exists() else []
+    lines = util.read_text(metrics, "metrics log", MAX_METRICS_BYTES).splitlines() if os.path.lexists(metrics) else []
     kept = [ln for ln in lines if _line_step(ln) <= tr.step]
     util.write_text(metrics, "".join(ln + "\n" for ln in kept))
 

@@ -1,14 +1,25 @@
-"""Small things every layer needs: atomic writes, durations, and the one-line error for bad input.
+"""Small things every layer needs: opening input files, writing output files, durations, and the
+one-line error for bad input.
+
+Every file knot reads is opened by `open_input`: a regular file (or a link to one) of at most a
+size cap for its kind; a FIFO, a device, a socket or a folder is refused by its `stat` before any
+`open`, so that nothing ever waits on a pipe or reads /dev/zero without end.
 
 Every file knot writes goes through `atomic_write`: the bytes land in a temporary file in the same
 folder, are flushed to disk, and replace the target with one `os.replace`, so a kill at any moment
-leaves either the old file or the new one, never half of one.
+leaves either the old file or the new one, never half of one. A symbolic link is followed and its
+target replaced (the link stays a link); a FIFO or a character device (/dev/null, /dev/stdout) and
+`-` (stdout) are written through, never replaced; anything else that is not a regular file is refused.
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
+import re
+import stat
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,6 +33,57 @@ class BadInput(ValueError):
     """Input that knot refuses: the CLI prints `error: <message>` (one line) and exits 2."""
 
 
+class MachineState(OSError):
+    """The machine, not the input, stopped the work: a full disk or quota, a closed or broken
+    stdout. The CLI prints `error: <message>` (one line) and exits MACHINE_STATE_EXIT."""
+
+
+MACHINE_STATE_EXIT = 4
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+
+
+def machine_state(e: OSError, where: str = "") -> MachineState | None:
+    """The MachineState an OSError stands for (a full disk or quota, a broken pipe), else None."""
+    if isinstance(e, MachineState):
+        return e
+    if e.errno in NO_SPACE:
+        what = "disk quota exceeded" if e.errno == errno.EDQUOT else "no space left on the device"
+        place = where or (e.filename and str(e.filename))
+        if not place:
+            return MachineState(e.errno, f"stdout: {what} (a full disk or /dev/full): the results were not all written")
+        return MachineState(e.errno, f"{place}: {what}; nothing half-written was kept, free some space and rerun", place)
+    if e.errno == errno.EPIPE:
+        return MachineState(e.errno, f"{where or 'stdout'}: the pipe's reader left before knot finished writing", where or None)
+    return None
+
+
+def check_stdout() -> None:
+    """MachineState when file descriptor 1 is closed (`knot ... >&-`)."""
+    try:
+        os.fstat(1)
+        closed = sys.stdout is None
+    except OSError:
+        closed = True
+    if closed:
+        raise MachineState(errno.EBADF, "stdout is closed, so the results would be lost: redirect it (e.g. >/dev/null)", "-")
+
+
+def os_error_exit(e: OSError):
+    """(message, exit code) for an OSError that is the machine's state (exit 4: a full disk or
+    quota, a broken stdout) or a name too long (bad input, exit 2); None for any other."""
+    if e.errno == errno.ENAMETOOLONG:
+        return f"{e.filename}: a file or folder name longer than the file system allows (255 bytes)", 2
+    state = machine_state(e)
+    if state is None:
+        return None
+    if state.filename is None and e.errno in (errno.EPIPE, *NO_SPACE):  # stdout: nothing more can reach it
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+        except OSError:
+            pass
+    return state.strerror, MACHINE_STATE_EXIT
+
+
 def one_line(e: BaseException | str, limit: int = 300) -> str:
     """The first line of an exception's message (or its type name), at most `limit` characters."""
     text = str(e).strip()
@@ -29,12 +91,85 @@ def one_line(e: BaseException | str, limit: int = 300) -> str:
     return first[:limit]
 
 
+def _kind(mode: int) -> str:
+    return ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode) else
+            "a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode) else
+            "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+
+
+def is_stdout(path) -> bool:
+    """`path` is `-` or names the file this process's stdout writes to (/dev/stdout, its pipe)."""
+    if str(path) == "-":
+        return True
+    try:
+        return os.path.samestat(os.stat(path), os.fstat(sys.stdout.fileno()))
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _special_target(path: Path):
+    """None for a path `atomic_write` replaces (a regular file, a link to one, or nothing yet);
+    the path itself for a FIFO or a character device (written through); BadInput otherwise."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        raise BadInput(f"{path}: cannot write it ({e.strerror or one_line(e)})") from None
+    if stat.S_ISREG(st.st_mode):
+        return None
+    if stat.S_ISFIFO(st.st_mode) or stat.S_ISCHR(st.st_mode):
+        return path  # opened as named: /dev/stdout's link leads to a pipe that has no path
+    raise BadInput(f"{path}: is {_kind(st.st_mode)}; give a file name to write")
+
+
+@contextmanager
+def _write_through(path: Path | None, mode: str):
+    """Write into an existing FIFO or character device (None: stdout), never replacing it. A FIFO
+    with no reader is refused at once (O_NONBLOCK), never waited on."""
+    import io
+
+    sys.stdout.flush()  # what was printed before comes first
+    if path is None:
+        fd = os.dup(1)
+    else:
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)
+        except OSError as e:
+            why = "a FIFO with no reader" if e.errno == errno.ENXIO else (e.strerror or one_line(e))
+            raise BadInput(f"{path}: cannot write it ({why})") from None
+        os.set_blocking(fd, True)
+    buf = io.BytesIO() if "b" in mode else io.StringIO()  # writers that seek (np.save) get a file that can
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield buf
+            f.write(buf.getvalue())
+            f.flush()
+    except OSError as e:
+        if machine_state(e, str(path)) is not None:
+            raise machine_state(e, str(path)) from None
+        raise
+
+
 @contextmanager
 def atomic_write(path, mode: str = "wb"):
-    """Open a temporary file beside `path` for writing; on a clean exit it replaces `path`."""
+    """Open a temporary file beside `path` for writing; on a clean exit it replaces `path`.
+    `-` writes to stdout; a FIFO or a character device is written through; a symbolic link is
+    followed and its target replaced."""
+    if is_stdout(path):  # `-`, /dev/stdout, or the file stdout is redirected to: written through fd 1
+        with _write_through(None, mode) as f:
+            yield f
+        return
     path = Path(path)
+    through = _special_target(path)
+    if through is not None:
+        with _write_through(through, mode) as f:
+            yield f
+        return
+    if path.is_symlink():  # replace the link's target, never the link
+        path = Path(os.path.realpath(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:200]}.", suffix=".tmp")
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a written file gets the usual mode
     try:
         with os.fdopen(fd, mode) as f:
@@ -42,10 +177,21 @@ def atomic_write(path, mode: str = "wb"):
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError) and machine_state(e, str(path)) is not None:
+            raise machine_state(e, str(path)) from None
         raise
+
+
+def append_line(path, line: str) -> None:
+    """Append one line to a log file (metrics.jsonl) that must be a regular file."""
+    path = Path(path)
+    if _special_target(path) is not None:
+        raise BadInput(f"{path}: is not a regular file; knot appends only to regular files")
+    with open(path, "a") as f:
+        f.write(line + "\n")
 
 
 def write_text(path, text: str) -> None:
@@ -99,24 +245,103 @@ MAX_JSON_BYTES = 64 * 2**20  # a trajectory of 10,000 curves is about 15 MB; con
 MAX_NESTING = 64  # containers inside containers, for JSON and YAML documents
 
 
-def read_text(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> str:
-    """A UTF-8 text file of at most `max_bytes` (BadInput naming `path` otherwise)."""
-    p = Path(path)
-    if not p.exists():
-        raise BadInput(f"{path}: no such {what}")
-    if p.is_dir():
-        raise BadInput(f"{path}: is a folder, not a {what}")
+def check_input(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> int:
+    """The size of input file `path`, after checking, by its `stat` and before any `open`, that it
+    is a regular file (a link to one is fine) of at most `max_bytes`. BadInput naming it otherwise."""
     try:
-        size = p.stat().st_size
-        if size > max_bytes:
-            raise BadInput(f"{path}: {size:,} bytes, more than the {max_bytes:,} a {what} may have")
-        data = p.read_bytes()
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise BadInput(f"{path}: no such {what}") from None
     except OSError as e:
         raise BadInput(f"{path}: cannot read it ({e.strerror or one_line(e)})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise BadInput(f"{path}: is a folder, not a {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise BadInput(f"{path}: is {_kind(st.st_mode)}, not a {what}; knot reads regular files only")
+    if st.st_size > max_bytes:
+        raise BadInput(f"{path}: {st.st_size:,} bytes, more than the {max_bytes:,} a {what} may have")
+    return st.st_size
+
+
+def open_input(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES):
+    """`path` opened for reading in binary, after `check_input`; opened with O_NONBLOCK, so that
+    a FIFO swapped in after the check cannot make it wait, and checked again on the open file."""
+    check_input(path, what, max_bytes)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as e:
+        raise BadInput(f"{path}: cannot read it ({e.strerror or one_line(e)})") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_size > max_bytes:
+        os.close(fd)
+        raise BadInput(f"{path}: changed while it was opened; knot reads regular files only")
+    os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
+
+
+def read_bytes(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> bytes:
+    """The bytes of input file `path` (see `open_input`), at most `max_bytes`."""
+    with open_input(path, what, max_bytes) as f:
+        try:
+            data = f.read(max_bytes + 1)
+        except OSError as e:
+            raise BadInput(f"{path}: cannot read it ({e.strerror or one_line(e)})") from None
+    if len(data) > max_bytes:
+        raise BadInput(f"{path}: more than the {max_bytes:,} bytes a {what} may have")
+    return data
+
+
+def read_text(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> str:
+    """A UTF-8 text file of at most `max_bytes` (BadInput naming `path` otherwise)."""
+    data = read_bytes(path, what, max_bytes)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise BadInput(f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
+
+
+MAX_NPZ_BYTES = 2 * 2**30  # what the arrays of one .npz may unpack to, together
+
+
+def load_npz(path, what: str, max_bytes: int = 2 * 2**30, max_unpacked: int = MAX_NPZ_BYTES) -> dict:
+    """The arrays of an .npz file, never pickled objects: the zip members' declared sizes are
+    checked before any is unpacked (a zip bomb is refused). BadInput naming the file otherwise."""
+    import zipfile
+    import zlib
+
+    import numpy as np
+
+    with open_input(path, what, max_bytes) as f:
+        try:
+            with zipfile.ZipFile(f) as zf:
+                infos = zf.infolist()
+                total = sum(i.file_size for i in infos)
+                if total > max_unpacked:
+                    raise BadInput(f"{path}: its arrays unpack to {total:,} bytes, more than the "
+                                   f"{max_unpacked:,} a {what} may have")
+                f.seek(0)
+                with np.load(f, allow_pickle=False) as z:
+                    return {k: z[k] for k in z.files}
+        except BadInput:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError) as e:
+            raise BadInput(f"{path}: not a readable {what} ({one_line(e, 200)})") from None
+
+
+def torch_load(path, what: str, max_bytes: int = 4 * 2**30):
+    """torch.load(weights_only=True) of input file `path` (see `open_input`): pickled code never runs.
+    ValueError naming the file for anything torch cannot read."""
+    import warnings
+
+    import torch
+
+    with open_input(path, what, max_bytes) as f:
+        try:
+            with warnings.catch_warnings():  # e.g. "pickle protocol 4" on foreign files: we raise below
+                warnings.simplefilter("ignore")
+                return torch.load(f, map_location="cpu", weights_only=True)
+        except Exception as e:  # pickle/zip errors of every kind
+            raise ValueError(f"{path}: not a readable {what} ({torch_load_reason(e)})") from None
 
 
 def torch_load_reason(e: BaseException) -> str:
@@ -151,6 +376,42 @@ def read_json(path, what: str = "JSON file", max_bytes: int = MAX_JSON_BYTES):
         raise BadInput(f"{path}: nested deeper than {MAX_NESTING} levels") from None
     check_nesting(obj, str(path))
     return obj
+
+
+# ---- names that become path components, and folders knot may clear ----
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,99}")  # never '', '.', '..', a '/' or a newline
+
+
+def check_name(name, what: str) -> str:
+    """`name`, which becomes a file or folder name, if it is 1 to 100 letters, digits, '_', '.',
+    '+' or '-' starting with a letter or digit (BadInput naming it otherwise)."""
+    if not isinstance(name, str) or not SAFE_NAME.fullmatch(name):
+        shown = repr(name)[:80]
+        raise BadInput(f"{what} {shown}: a name must be 1 to 100 letters, digits, '_', '.', '+' or '-', "
+                       "starting with a letter or digit")
+    return name
+
+
+def inside(base, path, what: str = "--out") -> Path:
+    """`path`, after checking that it resolves (links followed) to a place inside folder `base`."""
+    b, p = os.path.realpath(base), os.path.realpath(path)
+    if os.path.commonpath([b, p]) != b:
+        raise BadInput(f"{path}: resolves to {p}, outside {what} {base}")
+    return Path(path)
+
+
+def no_links(base, *paths, what: str = "folder") -> None:
+    """BadInput when one of `paths`, or a folder between `base` and it, is a symbolic link: a folder
+    knot may clear (`--force`) or delete files in is never reached through a link."""
+    base = Path(base)
+    if base.is_symlink():
+        raise BadInput(f"{base}: is a symbolic link; knot never writes over a {what} through a link")
+    for path in paths:
+        cur = base
+        for part in Path(path).relative_to(base).parts:
+            cur = cur / part
+            if cur.is_symlink():
+                raise BadInput(f"{cur}: is a symbolic link; knot never writes over a {what} through a link")
 
 
 def _can_write_in(folder: Path) -> bool:

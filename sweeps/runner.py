@@ -769,6 +769,7 @@ def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
 def results_table(result: dict):
     """The rich table of a `run_sweep` result (already sorted), with the failed trials' errors below."""
     from rich.console import Group
+    from rich.markup import escape
     from rich.table import Table
     from rich.text import Text
 
@@ -776,7 +777,7 @@ def results_table(result: dict):
     # the axes that vary get columns; the fixed ones are named in the caption
     axes = [a for a in GRID_AXES if a in rows[0] and len({r[a] for r in rows}) > 1]
     fixed = ", ".join(f"{a}={_tag(rows[0][a])}" for a in GRID_AXES if a in rows[0] and a not in axes)
-    tab = Table(title=f"sweep {Path(result['out']).name}: {len(rows)} trials, sorted by eval success",
+    tab = Table(title=f"sweep {escape(Path(result['out']).name)}: {len(rows)} trials, sorted by eval success",
                 caption=(f"{fixed}; " if fixed else "") + "id: the end of the trial folder's name; skill: "
                 "training's own success rate (last level); skill-eval: knot skill-eval's (every level); eval: "
                 "knot eval's; reused: done by an earlier run")
