@@ -33,7 +33,7 @@ import knots
 import pictures
 import topology
 import util
-from planner import REPO, Executor, Plans, SearchConfig, check_search, progress_info, tie
+from planner import MAX_GOAL_CROSSINGS, REPO, Executor, Plans, SearchConfig, check_search, progress_info, tie
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
 DEFAULT_SEARCH = SearchConfig().search
@@ -46,6 +46,7 @@ PAPER_CURVES = 8000
 ONE_PROCESS_CURVES = 2500  # one reference process alone for 30 minutes: 1800 s / 0.72 s a curve
 REPORT_CURVES = (ONE_PROCESS_CURVES, PAPER_CURVES)  # the tables give success at these curve budgets
 MAX_CURVES = 10**9
+MAX_SET_GOALS = 1000  # goals in one set of a test-set file
 
 
 def parse_max_curves(text) -> int | None:
@@ -72,7 +73,7 @@ def testsets_path() -> Path:
     """testsets.json: $KNOT_TESTSETS, else the copy shipped in policies/."""
     env = os.environ.get("KNOT_TESTSETS")
     if env:
-        if not Path(env).is_file():
+        if not Path(env).exists():
             raise util.BadInput(f"KNOT_TESTSETS={env}: no such file")
         return Path(env)
     p = REPO / "policies" / "testsets.json"
@@ -86,19 +87,23 @@ def _check_testsets(ts) -> None:
     if not isinstance(ts, dict) or not isinstance(ts.get("sets"), dict):
         raise ValueError("not a test-set file (expected an object with a 'sets' mapping)")
     for name, goals in ts["sets"].items():
-        if not isinstance(goals, list) or not goals:
-            raise ValueError(f"sets.{name}: expected a non-empty list of P-data strings")
+        util.check_name(name, "sets: the set name")  # it names a folder under --out/runs
+        if not isinstance(goals, list) or not goals or len(goals) > MAX_SET_GOALS:
+            raise ValueError(f"sets.{name}: expected a list of 1 to {MAX_SET_GOALS:,} P-data strings")
         for i, g in enumerate(goals):
             try:
-                topology.parse_pdata(g)
-            except ValueError as e:
+                n = topology.parse_pdata(g).n
+            except (ValueError, TypeError) as e:
                 raise ValueError(f"sets.{name}[{i}]: {util.one_line(e)}") from None
+            if n > MAX_GOAL_CROSSINGS:
+                raise ValueError(f"sets.{name}[{i}]: {n} crossings; the planner plans up to {MAX_GOAL_CROSSINGS}")
     caps = ts.get("time_cap_minutes", {})
     if not isinstance(caps, dict):
         raise ValueError("time_cap_minutes: expected a mapping of set names to minutes")
     for name, m in caps.items():
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 < m < float("inf"):
-            raise ValueError(f"time_cap_minutes.{name}: {m!r} is not a positive number of minutes")
+        util.check_name(name, "time_cap_minutes: the set name")
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 < m <= util.MAX_DURATION_S / 60:
+            raise ValueError(f"time_cap_minutes.{name}: {m!r} is not a number of minutes in (0, {util.MAX_DURATION_S // 60:,}]")
 
 
 def load_testsets() -> dict:
@@ -215,6 +220,7 @@ def check_policies(out, set_name: str, executor: Executor, cap_s: float | None, 
     """The budget's folder holds no records of other policies or weights (they would be replaced): ValueError."""
     cap_s = set_goals(set_name)[1] if cap_s is None else cap_s
     folder = Path(out) / "runs" / set_name / column_for(executor, search) / budget_dir(float(cap_s), max_curves)
+    util.inside(out, folder)  # a link under --out never leads the records elsewhere
     _check_same_policies(folder, policies, executor.weights())
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -295,7 +294,7 @@ def load_inverse(path):
     import torch
 
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ValueError(f"no inverse model at {path}: train one with `knot train-inverse --out DIR`")
     ckpt = util.torch_load(path, "inverse-model checkpoint")  # never runs pickled code
     if not isinstance(ckpt, dict) or ckpt.get("format") != INVERSE_FORMAT:

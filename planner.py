@@ -757,6 +757,8 @@ def _physics_to_json(cfg: PhysicsConfig | None) -> dict:
 
 
 PHYSICS_FACTOR = 100.0  # a trajectory's physics numbers lie within this factor of PhysicsConfig's defaults
+MAX_ZERO_DEFAULT = 0.1  # ... and those whose default is 0 (lengths in m) between 0 and this
+MAX_CURVE_COST = 20.0  # ... and together make a curve at most this many times the default's solver work
 
 
 def _physics_value(name: str, default, v):
@@ -776,6 +778,8 @@ def _physics_value(name: str, default, v):
         raise ValueError(f"physics.{name}: {v!r} is out of range")
     if default > 0 and not default / PHYSICS_FACTOR <= v <= default * PHYSICS_FACTOR:
         raise ValueError(f"physics.{name}: {v!r} is more than {PHYSICS_FACTOR:g} times off the default {default!r}")
+    if default == 0 and not 0 <= v <= MAX_ZERO_DEFAULT:
+        raise ValueError(f"physics.{name}: {v!r} is not between 0 and {MAX_ZERO_DEFAULT:g}")
     return v
 
 
@@ -788,7 +792,11 @@ def _physics_from_json(d: dict | None) -> PhysicsConfig:
     unknown = sorted(set(d) - set(defaults))
     if unknown:
         raise ValueError(f"trajectory physics has unknown fields {unknown}")
-    return PhysicsConfig(**{k: _physics_value(k, defaults[k], v) for k, v in d.items()})
+    cfg = PhysicsConfig(**{k: _physics_value(k, defaults[k], v) for k, v in d.items()})
+    if cfg.curve_cost() > MAX_CURVE_COST * PhysicsConfig().curve_cost():
+        raise ValueError(f"physics: these settings make one curve up to {cfg.curve_cost() / PhysicsConfig().curve_cost():.0f} "
+                         f"times the default's solver work, more than the {MAX_CURVE_COST:g} a trajectory may ask")
+    return cfg
 
 
 MAX_TRAJECTORY_STEPS = 10_000  # curves in a trajectory file (a replay runs about 45 a second)

@@ -106,6 +106,14 @@ class PhysicsConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def curve_cost(self) -> float:
+        """An upper estimate of one curve's solver work: its most steps (the longest lift, carry
+        and lowering at the hand's speeds, then the hold and settle caps) times the solver's
+        iterations per step. What bounds the time a replay of foreign settings may take."""
+        path = 2 * math.sqrt(2) * self.workspace + 2 * self.max_height
+        steps = (path / self.hand_speed + self.max_height / self.lower_speed) / self.timestep
+        return (steps + self.hold_cap_steps + self.settle_cap_steps) * (self.iterations + self.ls_iterations)
+
 
 def _check_range(name: str, value, lo, hi):
     if not (lo <= value <= hi):  # also rejects NaN

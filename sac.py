@@ -27,7 +27,6 @@ import dataclasses
 import json
 import math
 import os
-import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -526,6 +525,8 @@ class SAC:
                 agent.policy_only = True
             else:
                 agent.load_state_dict(sd)
+            if not all(torch.isfinite(p).all() for p in agent.actor.parameters()):
+                raise ValueError("NaN or inf weights in the actor")
         except (KeyError, TypeError, RuntimeError, ValueError, IndexError) as e:
             msg = " ".join(str(e).split())[:300]  # one line
             raise ValueError(f"{os.fspath(path)}: damaged {sd.get('format')} file ({type(e).__name__}: {msg})") from None

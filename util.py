@@ -224,9 +224,12 @@ def save_npy(path, array) -> None:
         np.save(f, array)
 
 
+MAX_DURATION_S = 30 * 86400  # a budget, cap or time limit of at most 30 days
+
+
 def parse_duration(text, need_unit: bool = False) -> float:
     """`90s`, `10m`, `1h` or (unless `need_unit`: the command line's `10` could mean minutes) a bare
-    number of seconds -> seconds (> 0 and finite, else BadInput)."""
+    number of seconds -> seconds (> 0 and at most 30 days, else BadInput)."""
     t = str(text).strip().lower()
     if need_unit and t[-1:].isdigit():
         raise BadInput(f"duration {text!r} has no unit: write e.g. {t}s or {t}m")
@@ -237,12 +240,15 @@ def parse_duration(text, need_unit: bool = False) -> float:
         raise BadInput(f"bad duration {text!r}: use e.g. 90s, 10m or 1h") from None
     if not math.isfinite(seconds) or seconds <= 0:
         raise BadInput(f"bad duration {text!r}: it must be positive and finite")
+    if seconds > MAX_DURATION_S:
+        raise BadInput(f"bad duration {text!r}: more than {MAX_DURATION_S // 86400} days")
     return seconds
 
 
 # ---- reading input files, checking output folders: every failure is one BadInput line naming the path ----
 MAX_JSON_BYTES = 64 * 2**20  # a trajectory of 10,000 curves is about 15 MB; configs are a few kB
 MAX_NESTING = 64  # containers inside containers, for JSON and YAML documents
+MAX_INT_DIGITS = 18  # an integer in a JSON file fits int64
 
 
 def check_input(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> int:
@@ -253,6 +259,8 @@ def check_input(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> in
     except FileNotFoundError:
         raise BadInput(f"{path}: no such {what}") from None
     except OSError as e:
+        if e.errno == errno.ENAMETOOLONG:  # the reason first: the path may fill the line
+            raise BadInput(f"a name longer than the 255 bytes a file system allows: {path}") from None
         raise BadInput(f"{path}: cannot read it ({e.strerror or one_line(e)})") from None
     if stat.S_ISDIR(st.st_mode):
         raise BadInput(f"{path}: is a folder, not a {what}")
@@ -368,8 +376,15 @@ def read_json(path, what: str = "JSON file", max_bytes: int = MAX_JSON_BYTES):
     """A JSON document (BadInput naming `path` for a missing, oversized, non-UTF-8, malformed or
     too deeply nested file)."""
     text = read_text(path, what, max_bytes)
+
+    def integer(s: str) -> int:  # within int64, so that every later check and numpy can take it
+        if len(s.lstrip("-")) > MAX_INT_DIGITS:
+            raise BadInput(f"{path}: an integer of {len(s.lstrip('-')):,} digits ({s[:12]}...), more than the "
+                           f"{MAX_INT_DIGITS} a knot file holds")
+        return int(s)
+
     try:
-        obj = json.loads(text)
+        obj = json.loads(text, parse_int=integer)
     except json.JSONDecodeError as e:
         raise BadInput(f"{path}: not JSON (line {e.lineno} column {e.colno}: {e.msg})") from None
     except RecursionError:
@@ -430,6 +445,10 @@ def check_out_dir(path, what: str = "--out") -> Path:
     Nothing is created."""
     p = Path(path)
     label = f"{what} {path}"
+    long = [part for part in p.parts if len(os.fsencode(part)) > 255]
+    if long:
+        raise BadInput(f"{label}: the name {long[0][:40]}... has {len(os.fsencode(long[0]))} bytes, more than "
+                       "the 255 a file system allows")
     if p.is_symlink() and not p.exists():
         raise BadInput(f"{label}: a broken symbolic link")
     if p.exists() and not p.is_dir():
@@ -447,8 +466,14 @@ def check_out_dir(path, what: str = "--out") -> Path:
 def check_out_file(path, what: str) -> Path:
     """An output file, checked before any work: not a folder, in a folder knot can write in or create."""
     p = Path(path)
+    if is_stdout(p):
+        return p
     if p.is_dir():
         raise BadInput(f"{what} {path}: is a folder, not a file")
+    try:
+        _special_target(p)  # a block device or a socket is refused; a FIFO or a char device is written through
+    except BadInput as e:
+        raise BadInput(f"{what} {e}") from None
     check_out_dir(p.parent if str(p.parent) else ".", f"{what} {path}: its folder")
     return p
 

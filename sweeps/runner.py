@@ -131,7 +131,10 @@ SKILL_EPISODES = 100  # `knot skill-eval`'s default: the size of a shipped level
 EVAL_EXECUTORS = ("skills", "random")
 RESOURCE_KEYS = ("cpu",)
 MAX_WORKERS = 64  # simulator processes inside one trial
-NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")  # a folder name: fullmatch, so never a newline
+MAX_TRIALS = 10_000  # trials of one sweep file
+MAX_INT = 10**12  # any integer of a sweep file (steps, workers, ...): within what train's options take
+MAX_CPU = 256.0  # resources.cpu: CPUs one trial asks for
 
 
 class SweepError(ValueError):
@@ -208,6 +211,8 @@ def _check(key: str, value, kind, *, lo=None, hi=None, choices=None):
         raise SweepError(f"{key}: expected {kind.__name__}, got {_type_name(value)} {value!r}")
     if kind is float and not math.isfinite(value):
         raise SweepError(f"{key}: {value!r} is not a finite number")
+    if kind is int and abs(value) > MAX_INT:
+        raise SweepError(f"{key}: {value!r} is out of range (at most {MAX_INT:,})")
     if lo is not None and value < lo:
         raise SweepError(f"{key}: {value!r} must be >= {lo}")
     if hi is not None and value > hi:
@@ -301,12 +306,15 @@ def _check_grid(raw) -> tuple[dict, dict]:
         if named and axis in REWARD_FIELDS:
             raise SweepError(f"grid.{axis}: set it inside each setting of grid.rewards, not beside it")
         values = _list_or_scalar(f"grid.{axis}", grid[axis])
-        lo = {"seed": 0, "M": 1}.get(axis)
+        lo, hi = {"seed": (0, util.MAX_SEED), "M": (1, 100)}.get(axis, (None, None))  # as train --seed, --M
         choices = mdp.PARTITIONS if axis == "partition" else None
-        values = [_check(f"grid.{axis}[{i}]", v, kind, lo=lo, choices=choices) for i, v in enumerate(values)]
+        values = [_check(f"grid.{axis}[{i}]", v, kind, lo=lo, hi=hi, choices=choices) for i, v in enumerate(values)]
         if len(set(values)) != len(values):
             raise SweepError(f"grid.{axis}: repeated values {values}")
         out[axis] = values
+    n = math.prod(len(v) for v in out.values())
+    if n > MAX_TRIALS:
+        raise SweepError(f"grid: {n:,} trials, more than the {MAX_TRIALS:,} a sweep file may ask for")
     return out, named
 
 
@@ -318,8 +326,8 @@ def _check_reward_sets(raw) -> dict:
         raise SweepError("grid.rewards: empty (name each setting, e.g. paper: {reward_goal: 1.0, ...})")
     out = {}
     for name, vals in sets.items():
-        if not NAME_RE.match(name):
-            raise SweepError(f"grid.rewards.{name}: the name must be letters, digits, '_', '.', '-'")
+        if not isinstance(name, str) or not NAME_RE.fullmatch(name):
+            raise SweepError(f"grid.rewards.{name!r}: the name must be 1 to 100 letters, digits, '_', '.', '-'")
         vals = _mapping(f"grid.rewards.{name}", vals)
         _unknown(f"grid.rewards.{name}", vals, REWARD_FIELDS + REWARD_OPTIONAL)
         for f in REWARD_FIELDS:
@@ -467,12 +475,12 @@ def parse_sweep(raw, default_name: str = "sweep", source: str = "") -> Sweep:
         raise SweepError("sweep file: empty (it needs at least grid and train)")
     _unknown("", doc, TOP_KEYS)
     name = _check("name", doc.get("name", default_name), str)
-    if not NAME_RE.match(name):
-        raise SweepError(f"name: {name!r} must be letters, digits, '_', '.', '-' (a folder name)")
+    if not NAME_RE.fullmatch(name):
+        raise SweepError(f"name: {name!r} must be 1 to 100 letters, digits, '_', '.', '-' (a folder name)")
     description = _check("description", doc.get("description", ""), str)
     res = _mapping("resources", doc.get("resources", {}))
     _unknown("resources", res, RESOURCE_KEYS)
-    cpu = _check("resources.cpu", res.get("cpu", 1), float, lo=0.0)
+    cpu = _check("resources.cpu", res.get("cpu", 1), float, lo=0.0, hi=MAX_CPU)
     if cpu <= 0:
         raise SweepError(f"resources.cpu: {cpu!r} must be > 0")
     if "grid" not in doc:
@@ -495,7 +503,7 @@ def load_sweep(path) -> Sweep:
     import yaml
 
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         shipped = Path(__file__).parent / (p.name if p.suffix in (".yaml", ".yml") else f"{p.name}.yaml")
         if p.parent == Path(".") and shipped.is_file():
             p = shipped

@@ -24,6 +24,7 @@ import os
 import shlex
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -590,14 +591,250 @@ for argv, why in [(["skill-eval", "--policies", "{d}", "--level", "-1"], "--leve
     case("cmd:" + " ".join(a.replace("{d}", "D") for a in argv), argv, why, files)
 
 
+# -- hostile files: a FIFO, a device, a socket or a folder where a regular file belongs; links to
+#    devices; files too big. Each is refused by its stat before any open, so nothing hangs --
+def fifo(path, d):
+    os.mkfifo(path)
+
+
+def socket_file(path, d):
+    os.mknod(path, stat.S_IFSOCK | 0o600)
+
+
+def link_to(target):
+    """A symbolic link to `target` ({d}: the case's folder, {v}: its victim folder)."""
+    return lambda path, d: os.symlink(sub(target, d), path)
+
+
+def oversize(nbytes):
+    """A sparse file of `nbytes` (no disk used)."""
+    def make(path, d):
+        with open(path, "wb") as f:
+            f.truncate(nbytes)
+    return make
+
+
+SPECIAL = {"fifo": (fifo, "FIFO"), "dev-zero": (link_to("/dev/zero"), "character device"),
+           "dev-null": (link_to("/dev/null"), "character device"), "socket": (socket_file, "socket"),
+           "link-to-fifo": (lambda p, d: (os.mkfifo(d / "fifo.real"), os.symlink(d / "fifo.real", p)), "FIFO")}
+SITES = {  # where knot reads a file: (argv, the file under {d}, other files)
+    "replay": (["replay", "{d}/t.json"], "t.json", {}),
+    "show-points": (["show", "--points", "{d}/p.npy"], "p.npy", {}),
+    "tie-agent": (TIE[:-2] + ["--executor", "skills", "--policies", "{d}/run", "--out", "{d}/o"], "run/level0/best/G0.pt",
+                  RUN),
+    "export-agent": (["export-policies", "{d}/run", "{d}/dst"], "run/level0/best/G0.pt", RUN),
+    "tie-inverse": (TIE[:3] + ["--executor", "inverse", "--policies", "{d}/inv.pt", "--out", "{d}/o"], "inv.pt", {}),
+    "archive": (["archive", "{d}/a.npz"], "a.npz", {}),
+    "train-archive": (TRAIN + ["--archive", "{d}/a.npz"], "a.npz", {}),
+    "sweep": (["sweep", "{d}/s.yaml", "--out", "{d}/out"], "s.yaml", {}),
+    "testsets": (EVAL[:2] + ["3-easy"] + EVAL[3:], "ts.json", {}),
+    "eval-manifest": (EVAL, "out/runs/overhand/random/manifest.json", {}),
+    "train-resume-checkpoint": (["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
+                                "run/level0/checkpoint.pt", RUN),
+    "skill-eval-goals": (["skill-eval", "--policies", "{d}/run"], "run/level0/goals.npz", RUN),
+}
+for site, (argv, rel, base) in SITES.items():
+    env = {"KNOT_TESTSETS": "{d}/ts.json"} if site == "testsets" else {}
+    for kind, (make, why) in SPECIAL.items():
+        case(f"{site}-{kind}", argv, ("{d}/" + rel, why), {**base, rel: make}, env=env)
+    case(f"{site}-is-a-folder", argv, ("{d}/" + rel, "no inverse model" if site == "tie-inverse" else "folder"), {**{k: v for k, v in base.items() if k != rel}, rel + "/x": "x"},
+         env=env)
+for site, rel, nbytes, argv, base in [
+        ("replay", "t.json", 65 * 2**20, SITES["replay"][0], {}), ("show-points", "p.npy", 2**21, SITES["show-points"][0], {}),
+        ("sweep", "s.yaml", 2**21, SITES["sweep"][0], {}), ("tie-config", "run/level0/config.json", 2**21, SITES["tie-agent"][0], RUN),
+        ("testsets", "ts.json", 17 * 2**20, SITES["testsets"][0], {}),
+        ("eval-manifest", "out/runs/overhand/random/manifest.json", 65 * 2**20, EVAL, {})]:
+    env = {"KNOT_TESTSETS": "{d}/ts.json"} if site == "testsets" else {}
+    case(f"{site}-sparse-oversize", argv, ("{d}/" + rel, "bytes"), {**base, rel: oversize(nbytes)}, env=env)
+for arg in ["/dev/zero", "/dev/null", "/dev/stdin", "/proc/self/fd/0"]:
+    case(f"replay-arg[{arg}]", ["replay", arg], (arg, "not a trajectory"))
+    case(f"show-points-arg[{arg}]", ["show", "--points", arg], (arg, "not a points file"))
+    case(f"archive-arg[{arg}]", ["archive", arg], arg)
+    case(f"sweep-arg[{arg}]", ["sweep", arg, "--out", "{d}/out"], (arg, "not a sweep file"))
+case("testsets-env-dev-zero", EVAL, ("/dev/zero", "test-set file"), env={"KNOT_TESTSETS": "/dev/zero"})
+
+# -- outputs that are not regular files: refused (a folder, a socket, a FIFO with no reader), never replaced --
+for kind, make, why in [("socket", socket_file, "socket"), ("fifo-no-reader", fifo, "no reader")]:
+    case(f"replay-points-out-{kind}", ["replay", "{d}/t.json", "--points-out", "{d}/p.npy"], ("{d}/p.npy", why),
+         {"t.json": trajectory(), "p.npy": make})
+case("show-png-socket", ["show", "--pdata", "1U2-_2O1-", "--png", "{d}/x.png"], ("{d}/x.png", "socket"),
+     {"x.png": socket_file})
+case("show-png-fifo-no-reader", ["show", "--pdata", "1U2-_2O1-", "--png", "{d}/x.png"], ("{d}/x.png", "no reader"),
+     {"x.png": fifo})
+case("replay-points-out-stdout-and-json", ["replay", "{d}/t.json", "--points-out", "-", "--json"], "--json",
+     {"t.json": trajectory()})
+EXPORTED = {"dst/level0/config.json": config(), "dst/level0/best/G0.pt": SHIPPED_AGENT.read_bytes()}
+for kind, files, bad in [
+        ("level-link", {"victim/best/precious.pt": b"x", "dst/MANIFEST.json": "{}", "dst/level0": link_to("{v}")},
+         "{d}/dst/level0"),
+        ("best-link", {"dst/level0/config.json": config(), "dst/level0/best": link_to("{v}")}, "{d}/dst/level0/best"),
+        ("agent-link", {**EXPORTED, "dst/level0/best/G0.pt": link_to("{v}/precious.pt")}, "{d}/dst/level0/best/G0.pt"),
+        ("stale-link", {**EXPORTED, "dst/level0/best/G9.pt": link_to("{v}/precious.pt")}, "{d}/dst/level0/best/G9.pt"),
+        ("manifest-link", {**EXPORTED, "dst/MANIFEST.json": link_to("{v}/precious.pt")}, "{d}/dst/MANIFEST.json"),
+        ("dst-link", {"dst": link_to("{v}")}, "{d}/dst")]:
+    case(f"export-force-{kind}", ["export-policies", "{d}/run", "{d}/dst", "--force"], (bad, "symbolic link"),
+         {**RUN, **files})
+
+# -- names that become path components: a safe pattern, and never outside --out --
+BAD_NAMES = {"dotdot": "..", "dot": ".", "up": "../../../../victim", "up-victim": "../../victim", "slash": "a/b",
+             "absolute": "/tmp/x", "newline": "x\ny", "trailing-newline": "x\n", "empty": "", "hidden": ".x",
+             "space": "a b", "long": "x" * 101, "nul": "a\u0000b", "markup": "a[/x]", "tab": "a\tb", "unicode": "\u00e9t\u00e9"}
+for kind, name in BAD_NAMES.items():
+    case(f"testsets-set-name-{kind}", EVAL[:2] + ["3-easy"] + EVAL[3:], ("{d}/ts.json", "set name"),
+         {"ts.json": make_testsets(sets={**SHIPPED_TESTSETS["sets"], name: ["1U2-_2O1-"]})},
+         env={"KNOT_TESTSETS": "{d}/ts.json"})
+    case(f"sweep-name-{kind}", ["sweep", "{d}/s.yaml", "--out", "{d}/out"], "name", {"s.yaml": sweep(name=name)})
+for kind in ("dotdot", "up", "newline", "slash"):
+    case(f"testsets-cap-name-{kind}", EVAL[:2] + ["3-easy"] + EVAL[3:], ("{d}/ts.json", "set name"),
+         {"ts.json": make_testsets(time_cap_minutes={BAD_NAMES[kind]: 5})}, env={"KNOT_TESTSETS": "{d}/ts.json"})
+    case(f"sweep-reward-name-{kind}", ["sweep", "{d}/s.yaml", "--out", "{d}/out"], "grid.rewards",
+         {"s.yaml": sweep(**{"grid.rewards": {BAD_NAMES[kind]: {"reward_goal": 1, "reward_stay": 0, "reward_other": -1}}})})
+case("eval-runs-link-outside", EVAL, ("outside --out", "{d}/out"), {"out/runs": link_to("{v}")})
+LONG = "x" * 256
+for name, argv in [("tie", TIE), ("eval", EVAL), ("train", TRAIN), ("train-inverse", INVERSE)]:
+    long_out = [a.replace("{d}/out", "{d}/" + LONG) for a in argv]
+    case(f"{name}-out-name-too-long", long_out, ("--out", "255"))
+case("sweep-out-name-too-long", ["sweep", "{d}/s.yaml", "--out", "{d}/" + LONG], ("--out", "255"), {"s.yaml": sweep()})
+case("replay-name-too-long", ["replay", "{d}/" + LONG], "255 bytes")
+case("show-png-name-too-long", ["show", "--pdata", "1U2-_2O1-", "--png", "{d}/" + LONG + ".png"], "255")
+case("replay-points-out-name-too-long", ["replay", "{d}/t.json", "--points-out", "{d}/" + LONG], "255",
+     {"t.json": trajectory()})
+
+# -- numbers read from files, range-checked as their command-line options are --
+BIG = "1" * 401
+for kind, text, why in [
+        ("int-401-digits-dx", trajectory().replace('"curve": [3, 0.1', f'"curve": [3, {BIG}'), "401 digits"),
+        ("int-401-digits-link", trajectory().replace('"curve": [3,', f'"curve": [{BIG},'), "401 digits"),
+        ("physics-int-401-digits", trajectory(physics={"iterations": 7}).replace(": 7}", f": {BIG}}}"), "401 digits"),
+        ("physics-block-overlap", trajectory(physics={"block_overlap": 1e300}), "physics.block_overlap"),
+        ("physics-block-overlap-negative", trajectory(physics={"block_overlap": -0.001}), "physics.block_overlap"),
+        ("physics-crawl", trajectory(physics={"hand_speed": 0.01, "lower_speed": 0.005}), "solver work"),
+        ("physics-fine-steps", trajectory(physics={"timestep": 0.0001, "iterations": 300}), "solver work"),
+        ("physics-settle", trajectory(physics={"settle_cap_steps": 100000, "hold_cap_steps": 6000, "timestep": 0.001}),
+         "solver work"),
+        ("physics-int-float", trajectory(physics={"iterations": 30.5}), "physics.iterations"),
+        ("physics-huge-float", trajectory(physics={"timestep": 1e308}), "physics.timestep"),
+        ("curve-1e308", trajectory(steps=[{"curve": [3, 1e308, 0, 0.03]}]), "dx="),
+        ("curve-inf", trajectory(steps=[{"curve": [3, 0, 0, 0.03]}]).replace("0.03", "Infinity"), "z_max=inf")]:
+    case(f"replay-{kind}", ["replay", "{d}/t.json"], ("{d}/t.json", why), {"t.json": text})
+for kind, text, why in [
+        ("cap-1e308", make_testsets(time_cap_minutes={"3-easy": 1e308}), "time_cap_minutes.3-easy"),
+        ("cap-401-digits", make_testsets(time_cap_minutes={"3-easy": 5}).replace('"3-easy": 5', f'"3-easy": {BIG}'),
+         "401 digits"),
+        ("cap-nan", make_testsets(time_cap_minutes={"3-easy": 5}).replace('"3-easy": 5', '"3-easy": NaN'),
+         "time_cap_minutes.3-easy"),
+        ("cap-bool", make_testsets(time_cap_minutes={"3-easy": True}), "time_cap_minutes.3-easy"),
+        ("goal-5-crossings", make_testsets(sets={"3-easy": ["1U2-_2O1-_3U4-_4O3-_5U6-_6O5-_7U8-_8O7-_9U10-_10O9-"]}),
+         "planner plans up to 4"),
+        ("goal-number", make_testsets(sets={"3-easy": [5]}), "sets.3-easy[0]"),
+        ("too-many-goals", make_testsets(sets={"3-easy": ["1U2-_2O1-"] * 1001}), "sets.3-easy"),
+        ("sets-list", make_testsets(sets=[1, 2]), "'sets'")]:
+    case(f"testsets-{kind}", EVAL[:2] + ["3-easy"] + EVAL[3:], ("{d}/ts.json", why), {"ts.json": text},
+         env={"KNOT_TESTSETS": "{d}/ts.json"})
+for kind, over, why in [("seed-2-70", {"grid.seed": 2**70}, "grid.seed[0]"), ("seed-2-32", {"grid.seed": 2**32}, "grid.seed[0]"),
+                        ("M-1000", {"grid.M": 1000}, "grid.M[0]"), ("cpu-1e300", {"resources.cpu": 1e300}, "resources.cpu"),
+                        ("cpu-nan", {"resources.cpu": float("nan")}, "resources.cpu"),
+                        ("cpu-1000", {"resources.cpu": 1000}, "resources.cpu"),
+                        ("trials-200000", {"grid.seed": list(range(2000)), "grid.M": list(range(1, 101))}, "200,000 trials"),
+                        ("trials-10001", {"grid.seed": list(range(10001))}, "10,001 trials"),
+                        ("steps-2-70", {"train.steps": 2**70}, "train.steps"),
+                        ("max-time-1e308", {"train.max_time": "1e308s"}, "train.max_time"),
+                        ("eval-cap-huge", {"eval.set": "overhand", "eval.cap": "99999h"}, "eval.cap")]:
+    case(f"sweep-{kind}", ["sweep", "{d}/s.yaml", "--out", "{d}/out"], why, {"s.yaml": sweep(**over)})
+for v in ["745h", "1e9s", "999999h", "43201m"]:
+    case(f"tie-budget-over-30-days[{v}]", TIE + ["--budget", v], ("--budget", "30 days"))
+    case(f"eval-cap-over-30-days[{v}]", EVAL + ["--cap", v], ("--cap", "30 days"))
+
+
+def _rng_state():
+    return json.dumps(np.random.default_rng(0).bit_generator.state)
+
+
+def checkpoint(**over):
+    """A knot-skills-train-v1 checkpoint of partition C level 0 whose fields up to `best` are sound."""
+    base = {"format": "knot-skills-train-v1", "partition": "C", "level": 0, "step": 10, "episodes": 1, "invalid": 0,
+            "eval_curves": 0, "elapsed": 1.0, "rng": _rng_state(), "best": {}}
+    return torch_file(lambda d: {**base, **over})
+
+
+for kind, over, why in [("step-10-30", {"step": 10**30}, "step"), ("step-negative", {"step": -1}, "step"),
+                        ("step-float", {"step": 10.5}, "step"), ("step-bool", {"step": True}, "step"),
+                        ("step-text", {"step": "10"}, "step"), ("episodes-10-30", {"episodes": 10**30}, "episodes"),
+                        ("eval-curves-negative", {"eval_curves": -5}, "eval_curves"),
+                        ("elapsed-nan", {"elapsed": float("nan")}, "elapsed"), ("elapsed-inf", {"elapsed": float("inf")}, "elapsed"),
+                        ("elapsed-negative", {"elapsed": -1.0}, "elapsed"), ("elapsed-text", {"elapsed": "1"}, "elapsed"),
+                        ("best-text-nan", {"best": {"G0": "nan"}}, "best.G0"), ("best-nan", {"best": {"G0": float("nan")}}, "best.G0"),
+                        ("best-1e300", {"best": {"G0": 1e300}}, "best.G0"), ("best-list", {"best": {"G0": [1]}}, "best.G0")]:
+    case(f"train-resume-checkpoint-{kind}", ["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
+         ("{d}/run/level0/checkpoint.pt", why), {**RUN, "run/level0/checkpoint.pt": checkpoint(**over)})
+
+
+def nan_actor(path, d):
+    import torch
+
+    sd = torch.load(SHIPPED_AGENT, weights_only=True)
+    first = next(iter(sd["actor"]))
+    sd["actor"][first] = torch.full_like(sd["actor"][first], float("nan"))
+    torch.save(sd, path)
+
+
+case("tie-agent-nan-weights", SITES["tie-agent"][0], ("{d}/run/level0/best/G0.pt", "NaN or inf weights"),
+     {**RUN, "run/level0/best/G0.pt": nan_actor})
+case("export-agent-nan-weights", SITES["export-agent"][0], ("{d}/run/level0/best/G0.pt", "NaN or inf weights"),
+     {**RUN, "run/level0/best/G0.pt": nan_actor})
+
+
+# -- goal sets (goals.npz of a shipped level, read by skill-eval): types, values, zip bombs --
+def goals_npz(**over):
+    arrays = {"snapshots": np.zeros((1, 93)), "points": np.zeros((1, 22, 3)), "src": np.array([""]),
+              "move_index": np.zeros(1, np.int64), "target": np.array(["1U2-_2O1-"])}
+    arrays.update(over)
+    return npz(**{k: v for k, v in arrays.items() if v is not None})
+
+
+def zip_bomb(path, d):
+    """A small .npz whose member declares 4 GiB unpacked (the central directory says so)."""
+    goals_npz()(path, d)
+    data = bytearray(path.read_bytes())
+    at = data.rfind(b"PK\x01\x02")  # the last member's central-directory entry
+    while at >= 0:
+        data[at + 24:at + 28] = (0xFFFFFFF0).to_bytes(4, "little")  # its uncompressed size
+        at = data.rfind(b"PK\x01\x02", 0, at)
+    path.write_bytes(bytes(data))
+
+
+for kind, content, why in [
+        ("strings", goals_npz(points=np.array([["a"] * 3] * 22)[None]), "wrong types"),
+        ("points-1e300", goals_npz(points=np.full((1, 22, 3), 1e300)), "far outside"),
+        ("snapshots-1e300", goals_npz(snapshots=np.full((1, 93), 1e300)), "far outside"),
+        ("src-numbers", goals_npz(src=np.zeros(1)), "wrong types"),
+        ("zip-bomb", zip_bomb, "unpack to"),
+        ("missing-key", goals_npz(target=None), "not a knot goal set"),
+        ("pickled", lambda p, d: archive_payload(p, d), "not a knot goal set")]:
+    case(f"skill-eval-goals-{kind}", ["skill-eval", "--policies", "{d}/run"], ("{d}/run/level0/goals.npz", why),
+         {**RUN, "run/level0/goals.npz": content}, payload=kind == "pickled")
+case("archive-zip-bomb", ["archive", "{d}/a.npz"], ("{d}/a.npz", "unpack to"), {"a.npz": zip_bomb})
+
+# -- points files with huge coordinates: one line naming the file, no numpy warnings --
+for kind, arr in [("1e300", np.full((22, 3), 1e300)), ("1e7", np.full((22, 3), 1e7) * np.arange(22)[:, None]),
+                  ("int64-max", np.full((22, 3), 2**62, np.int64)), ("float16-inf", np.full((22, 3), np.inf, np.float16))]:
+    case(f"show-points-huge-{kind}", ["show", "--points", "{d}/p.npy"], ("{d}/p.npy",), {"p.npy": npy(arr)})
+
+
 # ---------------------------------------------------------------------------------------------
 # running a case
 # ---------------------------------------------------------------------------------------------
 def sub(x, d: Path):
-    return x.replace("{d}", str(d)) if isinstance(x, str) else x
+    return x.replace("{v}", str(d / VICTIM)).replace("{d}", str(d)) if isinstance(x, str) else x
+
+
+VICTIM = "victim"  # a folder beside every case's files that no case may change
 
 
 def build(c: Case, d: Path) -> None:
+    (d / VICTIM / "best").mkdir(parents=True, exist_ok=True)
+    (d / VICTIM / "precious.pt").write_bytes(b"precious")
+    (d / VICTIM / "notes.txt").write_text("keep me")
     for rel, content in c.files.items():
         path = d / rel
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -607,6 +844,27 @@ def build(c: Case, d: Path) -> None:
             path.write_bytes(content)
         else:
             path.write_text(content)
+
+
+def snapshot(d: Path) -> dict:
+    """Every path under `d` (links not followed, FIFOs never opened): its type, and but for a
+    folder its size and mtime, and a regular file's bytes."""
+    out = {}
+    for root, dirs, files in os.walk(d):
+        for name in dirs + files:
+            p = Path(root) / name
+            st = os.lstat(p)
+            regular = stat.S_ISREG(st.st_mode) and st.st_size < 2**20
+            folder = stat.S_ISDIR(st.st_mode)  # (a folder's mtime changes when a probe file comes and goes)
+            out[str(p.relative_to(d))] = (stat.S_IFMT(st.st_mode), None if folder else (st.st_size, st.st_mtime_ns),
+                                          p.read_bytes() if regular else None)
+    return out
+
+
+def changed(before: dict, after: dict) -> list:
+    """The paths that `before` had and `after` lost or holds changed, and new paths in the victim folder."""
+    lost = [k for k, v in before.items() if after.get(k) != v]
+    return lost + [k for k in after if k not in before and k.split(os.sep)[0] == VICTIM]
 
 
 class Hang(BaseException):
@@ -646,9 +904,12 @@ def test_bad_input(c: Case, tmp_path, monkeypatch, capsys):
     d = tmp_path / "case"
     d.mkdir()
     build(c, d)
+    before = snapshot(d)
     code, out, err = run_in_process(c, d, monkeypatch, capsys)
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert code != "hang", f"no answer within {CASE_TIMEOUT_S} s"
+    assert not changed(before, snapshot(d)), f"changed outside --out: {changed(before, snapshot(d))}"
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode), "/dev/null was replaced"
     assert "Traceback" not in out + err, err
     assert code == 2, f"exit {code}: {err[-2000:]}"
     assert len(lines) == 1, err
