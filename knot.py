@@ -175,7 +175,7 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
     params = None
     if points_file is not None:
         try:
-            pts = topology.load_points(points_file)
+            pts = topology.load_points(points_file, file=util.open_input(points_file, "points file", topology.MAX_POINTS_FILE_BYTES))
             p, params = topology.crossings_from_points(pts)
         except ValueError as e:
             fail(one_line(e))

@@ -27,6 +27,7 @@ import dataclasses
 import json
 import math
 import os
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -514,10 +515,11 @@ class SAC:
                 "config": dataclasses.asdict(self.cfg), "actor": self.actor.state_dict()}
 
     @classmethod
-    def load(cls, path: str | os.PathLike):
+    def load(cls, path: str | os.PathLike, file=None):
         """Rebuild an agent from a saved `state_dict()` or `policy_state_dict()` (leaving the
-        process's torch threads alone).  A corrupt or foreign file raises ValueError."""
-        sd = load_checkpoint(path)
+        process's torch threads alone; `file`: see `load_checkpoint`).  A corrupt or foreign file
+        raises ValueError."""
+        sd = load_checkpoint(path, file)
         try:
             agent = cls(sd["obs_dim"], sd["act_dim"], config_from_dict(sd["config"]), seed=sd["seed"])
             if sd["format"] == POLICY_FORMAT:
@@ -560,15 +562,20 @@ def _opt_from_v1(sd: dict) -> dict:
     return out
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
+def load_checkpoint(path: str | os.PathLike, file=None) -> dict:
     """torch.load(weights_only=True) of a SAC checkpoint, with a one-line ValueError for anything
-    that is not one (FileNotFoundError if the file is missing)."""
-    import util
-
+    that is not one (FileNotFoundError if the file is missing). `file`: `path` already opened in
+    binary by the caller (knot opens its inputs so that a FIFO or a device is never read)."""
     path = os.fspath(path)
-    if not os.path.exists(path):
+    if file is None and not os.path.exists(path):
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    sd = util.torch_load(path, "torch checkpoint")
+    try:
+        with warnings.catch_warnings():  # e.g. "pickle protocol 4" on foreign files: we raise below
+            warnings.simplefilter("ignore")
+            sd = torch.load(path if file is None else file, map_location="cpu", weights_only=True)
+    except Exception as e:  # pickle/zip errors of every kind
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{path}: not a readable torch checkpoint ({first[:200]})") from None
     if not isinstance(sd, dict) or sd.get("format") not in (CHECKPOINT_FORMAT, _OLD_FORMAT, POLICY_FORMAT):
         raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (foreign file)")
     return sd

@@ -39,6 +39,15 @@ def level_dirs(path) -> list:
     return sorted(dirs, key=lambda p: int(p.name[5:]))
 
 
+MAX_AGENT_BYTES = 2**30  # a full agent with its optimiser is a few MB
+
+
+def load_agent(path) -> "sac.SAC":
+    """A SAC agent file (`sac.SAC.load`), opened as an input file (a FIFO or a device is refused)."""
+    with util.open_input(path, "agent file", MAX_AGENT_BYTES) as f:
+        return sac.SAC.load(path, f)
+
+
 def read_config(level_dir) -> dict:
     """A level folder's config.json, checked for what loading needs (ValueError naming the file)."""
     path = Path(level_dir) / "config.json"
@@ -111,7 +120,7 @@ class Skills:
             files = {f.stem: f for f in sorted((d / other).glob("*.pt"))}
             files.update({f.stem: f for f in sorted((d / which).glob("*.pt"))})
             for k, f in files.items():
-                agents[k] = sac.SAC.load(f)
+                agents[k] = load_agent(f)
                 spaces[k] = conf["train"].get("action_space", "curve")
                 if agents[k].obs_dim not in (OBS_BASE_DIM, OBS_DIM) or agents[k].act_dim != ACT_DIM:
                     raise ValueError(f"{f}: an agent for observations of {agents[k].obs_dim} and actions of "
@@ -185,7 +194,7 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
         files = {f.stem: f for f in sorted((d / which).glob("*.pt"))}
         if not files:
             raise ValueError(f"{d}: no agent files in {which}/")
-        exports[d.name] = (conf, {k: sac.SAC.load(f).policy_state_dict() for k, f in files.items()})
+        exports[d.name] = (conf, {k: load_agent(f).policy_state_dict() for k, f in files.items()})
         ends = [r for r in _jsonl_records(d / "metrics.jsonl") if r.get("kind") == "end"]
         levels[d.name] = {"recipe": conf.get("recipe"), "end": ends[-1] if ends else None, "source": str(d)}
     for name in exports:  # --force writes over DST's files: never through a link

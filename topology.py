@@ -434,15 +434,15 @@ MAX_COORDINATE = 1e6  # larger coordinates overflow the exact crossing arithmeti
 MAX_POINTS_FILE_BYTES = 2**20  # 1,000 points of float64 and a header are 24 kB
 
 
-def load_points(path, max_points: int = MAX_FILE_POINTS) -> np.ndarray:
+def load_points(path, max_points: int = MAX_FILE_POINTS, file=None) -> np.ndarray:
     """An (N+1, 3) array of finite rope points from a .npy file, 2 <= N+1 <= max_points.
-    Pickled objects are never loaded. ValueError (one line, naming the file) otherwise."""
+    Pickled objects are never loaded. ValueError (one line, naming the file) otherwise. `file`:
+    `path` already opened in binary by the caller (which then never opens a FIFO or a device); it
+    is closed here."""
     import os
 
-    import util
-
     try:
-        with util.open_input(path, "points file", MAX_POINTS_FILE_BYTES) as f:
+        with (open(path, "rb") if file is None else file) as f:
             if f.read(6) != b"\x93NUMPY":
                 f.seek(0)
                 kind = "an .npz archive" if f.read(4) == b"PK\x03\x04" else "not a .npy file"

@@ -39,7 +39,7 @@ import util
 from mdp import (ACT_DIM, OBS_BASE_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
                  episode_transitions, her_copies, moves_of, partition_key, run_episodes)
 from rope_sim import N_POINTS
-from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, read_config)
+from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, load_agent, read_config)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -479,7 +479,7 @@ class _Trainer:
         for c in range(self.level - 1, -1, -1):
             f = level_dir(self.dir.parent, c) / "best" / f"{partition_key(self.partition, c, mtype)}.pt"
             if f.is_file():
-                src = sac.SAC.load(f)
+                src = load_agent(f)
                 if src.obs_dim != agent.obs_dim:
                     raise ValueError(f"warm start from {f}: an agent of {src.obs_dim} inputs, this run's have "
                                      f"{agent.obs_dim} (--move-frame must match)")
