@@ -779,10 +779,10 @@ def main():
         interrupted(RESUME.get(command, "rerun the same command to start again"))
     except util.BadInput as e:  # bad input found below the command's own checks
         fail(one_line(e))
-    except Exception as e:  # the safety net: a bug, never a traceback unless asked for
-        known = util.os_error_exit(e) if isinstance(e, OSError) else None  # a full disk, a broken stdout
-        if known:
-            fail(*known)
+    except (Exception, SystemExit) as e:  # the machine's state (exit 4); else a bug, never a traceback unless asked
+        known = util.known_exit(e)
+        if known or isinstance(e, SystemExit):
+            fail(*known) if known else sys.exit(e.code)
         if os.environ.get("KNOT_TRACEBACK"):
             raise
         click.echo(f"error: internal error: {type(e).__name__}: {one_line(e)} (set KNOT_TRACEBACK=1 for the traceback)",

@@ -33,6 +33,18 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
+# MuJoCo's own warnings (e.g. "Nan, Inf or huge value in QACC") would be printed on stdout and
+# appended to MUJOCO_LOG.TXT in the working folder; this module detects instability itself (a
+# blow-up ends the curve as unstable), so the last warning is only kept here, for a debugger.
+MUJOCO_WARNINGS: list = []
+
+
+def _keep_warning(msg: str) -> None:
+    MUJOCO_WARNINGS[:] = [msg]
+
+
+mujoco.set_mju_user_warning(_keep_warning)
+
 N_LINKS = 21
 N_POINTS = N_LINKS + 1
 MID = N_LINKS // 2  # the root link (10)

@@ -33,7 +33,7 @@ class BadInput(ValueError):
     """Input that knot refuses: the CLI prints `error: <message>` (one line) and exits 2."""
 
 
-class MachineState(OSError):
+class MachineState(Exception):
     """The machine, not the input, stopped the work: a full disk or quota, a closed or broken
     stdout. The CLI prints `error: <message>` (one line) and exits MACHINE_STATE_EXIT."""
 
@@ -43,18 +43,28 @@ NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 
 
 def machine_state(e: OSError, where: str = "") -> MachineState | None:
-    """The MachineState an OSError stands for (a full disk or quota, a broken pipe), else None."""
-    if isinstance(e, MachineState):
-        return e
+    """The MachineState an OSError stands for (a full disk or quota, a broken pipe), else None.
+    Without `where` (and a file name in `e`) it is stdout's, which is then pointed at /dev/null."""
+    place = where or (e.filename and str(e.filename))
     if e.errno in NO_SPACE:
         what = "disk quota exceeded" if e.errno == errno.EDQUOT else "no space left on the device"
-        place = where or (e.filename and str(e.filename))
         if not place:
-            return MachineState(e.errno, f"stdout: {what} (a full disk or /dev/full): the results were not all written")
-        return MachineState(e.errno, f"{place}: {what}; nothing half-written was kept, free some space and rerun", place)
+            _stdout_gone()
+            return MachineState(f"stdout: {what} (a full disk or /dev/full): the results were not all written")
+        return MachineState(f"{place}: {what}; nothing half-written was kept, free some space and rerun")
     if e.errno == errno.EPIPE:
-        return MachineState(e.errno, f"{where or 'stdout'}: the pipe's reader left before knot finished writing", where or None)
+        if not place:
+            _stdout_gone()
+        return MachineState(f"{place or 'stdout'}: the pipe's reader left before knot finished writing")
     return None
+
+
+def _stdout_gone() -> None:
+    """fd 1 to /dev/null: nothing more can reach the real stdout, and exiting must not fail on it."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    except OSError:
+        pass
 
 
 def check_stdout() -> None:
@@ -65,23 +75,21 @@ def check_stdout() -> None:
     except OSError:
         closed = True
     if closed:
-        raise MachineState(errno.EBADF, "stdout is closed, so the results would be lost: redirect it (e.g. >/dev/null)", "-")
+        raise MachineState("stdout is closed, so the results would be lost: redirect it (e.g. >/dev/null)")
 
 
-def os_error_exit(e: OSError):
-    """(message, exit code) for an OSError that is the machine's state (exit 4: a full disk or
-    quota, a broken stdout) or a name too long (bad input, exit 2); None for any other."""
-    if e.errno == errno.ENAMETOOLONG:
+def known_exit(e: BaseException):
+    """(one-line message, exit code) for what is not a bug: the machine's state (exit 4: a full disk
+    or quota, a closed stdout, a pipe whose reader left, which click and rich make a quiet exit 1) or a
+    file name too long (bad input, exit 2); None for anything else."""
+    if isinstance(e, SystemExit):  # click's and rich's answer to EPIPE on stdout: a quiet exit 1
+        cause = e.__context__
+        piped = e.code == 1 and isinstance(cause, OSError) and cause.errno == errno.EPIPE
+        return (machine_state(OSError(errno.EPIPE, "")).args[0], MACHINE_STATE_EXIT) if piped else None
+    if isinstance(e, OSError) and e.errno == errno.ENAMETOOLONG:
         return f"{e.filename}: a file or folder name longer than the file system allows (255 bytes)", 2
-    state = machine_state(e)
-    if state is None:
-        return None
-    if state.filename is None and e.errno in (errno.EPIPE, *NO_SPACE):  # stdout: nothing more can reach it
-        try:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
-        except OSError:
-            pass
-    return state.strerror, MACHINE_STATE_EXIT
+    state = e if isinstance(e, MachineState) else machine_state(e) if isinstance(e, OSError) else None
+    return (state.args[0], MACHINE_STATE_EXIT) if state else None
 
 
 def one_line(e: BaseException | str, limit: int = 300) -> str:
@@ -146,8 +154,9 @@ def _write_through(path: Path | None, mode: str):
             f.write(buf.getvalue())
             f.flush()
     except OSError as e:
-        if machine_state(e, str(path)) is not None:
-            raise machine_state(e, str(path)) from None
+        state = machine_state(e, "" if path is None else str(path))
+        if state is not None:
+            raise state from None
         raise
 
 
@@ -180,8 +189,9 @@ def atomic_write(path, mode: str = "wb"):
     except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
-        if isinstance(e, OSError) and machine_state(e, str(path)) is not None:
-            raise machine_state(e, str(path)) from None
+        state = machine_state(e, str(path)) if isinstance(e, OSError) else None
+        if state is not None:
+            raise state from None
         raise
 
 

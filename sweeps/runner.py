@@ -88,6 +88,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import time
 import types
 import typing
@@ -630,9 +631,12 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
     if not address:
         _remove_stale_ray_dirs()
     temp_dir = None if address else short_temp_dir()
-    owns = False
+    owns, old_term = False, None
     try:
         owns = connect(address, temp_dir=temp_dir)
+        # SIGTERM (kill, a batch system's stop) stops the sweep as Ctrl-C does: Tune ends its trials,
+        # Ray shuts down, the temp folder goes, and the sweep exits 130 with its interrupted trials
+        old_term = signal.signal(signal.SIGTERM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
         import logging
 
         from ray import tune
@@ -662,6 +666,8 @@ def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[
                 util.write_json(d / "error.json", {"key": res.config["trial"]["key"], "status": "error",
                                                    "error": error_line(res.error), "traceback": str(res.error)})
     finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
         if owns:
             import ray
 

@@ -993,6 +993,155 @@ def test_ctrl_c_in_train_exits_130_with_a_line_on_resuming(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
+# outputs that are not regular files: written through, never replaced; links followed
+# ---------------------------------------------------------------------------------------------
+def _knot(args, cwd, shell=None, timeout=120):
+    """`python -m knot ARGS` (or a shell line with {knot} in it) as a subprocess."""
+    knot = f"{shlex.quote(sys.executable)} -m knot"
+    line = shell.replace("{knot}", knot) if shell else f"{knot} {shlex.join(args)}"
+    return subprocess.run(["bash", "-c", line], cwd=cwd, capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _npy_bytes(arr) -> int:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    return len(buf.getvalue())
+
+
+def test_points_out_to_stdout_is_the_npy_alone_and_devices_stay_devices(tmp_path):
+    (tmp_path / "t.json").write_text(trajectory(steps=[]))
+    r = _knot(None, tmp_path, shell="{knot} replay t.json --points-out /dev/stdout | wc -c")
+    assert r.returncode == 0 and int(r.stdout.strip()) == _npy_bytes(np.zeros((22, 3))), (r.stdout, r.stderr[-2000:])
+    assert "replayed 0 curves" in r.stderr  # the report went to stderr
+    r = _knot(None, tmp_path, shell="{knot} replay t.json --points-out - > out.npy")
+    assert r.returncode == 0 and np.load(tmp_path / "out.npy").shape == (22, 3), r.stderr[-2000:]
+    r = _knot(["replay", "t.json", "--points-out", "/dev/null"], tmp_path)
+    assert r.returncode == 0 and stat.S_ISCHR(os.stat("/dev/null").st_mode), r.stderr[-2000:]
+    node = tmp_path / "null"
+    try:
+        os.mknod(node, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # a private /dev/null (needs CAP_MKNOD)
+    except (PermissionError, OSError) as e:
+        pytest.skip(f"cannot make a device node here ({e.strerror}); /dev/null itself was checked")
+    for argv in (["replay", "t.json", "--points-out", str(node)], ["show", "--pdata", "1U2-_2O1-", "--png", str(node)]):
+        r = _knot(argv, tmp_path)
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert stat.S_ISCHR(os.stat(node).st_mode), f"{argv}: the device node was replaced"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null", "out.npy", "t.json"]  # no temporary file left
+
+
+def test_an_output_link_is_followed_and_a_fifo_written_through(tmp_path):
+    import threading
+
+    (tmp_path / "t.json").write_text(trajectory(steps=[]))
+    os.symlink(tmp_path / "target.npy", tmp_path / "link.npy")
+    r = _knot(["replay", "t.json", "--points-out", "link.npy"], tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "link.npy").is_symlink() and np.load(tmp_path / "target.npy").shape == (22, 3)
+    os.mkfifo(tmp_path / "pipe")
+    got = []
+    reader = threading.Thread(target=lambda: got.append((tmp_path / "pipe").read_bytes()))
+    reader.start()
+    time.sleep(0.2)
+    r = _knot(["replay", "t.json", "--points-out", "pipe"], tmp_path)
+    reader.join(30)
+    assert r.returncode == 0 and stat.S_ISFIFO(os.lstat(tmp_path / "pipe").st_mode), r.stderr[-2000:]
+    assert len(got[0]) == _npy_bytes(np.zeros((22, 3)))
+
+
+# ---------------------------------------------------------------------------------------------
+# rich markup in user strings is shown as given, never parsed
+# ---------------------------------------------------------------------------------------------
+def test_markup_in_paths_and_fields_is_printed_as_given(tmp_path, monkeypatch, capsys):
+    c = Case("tie", ["tie", "--target", "unknot", "--executor", "random", "--budget", "5s", "--workers", "1",
+                     "--out", "{d}/x[/y]"], ())
+    code, out, err = run_in_process(c, tmp_path, monkeypatch, capsys)
+    assert code == 0 and "x[/y]" in out and (tmp_path / "x[" / "y]" / "trajectory.json").is_file(), err[-2000:]
+    (tmp_path / "a[").mkdir()
+    archive()(tmp_path / "a[/x].npz", tmp_path)
+    code, out, err = run_in_process(Case("archive", ["archive", "{d}/a[/x].npz"], ()), tmp_path, monkeypatch, capsys)
+    assert code == 0 and "a[/x].npz" in out, err[-2000:]
+    (tmp_path / "t.json").write_text(trajectory(steps=[], code="[/x] [bold]"))
+    code, out, err = run_in_process(Case("replay", ["replay", "{d}/t.json"], ()), tmp_path, monkeypatch, capsys)
+    warning = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 0 and len(warning) == 1 and "[/x] [bold]" in warning[0], err  # one line, as given
+    c = Case("eval", ["eval", "--set", "overhand", "--executor", "random", "--seeds", "0", "--cap", "1s",
+                      "--workers", "1", "--out", "{d}/e[/z]", "--quiet"], ())
+    code, out, err = run_in_process(c, tmp_path, monkeypatch, capsys)
+    assert code in (0, 3) and "e[/z]" in out and "MarkupError" not in err, err[-2000:]
+
+
+# ---------------------------------------------------------------------------------------------
+# the machine's state: a full disk, /dev/full, a closed or broken stdout (exit 4, one line)
+# ---------------------------------------------------------------------------------------------
+def _one_error_line(r, code=util.MACHINE_STATE_EXIT) -> str:
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == code and len(lines) == 1 and "Traceback" not in r.stderr, (r.returncode, r.stderr[-2000:])
+    return lines[0]
+
+
+def test_a_full_or_closed_stdout_exits_4(tmp_path):
+    assert "no space left" in _one_error_line(_knot(None, tmp_path, shell="{knot} targets > /dev/full"))
+    assert "stdout is closed" in _one_error_line(_knot(None, tmp_path, shell="{knot} targets >&-"))
+    p = subprocess.Popen([sys.executable, "-m", "knot", "targets"], cwd=tmp_path, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    p.stdout.close()  # the reader leaves before knot writes
+    err = p.stderr.read()
+    p.wait(60)
+    assert "reader left" in _one_error_line(subprocess.CompletedProcess([], p.returncode, "", err))
+
+
+def test_a_full_disk_exits_4_and_leaves_no_partial_file(tmp_path):
+    """On a 64 kB tmpfs, filled, in a private mount namespace (needs root and unshare)."""
+    if os.geteuid() != 0 or not shutil.which("unshare"):
+        pytest.skip("needs root and unshare for a private tmpfs")
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    (tmp_path / "t.json").write_text(trajectory(steps=[]))
+    knot = f"{shlex.quote(sys.executable)} -m knot"
+    script = (f"mount -t tmpfs -o size=64k tmpfs {mnt} || exit 99; head -c 62000 /dev/zero > {mnt}/fill; "
+              f"{knot} show --pdata 1U2-_2O1- --png {mnt}/x.png; echo rc=$? >&2; ls -A {mnt} >&2")
+    r = subprocess.run(["unshare", "-m", "bash", "-c", script], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    if "rc=" not in r.stderr:
+        pytest.skip(f"no private tmpfs here: {r.stderr.strip()[-200:]}")
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert lines[-2:] == [f"rc={util.MACHINE_STATE_EXIT}", "fill"], lines  # no x.png, no temporary file
+    assert len(lines) == 3 and "no space left" in lines[0] and "x.png" in lines[0], lines
+
+
+# ---------------------------------------------------------------------------------------------
+# train --resume of a real run whose metrics.jsonl is a FIFO, a device or a folder
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A real, finished 10-step training run (about 5 s of CPU)."""
+    d = tmp_path_factory.mktemp("tiny")
+    r = _knot(["train", "--steps", "10", "--n-envs", "1", "--eval-episodes", "1", "--hidden", "8,8", "--workers", "1",
+               "--eval-every", "0", "--quiet", "--out", str(d / "run")], d, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return d / "run"
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev-zero", "folder", "oversize"])
+def test_resume_refuses_a_metrics_log_that_is_not_a_regular_file(kind, tiny_run, tmp_path, monkeypatch, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    metrics = run / "level0" / "metrics.jsonl"
+    metrics.unlink()
+    {"fifo": fifo, "dev-zero": link_to("/dev/zero"), "folder": lambda p, d: (p / "x").mkdir(parents=True),
+     "oversize": oversize(257 * 2**20)}[kind](metrics, tmp_path)
+    before = snapshot(tmp_path)
+    c = Case("resume", ["train", "--out", "{d}/run", "--resume", "--steps", "12", "--quiet"], ())
+    code, out, err = run_in_process(c, tmp_path, monkeypatch, capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and str(metrics) in lines[0], err[-2000:]
+    assert not [k for k in changed(before, snapshot(tmp_path)) if "checkpoint" in k or "metrics" in k]
+
+
+# ---------------------------------------------------------------------------------------------
 # counting, for the before/after table
 # ---------------------------------------------------------------------------------------------
 def classify(code, out: str, err: str, c: Case, d: Path) -> str:

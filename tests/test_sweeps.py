@@ -732,6 +732,39 @@ def test_interrupted_sweep_resumes(tmp_path):
 
 
 @pytest.mark.slow
+def test_sigterm_stops_a_sweep_cleanly(tmp_path):
+    """SIGTERM during training stops the sweep as Ctrl-C does: exit 130 with a line on resuming, no
+    Ray stack dump, and its private knot-ray-* folder removed."""
+    import shutil
+    import tempfile
+
+    doc = json.loads(json.dumps(FAILING))
+    doc.update(name="term")
+    doc["train"].update(steps=200, archive_max_crossings=6, level0_variants=8, checkpoint_every=40)
+    p = tmp_path / "term.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    temp = Path(tempfile.mkdtemp(prefix="kt", dir="/tmp"))  # short enough for Ray's socket paths: used as is
+    try:
+        err = open(tmp_path / "run.err", "w+")
+        proc = subprocess.Popen([PY, "-m", "knot", "sweep", str(p), "--out", str(tmp_path / "out")], cwd=tmp_path,
+                                env={**_env(), "TMPDIR": str(temp)}, stdout=subprocess.PIPE, stderr=err, text=True)
+        deadline = time.monotonic() + 240
+        while "level 0 trained" not in (tmp_path / "run.err").read_text():
+            assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "run.err").read_text()[-2000:]
+            time.sleep(0.5)
+        assert list(temp.glob("knot-ray-*")), "the sweep's Ray folder is not under TMPDIR"
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=120)
+        text = (tmp_path / "run.err").read_text()
+        assert proc.returncode == 130, text[-3000:]
+        assert "Traceback" not in text and "Stack trace" not in text and "SIGABRT" not in text, text[-3000:]
+        assert "rerun the same command" in text.strip().splitlines()[-1]
+        assert not list(temp.glob("knot-ray-*")), "the sweep left its Ray folder"
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+@pytest.mark.slow
 def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
     """`knot train --address` and `knot tie --address` run their rope workers as Ray actors."""
     env = _env()
