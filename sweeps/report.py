@@ -74,7 +74,7 @@ def read_record(results: Path, key: str) -> dict | None:
     if not p.is_file():
         return None
     try:
-        rec = json.loads(p.read_text())
+        rec = util.read_json(p, "trial record")
     except (OSError, ValueError):
         return None
     return rec if isinstance(rec, dict) and rec.get("status") == "ok" and rec.get("key") == key else None
@@ -117,7 +117,7 @@ def publish(results: Path, trial_dir: Path) -> dict | None:
     curve first, then the record, whose presence marks the trial as done. None if not finished."""
     trial_dir = Path(trial_dir)
     try:
-        res = json.loads((trial_dir / "result.json").read_text())
+        res = util.read_json(trial_dir / "result.json", "trial result")  # a regular file, or none
     except (OSError, ValueError):
         return None
     if res.get("status") != "ok":

@@ -38,9 +38,11 @@ grid is a one-line error naming the key, e.g. `grid.seed: empty list`):
       workers: 1                #   simulator processes (default: resources.cpu)
       skill_episodes: 100       #   `knot skill-eval` episodes per trained level (default 100, 0: none)
     resources:                  # optional
-      cpu: 1                    #   CPUs per trial (default 1); Tune runs as many trials at once as fit
+      cpu: 1                    #   CPUs per trial (default 1, at most 256); Tune runs as many trials at once as fit
 
 Numbers: YAML 1.1 reads `1e-3` as a string; write `1.0e-3`. Integers are accepted for floats.
+Limits: at most 10,000 trials (the grid's product), seeds in 0..2^32-1 as `train --seed`, names of
+1 to 100 letters, digits, '_', '.', '-'. SIGTERM stops a sweep as Ctrl-C does (exit 130).
 
 Run folder (`OUT/NAME/`, OUT defaults to runs/sweeps; large, never committed):
     sweep.json              the validated sweep
