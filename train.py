@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import signal
 import time
@@ -151,7 +150,7 @@ RECIPE_KEYS = ("partition", "level", "train", "sac")
 def recipe_path(path) -> Path:
     """The recipe file `path` names: a file, or the bare name of a shipped recipe (`skills-C-level0`)."""
     p = Path(path)
-    if p.is_file():
+    if p.exists():  # a FIFO or a device is refused by util.read_text, not taken for a shipped name
         return p
     shipped = Path(__file__).parent / "recipes" / (p.name if p.suffix in (".yaml", ".yml") else f"{p.name}.yaml")
     if p.parent == Path(".") and shipped.is_file():
@@ -529,11 +528,11 @@ class _Trainer:
             raise ValueError(f"{path} is a partition {ck.get('partition')} level {ck.get('level')} run, "
                              f"not partition {self.partition} level {self.level}")
         try:
-            self.step, self.episodes, self.invalid, self.eval_curves = (
-                _count(ck, k) for k in ("step", "episodes", "invalid", "eval_curves"))
-            self.elapsed = _number(ck["elapsed"], "elapsed", 0, 10**9)
+            self.step, self.episodes, self.invalid, self.eval_curves = (util.file_number(ck[k], k, 0, util.MAX_COUNT, True)
+                                                                        for k in ("step", "episodes", "invalid", "eval_curves"))
+            self.elapsed = util.file_number(ck["elapsed"], "elapsed", 0, 10**9)
             self.rng.bit_generator.state = json.loads(ck["rng"])
-            self.best = {k: _number(v, f"best.{k}", -1e9, 1e9) for k, v in ck["best"].items()}
+            self.best = {k: util.file_number(v, f"best.{k}", -1e9, 1e9) for k, v in ck["best"].items()}
             self.last_eval = json.loads(ck["last_eval"])
             for k, sd in ck["agents"].items():
                 self.agent(k).load_state_dict(sd)
@@ -544,23 +543,6 @@ class _Trainer:
         except (KeyError, TypeError, ValueError, RuntimeError, IndexError, AttributeError) as e:
             msg = " ".join(str(e).split())[:200]
             raise ValueError(f"{path}: damaged knot skills checkpoint ({type(e).__name__}: {msg})") from None
-
-
-MAX_COUNT = 10**12  # steps, episodes and curves a checkpoint may count
-
-
-def _number(v, what: str, lo: float, hi: float) -> float:
-    """A finite real number in [lo, hi] read from a checkpoint (ValueError naming `what`)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"{what} {v!r} is not a number in [{lo:g}, {hi:g}]")
-    return float(v)
-
-
-def _count(ck: dict, key: str) -> int:
-    v = ck[key]
-    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_COUNT:
-        raise ValueError(f"{key} {v!r} is not an integer in [0, {MAX_COUNT:,}]")
-    return v
 
 
 def _jsonl(path: Path, obj: dict) -> None:

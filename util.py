@@ -559,6 +559,18 @@ def typed_dataclass(cls, d, where: str):
     return cls(**check_types(cls, d, where))
 
 
+MAX_COUNT = 10**12  # steps, episodes or curves a file may count
+
+
+def file_number(v, what: str, lo: float, hi: float, integer: bool = False):
+    """A number read from a file: an int (with `integer`) or a finite real, in [lo, hi]; ValueError
+    naming `what` otherwise (a bool, a string such as "nan", NaN, or out of range)."""
+    kinds = int if integer else (int, float)
+    if isinstance(v, bool) or not isinstance(v, kinds) or not lo <= v <= hi:  # NaN is never in range
+        raise ValueError(f"{what} {v!r} is not {'an integer' if integer else 'a number'} in [{lo:,g}, {hi:,g}]")
+    return v if integer else float(v)
+
+
 # ---- values given on the command line (the CLI turns each ValueError into one line, exit 2) ----
 MAX_SEED = 2**32 - 1
 MAX_CLUSTER_WORKERS = 256  # Ray actors on a cluster

@@ -632,6 +632,7 @@ SITES = {  # where knot reads a file: (argv, the file under {d}, other files)
     "train-resume-checkpoint": (["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
                                 "run/level0/checkpoint.pt", RUN),
     "skill-eval-goals": (["skill-eval", "--policies", "{d}/run"], "run/level0/goals.npz", RUN),
+    "train-recipe": (TRAIN + ["--config", "{d}/r.yaml"], "r.yaml", {}),
 }
 for site, (argv, rel, base) in SITES.items():
     env = {"KNOT_TESTSETS": "{d}/ts.json"} if site == "testsets" else {}
