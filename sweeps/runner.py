@@ -479,7 +479,7 @@ def parse_sweep(raw, default_name: str = "sweep", source: str = "") -> Sweep:
     _unknown("", doc, TOP_KEYS)
     name = _check("name", doc.get("name", default_name), str)
     if not NAME_RE.fullmatch(name):
-        raise SweepError(f"name: {name!r} must be 1 to 100 letters, digits, '_', '.', '-' (a folder name)")
+        raise SweepError(f"name: {name!r} must be letters, digits, '_', '.', '-' (a folder name of 1 to 100 characters)")
     description = _check("description", doc.get("description", ""), str)
     res = _mapping("resources", doc.get("resources", {}))
     _unknown("resources", res, RESOURCE_KEYS)
