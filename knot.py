@@ -205,11 +205,12 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
         emit_json(out)
         return
     kn = k.name + (f" ({k.chirality})" if k.chirality else "") + ("  [ambiguous: over|under closure]" if k.ambiguous else "")
-    report.print(f"[bold]{display.plural(p.n, 'crossing')}[/bold], closure {kn}, Jones {k.jones}")
-    report.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
-    click.echo(str(p) if p.n else "(no crossings)")
+    text = console if png_out and util.is_stdout(png_out) else report  # a picture on stdout comes alone
+    text.print(f"[bold]{display.plural(p.n, 'crossing')}[/bold], closure {escape(kn)}, Jones {k.jones}")
+    text.print(f"ends {'share a face' if d.ends_share_face else 'lie in different faces'}; {len(d.faces)} faces")
+    click.echo(str(p) if p.n else "(no crossings)", err=text is console)
     if png_out:
-        report.print(f"picture: {escape(png_out)}")
+        text.print(f"picture: {escape(png_out)}")
 
 
 @cli.command("graph")
