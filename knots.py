@@ -316,7 +316,7 @@ def named_targets(use_cache: bool = True) -> dict[str, list[PData]]:
         if use_cache:
             try:
                 util.write_text(path, json.dumps({k: [str(p) for p in v] for k, v in res.items()}))
-            except OSError:
+            except (OSError, ValueError, util.MachineState):  # a cache that cannot be written is skipped
                 pass
     _TARGETS = res
     return {k: list(v) for k, v in res.items()}

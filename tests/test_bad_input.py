@@ -2,13 +2,18 @@
 
 Every case is a command line (and the files it reads) that knot must refuse before any work
 starts: exit code 2, exactly one line on stderr, which names the value or the file and says what is
-wrong with it, and no traceback anywhere. The cases run in this process (`knot.main()` with a
-patched sys.argv), each under a time limit, so that a hang fails too. Files that carry a pickled
+wrong with it, and no traceback anywhere, and no file changed outside --out (a snapshot of the
+case's folder, with a victim folder that links point into, before and after). The cases run in this
+process (`knot.main()` with a patched sys.argv), each under a time limit, so that a hang fails too:
+FIFOs, devices, sockets and folders where a file belongs, oversized (sparse) files, zip bombs, names
+that would leave --out, numbers out of range. Files that carry a pickled
 payload (a .npy, a .pt, a YAML tag) would create the file PWNED if they were ever run; the test
 checks that they are refused and that it does not exist.
 
-Also here: a tie that does not reach its goal exits 3, and Ctrl-C in `knot train` exits 130 with a
-line saying how to resume.
+Also here: a tie that does not reach its goal exits 3; Ctrl-C in `knot train` exits 130 with a
+line saying how to resume; outputs that are devices, FIFOs, stdout or links are written through or
+followed, never replaced; rich markup in paths is printed as given; a full disk, /dev/full, a closed
+or a broken stdout exit 4 with one line and no partial file.
 
 Counting, for a before/after table (every case as a subprocess of the given command line):
 
@@ -922,7 +927,7 @@ def test_bad_input(c: Case, tmp_path, monkeypatch, capsys):
 
 
 def test_the_corpus_is_big_and_covers_every_command():
-    assert len(CASES) >= 200
+    assert len(CASES) >= 600
     assert len({c.id for c in CASES}) == len(CASES)
     commands = {c.argv[0] if c.argv[0] != "bench" else " ".join(c.argv[:2]) for c in CASES}
     assert {"targets", "show", "graph", "train", "skill-eval", "export-policies", "archive", "train-inverse", "tie",
