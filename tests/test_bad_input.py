@@ -1060,6 +1060,16 @@ def test_an_output_link_is_followed_and_a_fifo_written_through(tmp_path):
     assert (tmp_path / "pic.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_an_unstable_replay_is_one_line_without_mujoco_warnings(tmp_path):
+    """MuJoCo's own warning (printed by its C code, so only a subprocess sees it) never precedes the
+    error, and no MUJOCO_LOG.TXT appears in the working folder."""
+    (tmp_path / "t.json").write_text(trajectory(physics={"timestep": 0.4, "iterations": 1, "ls_iterations": 1}))
+    r = _knot(["replay", "t.json"], tmp_path)
+    lines = [ln for ln in (r.stdout + r.stderr).splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "unstable" in lines[0], (r.stdout, r.stderr[-2000:])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json"]
+
+
 # ---------------------------------------------------------------------------------------------
 # rich markup in user strings is shown as given, never parsed
 # ---------------------------------------------------------------------------------------------
