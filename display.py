@@ -29,8 +29,12 @@ class _LogConsole(Console):
         self.print(time.strftime("[%X]"), *objects, sep=sep, soft_wrap=True, **kw)
 
 
-ERR = _LogConsole(stderr=True, log_path=False, soft_wrap=not sys.stderr.isatty())
-OUT = Console(soft_wrap=True) if sys.stdout.isatty() else Console(soft_wrap=True, width=100_000)
+def _tty(stream) -> bool:
+    return stream is not None and stream.isatty()  # None: the descriptor is closed (`knot ... >&-`)
+
+
+ERR = _LogConsole(stderr=True, log_path=False, soft_wrap=not _tty(sys.stderr))
+OUT = Console(soft_wrap=True) if _tty(sys.stdout) else Console(soft_wrap=True, width=100_000)
 REDRAW_S = 0.5  # a terminal display's redraws, at most
 PIPE_EVERY_S = 30.0  # a plain progress line on a pipe, at most this often
 WIDTH = 80  # a display line, at most

@@ -417,7 +417,7 @@ def check_run_dir(out, level: int, resume: bool, force: bool) -> Path:
     """`knot train`'s level folder OUT/levelK, checked before any work (util.BadInput otherwise): with
     `resume` it holds a checkpoint; without, it is new or empty, or `force` (the caller clears it)."""
     d = level_dir(out, level)
-    held = (d / "checkpoint.pt").is_file()
+    held = os.path.lexists(d / "checkpoint.pt")  # a FIFO or a device there is refused when it is read
     if resume and (force or not held):
         raise util.BadInput("--resume and --force: continue the run, or clear it and start again, not both" if force
                             else f"--resume: {d} holds no checkpoint.pt to continue; leave out --resume to start a new run")

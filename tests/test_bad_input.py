@@ -1056,7 +1056,7 @@ def test_an_output_link_is_followed_and_a_fifo_written_through(tmp_path):
     assert r.returncode == 0 and stat.S_ISFIFO(os.lstat(tmp_path / "pipe").st_mode), r.stderr[-2000:]
     assert len(got[0]) == _npy_bytes(np.zeros((22, 3)))
     r = _knot(None, tmp_path, shell="{knot} show --pdata 1U2-_2O1- --png - > pic.png")  # the picture alone on stdout
-    assert r.returncode == 0 and "1 crossings" in r.stderr, r.stderr[-2000:]
+    assert r.returncode == 0 and "1 crossing," in r.stderr, r.stderr[-2000:]
     assert (tmp_path / "pic.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
