@@ -536,6 +536,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers
 
     import pictures
     import planner
+    import trajectory
 
     _local_workers(workers, _address(address))
     policies = _policies(policies)
@@ -560,7 +561,7 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers
         pool.close()
     traj_path = out / "trajectory.json"
     util.write_json(traj_path, res.trajectory)
-    start = planner.straight_points(res.trajectory)
+    start = trajectory.straight_points(res.trajectory)
     pictures.draw_strip(res.trajectory, out / "strip.png", start)
     if gif:
         pictures.draw_gif(res.trajectory, out / "tie.gif", start)
@@ -582,15 +583,15 @@ def replay_cmd(traj, points_out, as_json):
 
     Example: knot replay runs/tie/overhand_random_s0/trajectory.json --points-out final.npy
     """
-    import planner
+    import trajectory
 
     if points_out:
         _checked(util.check_out_file, points_out, "--points-out")
         if as_json and util.is_stdout(points_out):
             fail(f"--points-out {points_out} is stdout, where --json writes too: give one of them")
     try:
-        t = planner.load_trajectory(traj)
-        r = planner.replay(t)
+        t = trajectory.load_trajectory(traj)
+        r = trajectory.replay(t)
     except ValueError as e:
         msg = one_line(e)
         fail(msg if msg.startswith(str(traj)) else f"{traj}: {msg}")
@@ -601,7 +602,7 @@ def replay_cmd(traj, points_out, as_json):
         f"{'matches' if r.matches else 'DOES NOT match'} the trajectory")
     if not r.same_code:
         click.echo("warning: the trajectory was recorded with a different rope_sim.py/topology.py "
-                   f"({str(t.get('code'))[:40]!r} vs {planner.CODE_DIGEST})", err=True)
+                   f"({str(t.get('code'))[:40]!r} vs {trajectory.CODE_DIGEST})", err=True)
     if as_json:
         emit_json({"final_pdata": str(r.final_pdata), "matches": r.matches, "same_code": r.same_code})
     if not r.matches:

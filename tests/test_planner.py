@@ -14,6 +14,7 @@ import inverse
 import knots
 import planner
 import topology
+import trajectory
 from rope_sim import Curve, Pool
 
 EASY = evaluate.load_testsets()["sets"]["3-easy"]
@@ -72,7 +73,7 @@ def test_random_executor_ties_a_one_crossing_goal_and_replay_matches(pool):
     assert res.success and res.final_pdata == ONE and res.seconds < 90
     steps = res.trajectory["steps"]
     assert steps and topology.parse_pdata(steps[-1]["pdata"]) == ONE
-    rep = planner.replay(res.trajectory)
+    rep = trajectory.replay(res.trajectory)
     assert rep.matches and rep.same_code and rep.final_pdata == ONE
     assert [str(p) for p in rep.pdatas] == [s["pdata"] for s in steps]
 
@@ -84,7 +85,7 @@ def test_random_executor_ties_a_3easy_goal_and_replans(pool):
     res = planner.tie([goal], "random", budget_s=1800, seed=0, pool=pool, max_curves=1500,
                       cfg=planner.SearchConfig(search="reference"))
     assert res.success, res.stats
-    assert planner.replay(res.trajectory).matches
+    assert trajectory.replay(res.trajectory).matches
     # the loop started from states reached on the way, not only from the straight rope
     assert sum(v for k, v in res.stats["starts"].items() if k >= 1) > 0
     assert res.stats["reached"].get(2, 0) > 0
@@ -117,7 +118,7 @@ def test_budget_is_a_hard_limit(pool):
     # the batch in flight at the deadline takes depends on the machine's load, so it is not timed here.
     assert res.stats["last_batch_s"] is not None and res.stats["last_batch_s"] < 3.0
     assert res.stats["total_seconds"] >= 3.0 and res.curves > 0
-    assert planner.replay(res.trajectory).matches  # the best partial trajectory replays too
+    assert trajectory.replay(res.trajectory).matches  # the best partial trajectory replays too
 
 
 # ---- inverse model ----
@@ -191,7 +192,7 @@ def test_skills_executor_runs_agent_episodes_in_the_planner(pool):
     assert ex.describe() == "skills-C-b4"  # a non-default batch names its column
     res = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
     assert res.success, res.stats
-    assert planner.replay(res.trajectory).matches
+    assert trajectory.replay(res.trajectory).matches
     # the agents' sampling is reseeded from the search's rng: the same seed, the same run, even
     # with an executor that has already been used (as in `knot eval`, where runs share it)
     again = planner.tie([ONE], ex, budget_s=90, seed=0, pool=pool)
@@ -257,7 +258,7 @@ def shipped():
 
 def _replays(search, sim) -> None:
     """Re-execute each leaf's chain of curves from the straight rope: every node on it ends in its
-    recorded P-data and points; the deepest leaf also through `planner.replay`."""
+    recorded P-data and points; the deepest leaf also through `trajectory.replay`."""
     tree = search.tree
     parents = {n.parent for n in tree.nodes}
     leaves = [i for i in range(1, len(tree)) if i not in parents]
@@ -271,9 +272,9 @@ def _replays(search, sim) -> None:
             assert st.pdata == node.pdata and np.allclose(r.points, node.points, atol=1e-5)
             assert np.allclose(r.snapshot, node.snapshot)
     deep = max(leaves, key=lambda i: len(tree.steps_to(i)))
-    traj = planner.trajectory_dict(tree.steps_to(deep), success=False, seconds=0.0, goals=[], executor="skills",
+    traj = trajectory.trajectory_dict(tree.steps_to(deep), success=False, seconds=0.0, goals=[], executor="skills",
                                    seed=0, curves=0, budget_s=1.0, physics=search.pool.cfg)
-    assert planner.replay(traj, sim).final_pdata == tree.nodes[deep].pdata
+    assert trajectory.replay(traj, sim).final_pdata == tree.nodes[deep].pdata
 
 
 def test_a_batch_other_than_the_default_is_its_own_column(shipped):

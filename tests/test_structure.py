@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # never one of its own layer or above). knot.py, the CLI, is the top.
 LAYERS = [
     ["util", "topology", "sac", "rope_sim", "evidence"],
-    ["knots", "mdp", "sweeps.cluster"],
+    ["knots", "mdp", "trajectory", "sweeps.cluster"],
     ["pictures", "skills", "prior"],
     ["train", "inverse"],
     ["rope_env", "planner"],
