@@ -9,7 +9,8 @@ A *skill* is a policy pi(eta(q), rho(A)) -> curve that performs one Reidemeister
     passage positions, 0 for parameters a move does not have.
   * `action_to_curve(a)`: the action space, 4 numbers in [-1, 1] -> `rope_sim.Curve`; or, for
     agents trained with action_space "segment", `segment_action_to_curve(a, obs)`: the same 4
-    numbers read relative to the requested move's segments (`to_curve` / `to_action` pick).
+    numbers read relative to the requested move's segments; or, for "two-hand", 5 numbers: the
+    curve and the link a second hand holds (`two_hand_action_to_curve`; `to_curve` / `to_action` pick).
   * `step_outcome(...)`: the reward and termination rule (goal / stay / other change; a time-out
     at M curves is truncation, not termination). The reward values live in `train.TrainConfig`.
   * `agent_key(partition, src, move)`: the partition mapping (G, A, C, AC) of a transition to an agent.
@@ -416,14 +417,14 @@ class Episode:
 Policy = Callable[[np.ndarray, list, list], np.ndarray]
 
 
-def random_policy(rngs) -> Policy:
-    """The random executor as a policy: uniform actions (= uniform random curves); episode i draws
-    from its own generator rngs[i], so results do not depend on how episodes are batched."""
+def random_policy(rngs, dim: int = ACT_DIM) -> Policy:
+    """The random executor as a policy: uniform actions (= uniform random curves) of `dim` numbers;
+    episode i draws from its own generator rngs[i], so results do not depend on how episodes are batched."""
     rngs = list(rngs)
 
     def policy(obs, srcs, moves, idx=None):
         idx = range(len(obs)) if idx is None else idx
-        return np.stack([rngs[i].uniform(-1.0, 1.0, ACT_DIM) for i in idx]).astype(np.float32)
+        return np.stack([rngs[i].uniform(-1.0, 1.0, dim) for i in idx]).astype(np.float32)
 
     policy.uses_index = True
     return policy
@@ -497,7 +498,8 @@ def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: 
 #   a3 -> z_max, as in the curve space.
 # The same action means the same thing on every start, which is what raw (dx, dy) cannot give an
 # MLP; a uniform action is `move_aware_action`'s prior. The simulator still gets a Curve.
-ACTION_SPACES = ("curve", "segment")
+ACTION_SPACES = ("curve", "segment", "two-hand")
+TABLE_SPACES = ("curve", "two-hand")  # actions in table coordinates: the same on every observation
 SEG_NEAR = 0.05  # metres short of the aim point, on the grabbed link's side, at a2 = -1
 
 
@@ -572,13 +574,52 @@ def curve_to_segment_action(c: Curve, obs: np.ndarray, tol: float = 0.01) -> np.
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
+# The two-hand action space: 5 numbers in [-1, 1], a0..a3 the curve as in the curve space and
+# a4 the link the second hand holds, read like a0 (21 equal shares). A link the second hand cannot
+# hold (the grasped link, or one within rope_sim.MIN_HOLD_GAP - 1 links of it) means no second hand,
+# so "none" is among the choices and a uniform action is sometimes the one-hand curve. a4 reads
+# like a0 so that the rope's reversal maps both the same way (a0 -> -a0, a4 -> -a4).
+TWO_HAND_ACT_DIM = 5
+
+
+def act_dim(space: str = "curve") -> int:
+    """How many numbers an action of `space` has."""
+    return TWO_HAND_ACT_DIM if check_action_space(space) == "two-hand" else ACT_DIM
+
+
+def held_link(a4: float, link: int) -> int | None:
+    """a4 in [-1, 1] -> the held link (its share, as a0's), None where it cannot be held beside `link`."""
+    held = int(np.clip(math.floor((float(a4) + 1.0) / 2.0 * N_LINKS), 0, N_LINKS - 1))
+    return held if abs(held - link) >= rope_sim.MIN_HOLD_GAP else None
+
+
+def two_hand_action_to_curve(a: np.ndarray) -> Curve:
+    """5 numbers in [-1, 1] -> Curve with a second hand (see above)."""
+    a = np.clip(np.asarray(a, dtype=np.float64).reshape(-1), -1.0, 1.0)
+    if a.shape != (TWO_HAND_ACT_DIM,) or not np.isfinite(a).all():
+        raise ValueError(f"a two-hand action is {TWO_HAND_ACT_DIM} finite numbers, got {a!r}")
+    c = action_to_curve(a[:ACT_DIM])
+    return Curve(c.link, c.dx, c.dy, c.z_max, held_link(a[4], c.link))
+
+
+def curve_to_two_hand_action(c: Curve) -> np.ndarray:
+    """The inverse of `two_hand_action_to_curve` (no second hand -> a4 = a0, the grasped link's share)."""
+    a = curve_to_action(c)
+    a4 = a[0] if c.held is None else (c.held + 0.5) / N_LINKS * 2.0 - 1.0
+    return np.append(a, np.float32(a4)).astype(np.float32)
+
+
 def to_curve(a: np.ndarray, obs: np.ndarray, space: str = "curve") -> Curve:
     """An action in `space` on the observation it was chosen for -> Curve."""
+    if space == "two-hand":
+        return two_hand_action_to_curve(a)
     return segment_action_to_curve(a, obs) if space == "segment" else action_to_curve(a)
 
 
 def to_action(c: Curve, obs: np.ndarray, space: str = "curve") -> np.ndarray | None:
     """Curve -> its action in `space` for the move in `obs` (None: not expressible there)."""
+    if space == "two-hand":
+        return curve_to_two_hand_action(c)
     return curve_to_segment_action(c, obs) if space == "segment" else curve_to_action(c)
 
 
@@ -631,7 +672,7 @@ def run_episodes(pool, starts: Sequence[Start], moves: Sequence, policy: Policy,
     """Run len(starts) episodes in lockstep on `pool` (rope_sim.Pool or anything with
     .run([(snapshot, curve)]) -> [CurveResult]): at each step the policy gets the observations of all
     running episodes as one batch, `policy(obs (B, OBS_DIM), srcs, moves) -> actions (B, 4)`, and the
-    pool executes the B curves. An episode ends on any topology change or after M curves.
+    pool executes the B curves (a two-hand agent's rows: 5 numbers). An episode ends on any topology change or after M curves.
     Returns the episodes in order, each with every intermediate state (for trees, HER, archives).
     `spaces(src, move)` names the action space of the agent serving each episode (default: "curve")."""
     if len(starts) != len(moves):
@@ -651,7 +692,9 @@ def run_episodes(pool, starts: Sequence[Start], moves: Sequence, policy: Policy,
             acts = policy(obs, srcs, mvs, idx=active)
         else:
             acts = policy(obs, srcs, mvs)
-        acts = np.clip(np.asarray(acts, dtype=np.float32).reshape(len(active), ACT_DIM), -1.0, 1.0)
+        acts = np.clip(np.asarray(acts, dtype=np.float32).reshape(len(active), -1), -1.0, 1.0)
+        # each episode reads its own space's numbers (a batch may mix one- and two-hand agents)
+        acts = [a[:act_dim(eps[i].action_space)] for a, i in zip(acts, active)]
         curves = [to_curve(a, o, eps[i].action_space) for a, o, i in zip(acts, obs, active)]
         results = pool.run([(snap, c) for (snap, _, _), c in zip(cur, curves)])
         for i in active[len(results):]:  # a curve budget ran out before these episodes' next curve
@@ -690,7 +733,7 @@ def episode_transitions(e: Episode, rewards: Rewards, move=None):
     last_params = e.params[-1] if e.outcome == "timeout" else params_before[-1]
     nxt[-1] = make_obs(e.points[-1], move, last_params)
     act = e.actions
-    if relabel and e.action_space != "curve":  # the same curves, written relative to the other move
+    if relabel and e.action_space not in TABLE_SPACES:  # the same curves, written relative to the other move
         act = _rewritten_actions(e.curves, obs, e.action_space)
         if act is None:
             return None
@@ -767,6 +810,8 @@ def _sym_action(a, sym):
         a[2] = -a[2]
     if "reverse" in sym:
         a[0] = -a[0]
+        if len(a) > ACT_DIM:  # the held link of a two-hand action
+            a[ACT_DIM] = -a[ACT_DIM]
     return a
 
 
@@ -792,9 +837,9 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     f.points = [_sym_points(p, sym) for p in e.points]
     f.params = [_sym_params(p, sym) for p in e.params]
     f.pdatas = [_sym_pdata(p, sym) for p in e.pdatas]
-    if e.action_space == "curve":
+    if e.action_space in TABLE_SPACES:
         f.actions = [_sym_action(a, sym) for a in e.actions]
-        f.curves = [action_to_curve(a) for a in f.actions]
+        f.curves = [to_curve(a, None, e.action_space) for a in f.actions]
     else:  # map the curves that ran, then write them in the action space of the mapped move
         f.curves = [action_to_curve(_sym_action(curve_to_action(c), sym)) for c in e.curves]
     f.rewards = list(e.rewards)
@@ -804,7 +849,7 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     pts_before = [start.points] + f.points[:-1]
     par_before = [start.params] + f.params[:-1]
     f.obs = [make_obs(pts_before[j], move, par_before[j]) for j in range(len(f.curves))]
-    if e.action_space != "curve":
+    if e.action_space not in TABLE_SPACES:
         f.actions = _rewritten_actions(f.curves, f.obs, e.action_space)
         if f.actions is None:
             return None

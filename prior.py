@@ -60,7 +60,8 @@ class PriorData:
         `obs_dim` numbers of each observation: mdp.OBS_BASE_DIM for agents without the move frame)."""
         out = {}
         for i, (k, tr) in enumerate(sorted(self.transitions.items())):
-            b = sac.ReplayBuffer(obs_dim, ACT_DIM, max(len(tr[0]), 1), seed=seed * 1000 + 97 + i)
+            b = sac.ReplayBuffer(obs_dim, tr[1].shape[1] if len(tr[1]) else ACT_DIM, max(len(tr[0]), 1),
+                                 seed=seed * 1000 + 97 + i)
             b.add(*mdp.cut_obs(tr, obs_dim))
             out[k] = b
         return out
@@ -92,7 +93,8 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
     while data.curves < n_curves:
         b = min(batch, n_curves - data.curves)
         goals = sample(b, rng)
-        pol = (policy or mdp.random_policy)([np.random.default_rng(seed + [14, data.curves + i]) for i in range(b)])
+        rngs = [np.random.default_rng(seed + [14, data.curves + i]) for i in range(b)]
+        pol = policy(rngs) if policy else mdp.random_policy(rngs, mdp.act_dim(action_space))
         eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], pol, 1, rewards=rewards,
                                spaces=lambda s, m: action_space)
         data.curves += b
@@ -176,7 +178,7 @@ def bc_warm_start(agent: sac.SAC, obs: np.ndarray, act: np.ndarray, steps: int, 
         loss.backward()
         opt.step()
     with torch.no_grad():
-        log_std = agent.actor(O[torch.from_numpy(fit[:4096])])[1] if len(fit) else torch.zeros(1, ACT_DIM)
+        log_std = agent.actor(O[torch.from_numpy(fit[:4096])])[1] if len(fit) else torch.zeros(1, agent.act_dim)
     info.update(loglik_train_after=score(fit), loglik_holdout_after=score(hold),
                 mean_log_std_after=float(log_std.sum(-1).mean()), steps=int(steps), seconds=time.time() - t0)
     return info

@@ -16,7 +16,8 @@ from train import Archive, TrainConfig, level_sources, sample_goals
 class RopeEnv(gym.Env):
     """obs = eta(q) ++ rho(A) (mdp.OBS_DIM floats), action in [-1, 1]^4, decoded in `cfg.action_space`:
     "curve" (`mdp.action_to_curve`) or "segment" (`mdp.segment_action_to_curve`, relative to the
-    requested move's segments in the observation the action was chosen on).
+    requested move's segments in the observation the action was chosen on); in [-1, 1]^5 for
+    "two-hand" (`mdp.two_hand_action_to_curve`).
 
     reset(options={'start': mdp.Start, 'move': move}) sets the goal explicitly; otherwise the goal is
     drawn uniformly from the level's transitions with a stored source and the start uniformly from
@@ -42,7 +43,7 @@ class RopeEnv(gym.Env):
         self.space = mdp.check_action_space(cfg.action_space)
         level_sources(partition, level)
         self.observation_space = gym.spaces.Box(-50.0, 50.0, (mdp.OBS_DIM,), np.float32)  # scaled points: |xy| < 2, z < 25
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (mdp.ACT_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (mdp.act_dim(self.space),), np.float32)
         self.episode: mdp.Episode | None = None
 
     def _obs(self, params) -> np.ndarray:
@@ -69,7 +70,7 @@ class RopeEnv(gym.Env):
         snap, points, pre_params = e.current()
         obs = mdp.make_obs(points, e.move, pre_params)
         curve = mdp.to_curve(action, obs, self.space)
-        a = np.clip(np.asarray(action, dtype=np.float32).reshape(mdp.ACT_DIM), -1.0, 1.0)
+        a = np.clip(np.asarray(action, dtype=np.float32).reshape(mdp.act_dim(self.space)), -1.0, 1.0)
         r = rope_sim.run_curve(self.sim, snap, curve)
         mdp.advance(e, obs, a, curve, r, self.M, self.rewards)
         if e.outcome == "invalid":

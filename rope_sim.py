@@ -7,7 +7,7 @@ root, so the model is its own mirror image under reversal (link i <-> 20 - i, ro
 Rope-rope contacts carry a 3 mm collision skin (forces start 3 mm before the capsules touch);
 rope-table contacts have none. One model and MjData per `RopeSim`, built once.
 
-Curve (link, dx, dy, z_max). A weld (`data.eq_active`) grasps the link's centre to a mocap hand.
+Curve (link, dx, dy, z_max[, held]). A weld (`data.eq_active`) grasps the link's centre to a mocap hand.
 The hand lifts it to height radius + z_max (never pushing it down), carries it by (dx, dy) (the
 target clipped to the workspace square), lowers it to the table and holds until it has caught up,
 then releases; each segment has a cosine ease-in/out at a bounded mean speed and the mocap leads
@@ -15,6 +15,15 @@ the desired path by `lead` x velocity to cancel the weld's lag. Lowering stops (
 link is more than `block_height` above the path or presses into another link. After release the
 rope is simulated, `rest_every` steps per call, until the fastest of the 22 points moves slower
 than `rest_speed`, or up to `settle_cap_steps` (then `settled` is False).
+
+A second hand (opt-in: `held` names a link, None is the one-hand curve). A second mocap, the
+holder, pins the held link's centre at its current place (a `connect` equality, stiffer than the
+grasp weld; the link may turn about it) from the grasp until the release, so through the lift, the
+carry and the lowering, and lets go with the grasping hand, before the rope settles. The hand path
+is kept within reach of the pinned link: every corner lies within `hold_reach` x the rope length
+between the two links' centres of the pinned place (or, if the grasped link starts farther out,
+its start distance), so the two hands never stretch the chain between them. With held=None the
+holder stays inactive and the curve is the one-hand curve, bit for bit.
 
 Every curve starts from a freshly reset MjData holding only (qpos, qvel), so the result depends on
 the snapshot and the curve alone: bit-identical across calls, processes and the pool.
@@ -38,6 +47,9 @@ N_POINTS = N_LINKS + 1
 MID = N_LINKS // 2  # the root link (10)
 
 LINK_RANGE = (0, N_LINKS - 1)
+# the second hand holds a link at least this many links from the grasped one: nearer, the two
+# grippers would touch and the short chain between them cannot follow the carry
+MIN_HOLD_GAP = 3
 D_RANGE = (-0.5, 0.5)
 Z_RANGE = (1e-4, 0.07)
 
@@ -64,6 +76,13 @@ class PhysicsConfig:
     # grasp weld
     weld_solref: tuple = (0.02, 1.0)
     weld_solimp: tuple = (0.9, 0.95, 0.001)
+    # the second hand's pin (a connect: position only), the stiffest the timestep allows (2 x dt),
+    # so that the rope dragged past it does not pull the held link off its place
+    # (damping ratio 0.5: a stiffer pin for the same damping; 0.3 blows up at this timestep)
+    hold_solref: tuple = (0.01, 0.5)
+    hold_solimp: tuple = (0.9999, 0.9999, 0.001)
+    # the hand path stays within this share of the rope length between the held and the grasped link
+    hold_reach: float = 0.9
     # integration: dt 5 ms took a median 37 ms per curve against 83 ms at dt 2 ms, with the same
     # diagram as a dt 1 ms, 100-iteration reference in 92 % of curves (94 % at 2 ms); fewer Newton
     # iterations or a looser tolerance gained nothing. With these settings the P-data after a walk
@@ -112,19 +131,32 @@ def _check_range(name: str, value, lo, hi):
         raise ValueError(f"{name}={value!r} is out of range [{lo}, {hi}]")
 
 
+def _check_link(name: str, value) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}={value!r} must be an integer in [0, {N_LINKS - 1}]")
+    _check_range(name, int(value), *LINK_RANGE)
+    return int(value)
+
+
 @dataclass(frozen=True)
 class Curve:
-    """One manipulation: grasp `link`, lift to radius + z_max, move its centre by (dx, dy), lower, release."""
+    """One manipulation: grasp `link`, lift to radius + z_max, move its centre by (dx, dy), lower,
+    release. `held`: a link the second hand pins in place meanwhile (None: one hand)."""
 
     link: int
     dx: float
     dy: float
     z_max: float
+    held: int | None = None
 
     def __post_init__(self):
-        if isinstance(self.link, (bool, np.bool_)) or not isinstance(self.link, (int, np.integer)):
-            raise ValueError(f"link={self.link!r} must be an integer in [0, {N_LINKS - 1}]")
-        _check_range("link", int(self.link), *LINK_RANGE)
+        _check_link("link", self.link)
+        if self.held is not None:
+            _check_link("held", self.held)
+            if abs(int(self.held) - int(self.link)) < MIN_HOLD_GAP:
+                raise ValueError(f"held={self.held!r} is within {MIN_HOLD_GAP - 1} links of the grasped link "
+                                 f"{self.link}; the second hand holds a link at least {MIN_HOLD_GAP} away")
+            object.__setattr__(self, "held", int(self.held))
         for name in ("dx", "dy", "z_max"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -137,20 +169,21 @@ class Curve:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def to_list(self) -> list:
-        return [self.link, self.dx, self.dy, self.z_max]
+        """[link, dx, dy, z_max], and held as a fifth value when a second hand holds a link."""
+        out = [self.link, self.dx, self.dy, self.z_max]
+        return out if self.held is None else out + [self.held]
 
     @classmethod
     def from_list(cls, values) -> "Curve":
-        if len(values) != 4:
-            raise ValueError(f"a curve has 4 values (link, dx, dy, z_max), got {len(values)}")
-        link = values[0]
-        if isinstance(link, float) and link.is_integer():
-            link = int(link)
-        return cls(link, values[1], values[2], values[3])
+        if len(values) not in (4, 5):
+            raise ValueError(f"a curve has 4 values (link, dx, dy, z_max) or 5 (..., held), got {len(values)}")
+        ints = [v if not (isinstance(v, float) and v.is_integer()) else int(v) for v in (values[0], *values[4:])]
+        return cls(ints[0], values[1], values[2], values[3], ints[1] if len(ints) > 1 else None)
 
     def mirrored(self) -> "Curve":
-        """The same curve applied to the reversed rope: (20 - link, -dx, -dy, z_max)."""
-        return Curve(N_LINKS - 1 - self.link, -self.dx, -self.dy, self.z_max)
+        """The same curve applied to the reversed rope: (20 - link, -dx, -dy, z_max[, 20 - held])."""
+        held = None if self.held is None else N_LINKS - 1 - self.held
+        return Curve(N_LINKS - 1 - self.link, -self.dx, -self.dy, self.z_max, held)
 
 
 def turned_curve(c: Curve, quarter_turns: int) -> Curve:
@@ -158,7 +191,7 @@ def turned_curve(c: Curve, quarter_turns: int) -> Curve:
     dx, dy = c.dx, c.dy
     for _ in range(quarter_turns % 4):
         dx, dy = -dy, dx
-    return Curve(c.link, dx, dy, c.z_max)
+    return Curve(c.link, dx, dy, c.z_max, c.held)
 
 
 def turned_points(points: np.ndarray, quarter_turns: int) -> np.ndarray:
@@ -252,6 +285,11 @@ def build_xml(cfg: PhysicsConfig) -> str:
         f'solref="{_fmt(cfg.weld_solref)}" solimp="{_fmt(cfg.weld_solimp)}"/>'
         for i in range(N_LINKS)
     )
+    holds = "\n".join(
+        f'    <connect name="hold{i}" site1="holder" site2="c{i}" active="false" '
+        f'solref="{_fmt(cfg.hold_solref)}" solimp="{_fmt(cfg.hold_solimp)}"/>'
+        for i in range(N_LINKS)
+    )
     fr = cfg.friction
     pairs = "\n".join(
         f'    <pair geom1="table" geom2="g{i}" condim="3" margin="0" friction="{_fmt((fr[0], fr[0], fr[1], fr[2], fr[2]))}" '
@@ -278,12 +316,14 @@ def build_xml(cfg: PhysicsConfig) -> str:
       <site name="c{MID}"/>
 {link_xml(MID + 1, +1, "      ")}{link_xml(MID - 1, -1, "      ")}    </body>
     <body name="hand" mocap="true" pos="0 0 0.3"><site name="hand"/></body>
+    <body name="holder" mocap="true" pos="0 0 0.3"><site name="holder"/></body>
   </worldbody>
   <contact>
 {pairs}
   </contact>
   <equality>
 {welds}
+{holds}
   </equality>
 </mujoco>
 """
@@ -368,7 +408,10 @@ class RopeSim:
         step, worst = self._stepper(track_overlap, monitor)
         link = curve.link
         start = self._grasp(link)
+        pin = None if curve.held is None else self._hold_link(curve.held)
         top1, top2, bottom = self._waypoints(curve, start)
+        if pin is not None:
+            top1, top2, bottom = self._within_reach(pin, link, curve.held, start, top1, top2, bottom)
         phase = {"move": 0, "lower": 0, "hold": 0, "settle": 0}
         blocked, settled = False, False
         phase["move"], reason = self._lift_and_carry(start, top1, top2, step)
@@ -377,7 +420,7 @@ class RopeSim:
             reason = self._unstable()
         if not reason and not blocked:
             phase["hold"] = self._hold(link, bottom, step)
-        self._eq[:] = 0  # release
+        self._eq[:] = 0  # release (both hands)
         if not reason:
             phase["settle"], settled, reason = self._settle(step)
         if not reason:
@@ -428,6 +471,37 @@ class RopeSim:
         self._eq[:] = 0
         self._eq[link] = 1
         return start
+
+    def _hold_link(self, held: int) -> np.ndarray:
+        """Pin the centre of link `held` where it is now with the second hand; returns that place."""
+        place = self._site_xpos[self._c_ids[held]].copy()
+        self._mocap_pos[1] = place
+        self._eq[N_LINKS + held] = 1
+        return place
+
+    def _within_reach(self, pin, link: int, held: int, start, top1, top2, bottom):
+        """The hand path's corners moved so that the grasped link's joint point towards the held
+        link stays in the ball about the pinned place whose radius is hold_reach x the rope length
+        between them (half the held link and the links in between; or their start distance, if
+        larger): the lift is capped and the target pulled towards the pin. The grasp keeps the
+        link's orientation, so that joint point moves with the hand; the ball is convex, so the
+        straight segments between the corners stay inside it too."""
+        joint = self._site_xpos[self._p_ids[link if held < link else link + 1]]
+        centre = pin - (joint - start)  # the ball's centre for the hand (the grasped link's centre)
+        length = (abs(held - link) - 0.5) * self.cfg.spacing
+        reach = max(self.cfg.hold_reach * length, float(np.linalg.norm(start - centre)))
+        pin = centre
+        top1, top2, bottom = top1.copy(), top2.copy(), bottom.copy()
+        dh = float(np.hypot(*(start[:2] - pin[:2])))
+        ztop = max(start[2], min(top1[2], pin[2] + math.sqrt(max(reach * reach - dh * dh, 0.0))))
+        top1[2] = top2[2] = ztop
+        radius = math.sqrt(max(reach * reach - (ztop - pin[2]) ** 2, 0.0))
+        off = top2[:2] - pin[:2]
+        dist = float(np.hypot(*off))
+        if dist > radius:
+            xy = pin[:2] + off * (radius / dist)
+            top2[:2] = bottom[:2] = xy
+        return top1, top2, bottom
 
     def _waypoints(self, curve: Curve, start: np.ndarray):
         """The hand path's corners: above the start, above the (clipped) target, on the table there."""
