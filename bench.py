@@ -4,7 +4,9 @@
   <= 25 ms on one core (`ms_per_curve`), its overhead over bare `mj_step` <= 1.3x
   (`overhead_ratio`), curves/s with 2 workers >= 1.8x one worker's (`scaling_2_workers`), the worst
   overlap of non-adjacent capsules <= 3 mm (`max_overlap_mm`), and >= 95 % of mirrored curve pairs
-  from the straight rope giving reversed diagrams (`reversal_agreement`).
+  from the straight rope giving reversed diagrams (`reversal_agreement`). Beside them, untargeted:
+  the same curves with a second hand holding a link (`ms_per_curve_two_hand`, timed interleaved
+  with the one-hand curve, and how far the held link drifts from its pinned place).
 * `bench_topology`: >= 20,000 P-data conversions from 22 points per second (`pdata_per_s`), and the
   high-level graph to 4 crossings built in <= 10 s (`graph4_seconds`).
 * `bench_sac`: our SAC (sac.py) against Stable-Baselines3's on gymnasium Pendulum-v1, 8,000 steps,
@@ -26,7 +28,7 @@ import mujoco
 import numpy as np
 
 import topology
-from rope_sim import MID, PhysicsConfig, Pool, RopeSim, random_curve, run_curve
+from rope_sim import MID, MIN_HOLD_GAP, N_LINKS, Curve, PhysicsConfig, Pool, RopeSim, random_curve, run_curve
 from util import BadInput
 
 # ---- the rope simulator ----
@@ -90,6 +92,42 @@ def _monitored(sim: RopeSim, runs) -> tuple[bool, float, np.ndarray]:
     return same_physics, _bare_step_time(sim.model, probes), np.array([r.max_overlap_mm for r in mon])
 
 
+def _held_drift_mm(sim: RopeSim, snap, curve: Curve) -> float:
+    """The held link's worst distance (mm) from its pinned place, over every step while it is held."""
+    sim.restore(snap)
+    cid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_SITE, f"c{curve.held}")
+    place, eq = sim.data.site_xpos[cid].copy(), N_LINKS + curve.held
+    worst = [0.0]
+
+    def probe(s):
+        if s.data.eq_active[eq]:
+            worst[0] = max(worst[0], float(np.linalg.norm(s.data.site_xpos[cid] - place)))
+
+    run_curve(sim, snap, curve, monitor=probe)
+    return worst[0] * 1e3
+
+
+def _two_hand(sim: RopeSim, runs, seed: int) -> dict:
+    """The timed curves again, each once as it is and once with a held link drawn uniformly among
+    those the second hand may hold, interleaved (same states, same load); then the held links' drift."""
+    rng = np.random.default_rng(seed)
+    one, two, steps, drift = [], [], [], []
+    for snap, c, _, _ in runs:
+        ok = [j for j in range(N_LINKS) if abs(j - c.link) >= MIN_HOLD_GAP]
+        h = Curve(c.link, c.dx, c.dy, c.z_max, int(ok[rng.integers(len(ok))]))
+        for curve, out in ((c, one), (h, two)):
+            t0 = time.perf_counter()
+            r = run_curve(sim, snap, curve)
+            out.append(time.perf_counter() - t0)
+        steps.append(r.steps)
+        drift.append(_held_drift_mm(sim, snap, h))
+    drift = np.array(drift)
+    return {"ms_per_curve_two_hand": float(np.median(two) * 1e3), "ms_per_curve_one_hand_interleaved": float(np.median(one) * 1e3),
+            "steps_per_curve_two_hand": float(np.median(steps)), "held_drift_mm_median": float(np.median(drift)),
+            "held_drift_mm_p90": float(np.percentile(drift, 90)), "held_drift_mm_max": float(drift.max()),
+            "held_within_2mm": float((drift <= 2.0).mean())}
+
+
 def _scaling_and_reversal(jobs, workers: int, cfg: PhysicsConfig, npairs: int, seed: int, say):
     """Wall time of `jobs` on 1 and on `workers` processes, whether they agree, the workers' CPU per
     curve over in-process, and the reversal pairs (run on the worker pool)."""
@@ -134,6 +172,9 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
     say("overlap and bare mj_step time on the same curves")
     same_physics, bare_step, overlaps = _monitored(sim, runs)
 
+    say("the same curves with a second hand holding a link")
+    two_hand = _two_hand(sim, runs, seed + 2)
+
     # 3. scaling with workers, 4. reversal symmetry from the straight rope (on the same pool)
     say(f"throughput with 1 and {workers} workers")
     npairs = curves if pairs is None else pairs
@@ -170,6 +211,7 @@ def bench_sim(curves: int = 200, seed: int = 0, workers: int = 2, pairs: int | N
         "monitor_same_physics": bool(same_physics),
         "reversal": rev,
         "loadavg": _loadavg(),
+        **two_hand,
     })
     # the same figure restricted to start states with crossings
     ncross = np.array([topology.pdata_from_points(_points_of(sim, s)).n for s, *_ in runs])
@@ -281,6 +323,11 @@ def sim_report(fig: dict):
     tab.add_row("steps_per_curve", f"{fig['steps_per_curve']:.0f}", "", "")
     ph = fig["phase_steps_median"]
     tab.add_row("median steps move/lower/hold/settle", "/".join(f"{ph[k]:.0f}" for k in ("move", "lower", "hold", "settle")), "", "")
+    if "ms_per_curve_two_hand" in fig:
+        tab.add_row("ms_per_curve, one hand / two hands (interleaved)",
+                    f"{fig['ms_per_curve_one_hand_interleaved']:.3g} / {fig['ms_per_curve_two_hand']:.3g}", "", "")
+        tab.add_row("held link's drift, median / max mm (share within 2 mm)",
+                    f"{fig['held_drift_mm_median']:.2f} / {fig['held_drift_mm_max']:.2f} ({100 * fig['held_within_2mm']:.0f} %)", "", "")
     if "ms_per_curve_tangled" in fig:
         tab.add_row("ms_per_curve from states with crossings", f"{fig['ms_per_curve_tangled']:.3g}", "", "")
     return tab

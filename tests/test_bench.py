@@ -90,6 +90,9 @@ def test_bench_sim_cli_reports_every_figure():
     assert fig["steps_per_curve"] > 50 and fig["overhead_ratio"] > 0.5
     assert fig["pool_equals_serial"] and fig["monitor_same_physics"]
     assert sum(fig["start_state_crossings"].values()) == 10
+    assert fig["ms_per_curve_two_hand"] > 0 and fig["ms_per_curve_one_hand_interleaved"] > 0
+    assert 0 <= fig["held_drift_mm_median"] <= fig["held_drift_mm_max"] and 0 <= fig["held_within_2mm"] <= 1
+    assert "two hands" in r.output
     bad = CliRunner().invoke(knot.cli, ["bench", "sim", "--curves", "3"])
     assert bad.exit_code == 2
 
