@@ -35,7 +35,7 @@ import rope_sim
 import sac
 import topology
 import util
-from mdp import (ACT_DIM, OBS_BASE_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
+from mdp import (OBS_BASE_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
                  episode_transitions, her_copies, moves_of, partition_key, run_episodes)
 from rope_sim import N_POINTS
 from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, read_config)
@@ -89,9 +89,8 @@ class TrainConfig:
     'segment', the curve written relative to the requested move's segments (mdp.ACTION_SPACES: the
     grabbed link's place along the over segment, an aim point along the under segment, how far
     past it, z_max), so that one action means the same on every start. Uniform exploration in
-    'segment' is move-aware by construction (so `explore` must stay 'uniform'). 'two-hand': the
-    curve and a fifth number, the link a second hand holds in place meanwhile (or none;
-    mdp.two_hand_action_to_curve)."""
+    'segment' is move-aware by construction (so `explore` must stay 'uniform'). 'two-hand': the curve
+    and a fifth number, the link a second hand holds in place meanwhile, or none (mdp)."""
     buffer_capacity: int = 300_000
     """Replay capacity per agent (transitions, hindsight copies included)."""
     archive_cap: int = 200
@@ -457,9 +456,7 @@ class _Trainer:
     def obs_dim(self) -> int:
         return OBS_DIM if self.cfg.move_frame else OBS_BASE_DIM
 
-    @property
-    def act_dim(self) -> int:
-        return mdp.act_dim(self.cfg.action_space)
+    act_dim = property(lambda self: mdp.act_dim(self.cfg.action_space), doc="numbers per action (mdp.act_dim)")
 
     def spaces(self, src, move) -> str:
         """The action space of the agent serving (src, move): the run's own, for every agent."""
