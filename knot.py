@@ -100,7 +100,9 @@ def bench_sim_cmd(curves, workers, seed, as_json):
     bare mj_step time on states probed from the same curves); scaling_2_workers (>= 1.8) = curves/s
     with WORKERS processes over 1; max_overlap_mm (<= 3) = worst overlap of non-adjacent capsules over
     every step; reversal_agreement (>= 0.95) = share of mirrored pairs from the straight rope that give
-    reversed diagrams. Timings need an otherwise idle machine.
+    reversed diagrams. Beside them, ms_per_curve_two_hand: the same curves with a second hand holding
+    a link, timed interleaved with the one-hand curve, and the held link's drift from its place.
+    Timings need an otherwise idle machine.
 
     Example: knot bench sim --curves 200 --json
     """
