@@ -85,12 +85,11 @@ class TrainConfig:
     uniform, the rest carry a link of the requested move's over segment across its under segment;
     a prior over curves that reads only which links the move names, never an outcome)."""
     action_space: str = "curve"
-    """What the agents' action numbers mean: 'curve', the curve (link, dx, dy, z_max) itself, or
-    'segment', the curve written relative to the requested move's segments (mdp.ACTION_SPACES: the
-    grabbed link's place along the over segment, an aim point along the under segment, how far
-    past it, z_max), so that one action means the same on every start. Uniform exploration in
-    'segment' is move-aware by construction (so `explore` must stay 'uniform'). 'two-hand': the curve
-    and a fifth number, the link a second hand holds in place meanwhile, or none (mdp)."""
+    """What the agents' action numbers mean: 'curve', the curve (link, dx, dy, z_max) itself;
+    'segment', the curve relative to the requested move's segments (mdp.ACTION_SPACES: the grabbed
+    link's place along the over segment, an aim point along the under segment, how far past it,
+    z_max; uniform exploration there is move-aware, so `explore` must stay 'uniform'); 'two-hand',
+    the curve and a fifth number, the link a second hand holds in place meanwhile, or none."""
     buffer_capacity: int = 300_000
     """Replay capacity per agent (transitions, hindsight copies included)."""
     archive_cap: int = 200
@@ -456,8 +455,6 @@ class _Trainer:
     def obs_dim(self) -> int:
         return OBS_DIM if self.cfg.move_frame else OBS_BASE_DIM
 
-    act_dim = property(lambda self: mdp.act_dim(self.cfg.action_space), doc="numbers per action (mdp.act_dim)")
-
     def spaces(self, src, move) -> str:
         """The action space of the agent serving (src, move): the run's own, for every agent."""
         return self.cfg.action_space
@@ -465,10 +462,10 @@ class _Trainer:
     def agent(self, key):
 
         if key not in self.agents:
-            self.agents[key] = sac.SAC(self.obs_dim, self.act_dim, self.sac_cfg, seed=agent_seed(self.seed, key))
+            self.agents[key] = sac.SAC(self.obs_dim, mdp.act_dim(self.cfg.action_space), self.sac_cfg, seed=agent_seed(self.seed, key))
             if self.cfg.warm_start:
                 self._warm_start(key, self.agents[key])
-            self.buffers[key] = sac.ReplayBuffer(self.obs_dim, self.act_dim, self.cfg.buffer_capacity,
+            self.buffers[key] = sac.ReplayBuffer(self.obs_dim, mdp.act_dim(self.cfg.action_space), self.cfg.buffer_capacity,
                                                      seed=agent_seed(self.seed + 1, key))
             self.rolling.setdefault(key, deque(maxlen=self.cfg.rolling))
         return self.agents[key]
@@ -493,10 +490,10 @@ class _Trainer:
     def policy(self, deterministic: bool) -> Policy:
         def pol(obs, srcs, moves):
             keys = [agent_key(self.partition, s, m) for s, m in zip(srcs, moves)]
-            out = np.empty((len(obs), self.act_dim), np.float32)
+            out = np.empty((len(obs), mdp.act_dim(self.cfg.action_space)), np.float32)
             for k in set(keys):
                 rows = [i for i, kk in enumerate(keys) if kk == k]
-                out[rows] = self.agent(k).act(obs[rows, :self.obs_dim], deterministic=deterministic).reshape(len(rows), self.act_dim)
+                out[rows] = self.agent(k).act(obs[rows, :self.obs_dim], deterministic=deterministic).reshape(len(rows), -1)
             return out
 
         return pol
@@ -686,7 +683,7 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
     tr.archive.cap = cfg.archive_cap
     config = {"partition": tr.partition, "level": level, "seed": seed, "workers": tr.workers,
               "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(tr.sac_cfg),
-              "obs_dim": tr.obs_dim, "act_dim": tr.act_dim, "rho_dim": RHO_DIM}
+              "obs_dim": tr.obs_dim, "act_dim": mdp.act_dim(tr.cfg.action_space), "rho_dim": RHO_DIM}
     if tr.recipe is not None:
         config["recipe"] = tr.recipe
     util.write_json(d / "config.json", config)
@@ -844,11 +841,11 @@ def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
 
     def pol(obs, srcs, moves, idx=None):
         flags = random_rows[np.asarray(idx, dtype=int)]
-        out = np.empty((len(obs), tr.act_dim), np.float32)
+        out = np.empty((len(obs), mdp.act_dim(tr.cfg.action_space)), np.float32)
         if flags.any() and tr.cfg.explore == "move-aware":
             out[flags] = [mdp.move_aware_action(o, tr.rng) for o in obs[flags]]
         elif flags.any():
-            out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), tr.act_dim))
+            out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), mdp.act_dim(tr.cfg.action_space)))
         if (~flags).any():
             keep = np.nonzero(~flags)[0]
             out[keep] = agents(obs[keep], [srcs[i] for i in keep], [moves[i] for i in keep])
