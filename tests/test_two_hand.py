@@ -11,6 +11,7 @@ import mdp
 import planner
 import rope_sim as rs
 import topology
+import trajectory
 from rope_sim import N_LINKS, Curve, RopeSim, run_curve
 
 
@@ -204,7 +205,7 @@ def _two_hand_trajectory(sim):
         assert r.stable
         steps.append(planner.Step(c, topology.pdata_from_points(r.points), r.points))
         snap = r.snapshot
-    return planner.trajectory_dict(steps, success=False, seconds=1.0, goals=[], executor="test", seed=0,
+    return trajectory.trajectory_dict(steps, success=False, seconds=1.0, goals=[], executor="test", seed=0,
                                    curves=len(steps), budget_s=1.0, physics=sim.cfg)
 
 
@@ -213,11 +214,11 @@ def test_two_hand_trajectory_replays_to_its_pdata(sim, tmp_path):
 
     traj = _two_hand_trajectory(sim)
     assert [len(s["curve"]) for s in traj["steps"]] == [5, 5, 5]
-    rep = planner.replay(traj)
+    rep = trajectory.replay(traj)
     assert [str(p) for p in rep.pdatas] == [s["pdata"] for s in traj["steps"]] and rep.matches
     path = tmp_path / "t.json"
     path.write_text(json.dumps(traj))
-    assert planner.load_trajectory(path)["steps"][0]["curve"][4] == 14
+    assert trajectory.load_trajectory(path)["steps"][0]["curve"][4] == 14
     r = CliRunner().invoke(cli, ["replay", str(path), "--json"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.output.strip().splitlines()[-1])["matches"]
