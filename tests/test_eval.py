@@ -374,7 +374,7 @@ def _same_runs(a: Path, b: Path) -> None:
         out = {}
         for p in sorted((root / "runs").rglob("*.json")):
             d = json.loads(p.read_text().replace(str(root), "OUT"))
-            for k in ("seconds", "total_seconds"):
+            for k in ("seconds", "total_seconds", "search_s", "sim_s"):  # wall times
                 d.pop(k, None)
             out[str(p.relative_to(root))] = d
         return out
