@@ -275,7 +275,7 @@ def _store(job: dict, rec: dict, traj: dict | None) -> None:
 
 
 def _run_sequential(jobs, executors, workers, pool, report, done) -> None:
-    from sweeps.cluster import make_pool
+    from cluster import make_pool
 
     own_pool = pool is None
     try:
@@ -297,7 +297,7 @@ def _run_sequential(jobs, executors, workers, pool, report, done) -> None:
 def check_parallel(parallel: int | None, workers: int | None, address: str | None) -> None:
     """Before any work (BadInput, one line): without an address, --parallel × --workers processes
     fit this machine's bound; with one, the cluster accepts connections."""
-    from sweeps import cluster
+    import cluster
 
     if address is None and (parallel or 1) > 1 and parallel * (workers or 1) > util.max_local_workers():
         raise util.BadInput(f"--parallel {parallel} × --workers {workers or 1}: more than {util.max_local_workers()} "
@@ -312,7 +312,7 @@ def check_parallel(parallel: int | None, workers: int | None, address: str | Non
 def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str | None, report, done) -> None:
     """The runs as Ray tasks (`workers` CPUs each), at most `parallel` at a time (None: all), on a
     private local Ray of parallel × workers CPUs, or on the cluster at `address`."""
-    from sweeps.cluster import connect, short_temp_dir
+    from cluster import connect, short_temp_dir
 
     temp_dir = None if address else short_temp_dir()
     owns = False

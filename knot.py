@@ -471,7 +471,7 @@ def archive_cmd(path, as_json):
 # ---- planner commands (planner.py) ----
 def _make_pool(workers, address):
     """The rope worker pool: local processes, or Ray actors on the cluster at `address`."""
-    from sweeps.cluster import make_pool
+    from cluster import make_pool
 
     try:
         return make_pool(workers, address)

@@ -675,7 +675,7 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
     plans = Plans(goals, edge_ok=executor.edge_ok)
     own_pool = pool is None
     if own_pool:
-        from sweeps.cluster import make_pool
+        from cluster import make_pool
 
         pool = make_pool(workers, cfg=physics)
     try:

@@ -573,7 +573,7 @@ def train(
     up to `steps` in total (a run stops after the round of n_envs episodes that reaches `steps`, so it can
     overrun by up to n_envs x M - 1 curves). max_seconds: stop (saving everything) after this much wall time.
     progress: called with a dict of what a display shows (`display.train_progress`) after every round.
-    pool: a rope worker pool to use (e.g. `sweeps.cluster.RayPool`); the caller keeps and closes it.
+    pool: a rope worker pool to use (e.g. `cluster.RayPool`); the caller keeps and closes it.
     recipe: the recipe file the settings came from, recorded in config.json.
     Ctrl-C / SIGTERM save a checkpoint and return with 'interrupted': True.
     Returns {'out', 'steps', 'success_rate' (last evaluation), 'best_success_rate', 'curves_per_s',

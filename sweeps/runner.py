@@ -72,10 +72,10 @@ the other trials go on. Failed trials are run again on the next invocation.
 Modules: this one validates the file and drives Tune; each trial runs `sweeps.trial` in its Tune
 worker; `sweeps.report` writes the results folder (the driver does, as each trial ends).
 
-Ray: imported only inside `run_sweep` (and `sweeps.cluster`, `sweeps.trial`). Locally a private instance starts
+Ray: imported only inside `run_sweep` (and `cluster`, `sweeps.trial`). Locally a private instance starts
 with this machine's CPUs, quiet, with its session files in a short folder of the system temp
 directory that is removed afterwards (or, after a killed driver, by the next sweep); `address`
-joins an existing cluster instead (see sweeps/cluster.py: the code is shipped to it; with several
+joins an existing cluster instead (see cluster.py: the code is shipped to it; with several
 nodes, OUT must be on storage that all of them share; the driver writes the results folder).
 """
 from __future__ import annotations
@@ -627,7 +627,7 @@ def _alive(pid: int) -> bool:
 
 def _run_tune(todo: list[Trial], root: Path, address: str | None, log: Callable[[str], None],
               on_done: Callable[[str], None]) -> None:
-    from sweeps.cluster import connect, short_temp_dir
+    from cluster import connect, short_temp_dir
     from sweeps.trial import error_line, tune_trainable
 
     if not address:

@@ -24,7 +24,7 @@ def ray_head(tmp_path: Path, env: dict):
     """`ray start --head --block` (2 CPUs, free ports, its own temp folder) with environment `env`
     (which holds its RAY_AUTH_TOKEN), stopped by signalling that process only. Yields
     {'address', 'token'}."""
-    from sweeps.cluster import short_temp_dir
+    from cluster import short_temp_dir
 
     temp = short_temp_dir()
     port = free_port()

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # never one of its own layer or above). knot.py, the CLI, is the top.
 LAYERS = [
     ["util", "topology", "sac", "rope_sim", "evidence"],
-    ["knots", "mdp", "trajectory", "sweeps.cluster"],
+    ["knots", "mdp", "trajectory", "cluster"],
     ["pictures", "skills", "prior"],
     ["train", "inverse"],
     ["rope_env", "planner"],
@@ -54,13 +54,24 @@ def _project_modules() -> set:
 def test_every_module_has_a_layer_and_ships():
     import tomllib
 
-    from sweeps.cluster import CODE_MODULES
+    from cluster import CODE_MODULES
 
     assert _project_modules() == set(LAYER), "add a new module to LAYERS (and to the README's layout)"
     shipped = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["py-modules"]
     flat = {m for m in LAYER if "." not in m}
     assert set(shipped) == flat, "pyproject.toml's py-modules must list every top-level module"
-    assert set(CODE_MODULES) == flat, "sweeps/cluster.py's CODE_MODULES must list every top-level module"
+    assert set(CODE_MODULES) == flat, "cluster.py's CODE_MODULES must list every top-level module"
+
+
+def test_tie_needs_nothing_of_sweeps():
+    """The planner (`knot tie`) and everything it imports, at any depth, is outside sweeps/."""
+    seen, todo = set(), ["planner"]
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += sorted(_our_imports(m))
+    assert "cluster" in seen and not [m for m in seen if m.startswith("sweeps")], sorted(seen)
 
 
 @pytest.mark.parametrize("module", sorted(LAYER))

@@ -422,7 +422,7 @@ def test_cli_rejects_bad_file_before_ray(tmp_path):
 
 def test_no_ray_without_address():
     """make_pool without an address is rope_sim.Pool and imports nothing of Ray."""
-    code = ("import sys; from sweeps.cluster import make_pool; import rope_sim\n"
+    code = ("import sys; from cluster import make_pool; import rope_sim\n"
             "p = make_pool(1); print(type(p) is rope_sim.Pool, 'ray' in sys.modules); p.close()")
     r = subprocess.run([PY, "-c", code], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
     assert r.stdout.split() == ["True", "False"], r.stderr
@@ -635,7 +635,7 @@ POOL_CLIENT = r"""
 import json, sys
 import numpy as np
 import rope_sim
-from sweeps.cluster import make_pool, RayPool
+from cluster import make_pool, RayPool
 sim = rope_sim.RopeSim()
 snap0 = sim.reset()
 rng = np.random.default_rng(3)
@@ -785,10 +785,10 @@ def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
 
 
 def test_private_local_ray_refuses_connections_without_its_token(tmp_path):
-    """The local Ray that knot starts (sweeps.cluster.connect with no address) has token
+    """The local Ray that knot starts (cluster.connect with no address) has token
     authentication on with a fresh secret: a client without it is refused."""
     code = ("import json, os, sys, subprocess\n"
-            "from sweeps.cluster import connect, short_temp_dir\n"
+            "from cluster import connect, short_temp_dir\n"
             "import ray\n"
             "connect(None, num_cpus=1, temp_dir=short_temp_dir())\n"
             "gcs = ray.get_runtime_context().gcs_address\n"
@@ -814,7 +814,7 @@ def test_a_local_ray_instance_gets_only_the_cores_this_process_may_use():
     from util import usable_cpus
 
     code = ("import os, json; os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]}); "
-            "import util; from sweeps.cluster import make_pool; p = make_pool(); "
+            "import util; from cluster import make_pool; p = make_pool(); "
             "print(json.dumps([util.usable_cpus(), util.max_local_workers(), p.workers])); p.close()")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == [1, 4, 1]

@@ -43,9 +43,9 @@ QUIET_ENV = {
 # What a cluster needs of the package: the flat modules (pyproject's py-modules), the sweeps
 # package, and the data files that planner.py / evaluate.py find beside them.
 CODE_MODULES = ("knot", "util", "evidence", "trajectory", "rope_sim", "topology", "knots", "sac", "mdp", "rope_env", "skills", "train", "prior",
-                "inverse", "planner", "evaluate", "pictures", "bench", "display", "options")
+                "inverse", "planner", "evaluate", "pictures", "bench", "display", "options", "cluster")
 CODE_DATA = ("policies",)
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent
 
 # Ray's Unix sockets live at <temp>/session_<date>_<time>_<usec>_<pid>/sockets/<name>: about
 # 62 characters below the temp folder, and the socket path limit is 107 bytes.
