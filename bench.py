@@ -280,35 +280,6 @@ def reversal_pairs(n: int, seed: int, pool: "Pool | None" = None, cfg: PhysicsCo
     }
 
 
-def rotation_pairs(n: int, seed: int, pool: "Pool | None" = None, cfg: PhysicsConfig | None = None) -> dict:
-    """The quarter-turn test behind TrainConfig.augment_rotations: from n configurations (each
-    reached by two random curves), a random curve and the same curve turned by 90 degrees from the
-    turned configuration should give the same P-data, and points turned by 90 degrees."""
-    from rope_sim import turned_curve, turned_points, turned_snapshot
-
-    rng = np.random.default_rng(seed)
-    sim = RopeSim(cfg)
-    starts = []
-    for _ in range(n):
-        snap = sim.reset()
-        for _ in range(2):
-            snap = run_curve(sim, snap, random_curve(rng)).snapshot
-        starts.append(snap)
-    curves = [random_curve(rng) for _ in range(n)]
-    jobs = [(s, c) for s, c in zip(starts, curves)] + [(turned_snapshot(s, 1), turned_curve(c, 1))
-                                                      for s, c in zip(starts, curves)]
-    res = pool.run(jobs) if pool is not None else [run_curve(sim, s, c) for s, c in jobs]
-    agree, valid, devs = 0, 0, []
-    for ra, rb in zip(res[:n], res[n:]):
-        if not (ra.stable and rb.stable):
-            continue
-        valid += 1
-        agree += topology.pdata_from_points(ra.points) == topology.pdata_from_points(rb.points)
-        devs.append(float(np.abs(turned_points(ra.points, 1) - np.asarray(rb.points)).max()))
-    return {"rotation_agreement": agree / valid if valid else float("nan"), "pairs": n, "valid_pairs": valid,
-            "median_max_deviation_m": float(np.median(devs)) if devs else float("nan")}
-
-
 def sim_report(fig: dict):
     """`bench_sim`'s figures against SIM_TARGETS, as a rich Table."""
     from rich.table import Table

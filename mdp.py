@@ -8,9 +8,8 @@ A *skill* is a policy pi(eta(q), rho(A)) -> curve that performs one Reidemeister
     under mask | sign, left, over_before_under, under_left), the masks computed from the *current*
     passage positions, 0 for parameters a move does not have.
   * `action_to_curve(a)`: the action space, 4 numbers in [-1, 1] -> `rope_sim.Curve`; or, for
-    agents trained with action_space "segment", `segment_action_to_curve(a, obs)`: the same 4
-    numbers read relative to the requested move's segments; or, for "two-hand", 5 numbers: the
-    curve and the link a second hand holds (`two_hand_action_to_curve`; `to_curve` / `to_action` pick).
+    "two-hand", 5 numbers: the curve and the link a second hand holds (`two_hand_action_to_curve`);
+    `to_curve` / `to_action` decode and encode in any of ACTION_SPACES.
   * `step_outcome(...)`: the reward and termination rule (goal / stay / other change; a time-out
     at M curves is truncation, not termination). The reward values live in `train.TrainConfig`.
   * `agent_key(partition, src, move)`: the partition mapping (G, A, C, AC) of a transition to an agent.
@@ -41,11 +40,7 @@ OBS_POINTS_DIM = N_POINTS * 3  # 66
 # rho layout: [one-hot type (3) | over mask (21) | under mask (21) | sign, left, over_before_under, under_left (4)]
 N_PARAMS = 4
 RHO_DIM = len(MOVE_TYPES) + 2 * N_LINKS + N_PARAMS  # 49
-OBS_BASE_DIM = OBS_POINTS_DIM + RHO_DIM  # 115: eta ++ rho, what the agents shipped before the move frame see
-# move frame: per segment to act on (over, then under), its middle in action units (a0) and its
-# centroid and direction in the network's xy units; then under minus over centroid
-FRAME_DIM = 12
-OBS_DIM = OBS_BASE_DIM + FRAME_DIM  # 127
+OBS_DIM = OBS_POINTS_DIM + RHO_DIM  # 115: eta ++ rho
 ACT_DIM = 4
 MID_LINK = N_LINKS // 2
 
@@ -154,45 +149,9 @@ def unscale_eta(scaled: np.ndarray) -> np.ndarray:
     return q
 
 
-def move_frame(eta_scaled: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """Where the move's segments lie (FRAME_DIM float32), from the scaled points and rho's link masks:
-    for the over and then the under segment, [middle link coordinate as an action a0, centroid x, y,
-    unit direction x, y (rope order)], then the under centroid minus the over centroid. rho only says
-    *which* links; a mask-weighted mean of positions is a product an MLP learns badly, so it is given.
-    An R1's two segments are the same one."""
-    p = np.asarray(eta_scaled, dtype=np.float64).reshape(N_POINTS, 3)[:, :2]
-    centres = 0.5 * (p[:-1] + p[1:])  # link i's centre
-    o = len(MOVE_TYPES)
-    out, cents = [], []
-    for mask in (rho[o:o + N_LINKS], rho[o + N_LINKS:o + 2 * N_LINKS]):
-        w = np.asarray(mask, dtype=np.float64)
-        w = w / w.sum()
-        c = w @ centres
-        links = np.flatnonzero(w > 0)
-        lo, hi = int(links[0]), int(links[-1]) + 1  # the segment's first and last point
-        d = p[hi] - p[lo]
-        d = d / max(float(np.hypot(*d)), 1e-9)
-        a0 = (w @ (np.arange(N_LINKS) + 0.5)) / N_LINKS * 2.0 - 1.0
-        out += [a0, c[0], c[1], d[0], d[1]]
-        cents.append(c)
-    out += list(cents[1] - cents[0])
-    return np.asarray(out, dtype=np.float32)
-
-
 def make_obs(points: np.ndarray, move, params: Sequence[float]) -> np.ndarray:
-    """The policy input (OBS_DIM float32): scale_eta(observe(points)) ++ encode_move(move, params)
-    ++ move_frame. An agent of OBS_BASE_DIM inputs reads the first OBS_BASE_DIM numbers only."""
-    eta, rho = scale_eta(observe(points)), encode_move(move, params)
-    return np.concatenate([eta, rho, move_frame(eta, rho)])
-
-
-def cut_obs(transitions, obs_dim: int):
-    """(obs, act, rew, next_obs, terminal) with only the first `obs_dim` numbers of each observation
-    (what an agent of that input size stores); None stays None."""
-    if transitions is None:
-        return None
-    obs, act, rew, nxt, term = transitions
-    return obs[:, :obs_dim], act, rew, nxt[:, :obs_dim], term
+    """The policy input (OBS_DIM float32): scale_eta(observe(points)) ++ encode_move(move, params)."""
+    return np.concatenate([scale_eta(observe(points)), encode_move(move, params)])
 
 
 def action_to_curve(a: np.ndarray) -> Curve:
@@ -430,148 +389,17 @@ def random_policy(rngs, dim: int = ACT_DIM) -> Policy:
     return policy
 
 
-ACROSS_REACH = 0.15  # metres: how far past the under segment, along its normal, a move-aware curve may land
-
-
-def _segment_geometry(obs: np.ndarray):
-    """(xy points (22, 2), over links, under links) of the move in `obs` (rho's masks)."""
-    p = unscale_eta(obs[:OBS_POINTS_DIM])[:, :2]
-    o = OBS_POINTS_DIM + len(MOVE_TYPES)
-    over_m, under_m = obs[o:o + N_LINKS], obs[o + N_LINKS:o + 2 * N_LINKS]
-    over = np.flatnonzero(over_m > 0.5)
-    over = over if len(over) else np.flatnonzero(over_m > 0)
-    under = np.flatnonzero(under_m > 0.5)
-    under = under if len(under) else np.flatnonzero(under_m > 0)
-    return p, over, under
-
-
-def _aim_links(under: np.ndarray, link: int) -> np.ndarray:
-    """The links a curve grabbing `link` aims at: the under segment's, or for R1 (`link` on that
-    same segment) those at least 3 links from it."""
-    if link not in set(under.tolist()):
-        return under
-    far = under[np.abs(under - link) >= 3]
-    return far if len(far) else under
-
-
-def move_aware_action(obs: np.ndarray, rng: np.random.Generator, uniform_share: float = 0.25,
-                      sigma: float = 0.02) -> np.ndarray:
-    """Structured exploration, one action for one observation (eta ++ rho ...): with probability
-    `uniform_share` a uniform action, else a curve that carries a link of the requested move's over
-    segment (half the time its rope end, where it holds one) onto a link of the under segment (for
-    R1, another link of its one segment, at least 3 links away), then on past it, to the side away
-    from the grabbed link, by U(0.02, ACROSS_REACH) m along that link's normal, plus N(0, sigma) m;
-    z_max uniform. It reads only which links the move names and where the rope lies, never an
-    outcome: a prior over curves, not a demonstration. At level 1 it performs the requested move
-    about 30x as often as uniform curves do (RESULTS.md §15)."""
-    if rng.random() < uniform_share:
-        return rng.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32)
-    p, over, under = _segment_geometry(obs)
-    i = int(rng.choice(over))
-    ends = [e for e in (0, N_LINKS - 1) if e in set(over.tolist())]
-    if ends and rng.random() < 0.5:
-        i = int(rng.choice(ends))
-    j = int(rng.choice(under))
-    if i in set(under.tolist()):  # R1: another link of the same segment
-        far = under[np.abs(under - i) >= 3]
-        j = int(rng.choice(far)) if len(far) else j
-    centre = 0.5 * (p[:-1] + p[1:])
-    t = p[j + 1] - p[j]
-    normal = np.array([-t[1], t[0]]) / max(float(np.hypot(*t)), 1e-9)
-    if float(normal @ (centre[i] - centre[j])) > 0:  # to the far side, so that the carried rope lies across
-        normal = -normal
-    d = centre[j] - centre[i] + normal * rng.uniform(0.02, ACROSS_REACH) + rng.normal(0.0, sigma, 2)
-    d = np.clip(d, *rope_sim.D_RANGE)
-    return curve_to_action(Curve(i, float(d[0]), float(d[1]), float(rng.uniform(*rope_sim.Z_RANGE))))
-
-
 # ---------------------------------------------------------------------------------------------
-# the segment action space: a curve written relative to the requested move's segments
+# action spaces: what an agent's numbers mean (TrainConfig.action_space; the simulator always
+# gets a Curve)
 # ---------------------------------------------------------------------------------------------
-# An agent trained with TrainConfig.action_space = "segment" acts in 4 numbers in [-1, 1] that name a
-# curve by where it lies relative to the move rho(A) asks for, not in table coordinates:
-#   a0 -> the grabbed link, by its place along the over segment (-1 and +1 its ends);
-#   a1 -> an aim point, by arclength along the under segment (for R1: the links of that same
-#         segment at least 3 links from the grabbed one), -1 its start, +1 its end;
-#   a2 -> how far past the aim point the link lands, along the under segment's normal there, away
-#         from the grabbed link: affine onto [-SEG_NEAR, ACROSS_REACH] m;
-#   a3 -> z_max, as in the curve space.
-# The same action means the same thing on every start, which is what raw (dx, dy) cannot give an
-# MLP; a uniform action is `move_aware_action`'s prior. The simulator still gets a Curve.
-ACTION_SPACES = ("curve", "segment", "two-hand")
-TABLE_SPACES = ("curve", "two-hand")  # actions in table coordinates: the same on every observation
-SEG_NEAR = 0.05  # metres short of the aim point, on the grabbed link's side, at a2 = -1
+ACTION_SPACES = ("curve", "two-hand")
 
 
 def check_action_space(space: str) -> str:
     if space not in ACTION_SPACES:
         raise ValueError(f"unknown action space {space!r}: use {' or '.join(ACTION_SPACES)}")
     return space
-
-
-def _away_normal(p, j: int, centre_i) -> tuple[np.ndarray, np.ndarray]:
-    """Unit tangent of link j, and its normal pointing away from the grabbed link's centre."""
-    t = p[j + 1] - p[j]
-    t = t / max(float(np.hypot(*t)), 1e-9)
-    n = np.array([-t[1], t[0]])
-    return t, (-n if float(n @ (centre_i - p[j])) > 0 else n)
-
-
-def segment_action_to_curve(a: np.ndarray, obs: np.ndarray) -> Curve:
-    """A segment-space action (see above) on the observation it was chosen for -> Curve."""
-    a = np.clip(np.asarray(a, dtype=np.float64).reshape(-1), -1.0, 1.0)
-    if a.shape != (ACT_DIM,) or not np.isfinite(a).all():
-        raise ValueError(f"an action is {ACT_DIM} finite numbers, got {a!r}")
-    p, over, under = _segment_geometry(obs)
-    i = int(over[int(round((a[0] + 1.0) / 2.0 * (len(over) - 1)))])
-    aim = _aim_links(under, i)
-    centre_i = 0.5 * (p[i] + p[i + 1])
-    lengths = np.hypot(*(p[aim + 1] - p[aim]).T)
-    ends = np.cumsum(lengths)
-    u = (a[1] + 1.0) / 2.0 * float(lengths.sum())
-    k = int(min(np.searchsorted(ends, u), len(aim) - 1))
-    j = int(aim[k])
-    t, n = _away_normal(p, j, centre_i)
-    aim_point = p[j] + t * (u - float(ends[k] - lengths[k]))
-    off = -SEG_NEAR + (a[2] + 1.0) / 2.0 * (ACROSS_REACH + SEG_NEAR)
-    d = np.clip(aim_point + n * off - centre_i, *rope_sim.D_RANGE)
-    zlo, zhi = rope_sim.Z_RANGE
-    return Curve(i, float(d[0]), float(d[1]), float(np.clip(zlo + (a[3] + 1.0) / 2.0 * (zhi - zlo), zlo, zhi)))
-
-
-def curve_to_segment_action(c: Curve, obs: np.ndarray, tol: float = 0.01) -> np.ndarray | None:
-    """The segment-space action closest to curve `c` for the move in `obs` (for hindsight and
-    symmetric copies), or None where the move cannot express it: the grabbed link is not on the
-    over segment, or the landing point is more than `tol` metres from every point the aim links
-    and the offset range reach."""
-    p, over, under = _segment_geometry(obs)
-    if c.link not in set(over.tolist()):
-        return None
-    i = int(c.link)
-    aim = _aim_links(under, i)
-    centre_i = 0.5 * (p[i] + p[i + 1])
-    land = centre_i + np.array([c.dx, c.dy])
-    lengths = np.hypot(*(p[aim + 1] - p[aim]).T)
-    best = None
-    for k, j in enumerate(aim):
-        t, n = _away_normal(p, int(j), centre_i)
-        s = float(np.clip((land - p[j]) @ t, 0.0, lengths[k]))
-        q = p[j] + t * s
-        off = float(np.clip((land - q) @ n, -SEG_NEAR, ACROSS_REACH))
-        err = float(np.hypot(*(land - q - n * off)))
-        if best is None or err < best[0]:
-            best = (err, float(lengths[:k].sum()) + s, off)
-    err, u, off = best
-    if err > tol:
-        return None
-    zlo, zhi = rope_sim.Z_RANGE
-    a = np.array([
-        0.0 if len(over) == 1 else 2.0 * int(np.flatnonzero(over == i)[0]) / (len(over) - 1) - 1.0,
-        2.0 * u / max(float(lengths.sum()), 1e-9) - 1.0,
-        2.0 * (off + SEG_NEAR) / (ACROSS_REACH + SEG_NEAR) - 1.0,
-        2.0 * (c.z_max - zlo) / (zhi - zlo) - 1.0,
-    ])
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
 # The two-hand action space: 5 numbers in [-1, 1], a0..a3 the curve as in the curve space and
@@ -611,35 +439,16 @@ def curve_to_two_hand_action(c: Curve) -> np.ndarray:
 
 def to_curve(a: np.ndarray, obs: np.ndarray, space: str = "curve") -> Curve:
     """An action in `space` on the observation it was chosen for -> Curve."""
-    if space == "two-hand":
+    if check_action_space(space) == "two-hand":
         return two_hand_action_to_curve(a)
-    return segment_action_to_curve(a, obs) if space == "segment" else action_to_curve(a)
+    return action_to_curve(a)
 
 
 def to_action(c: Curve, obs: np.ndarray, space: str = "curve") -> np.ndarray | None:
     """Curve -> its action in `space` for the move in `obs` (None: not expressible there)."""
-    if space == "two-hand":
+    if check_action_space(space) == "two-hand":
         return curve_to_two_hand_action(c)
-    return curve_to_segment_action(c, obs) if space == "segment" else curve_to_action(c)
-
-
-def _rewritten_actions(curves, obs, space: str) -> list | None:
-    """The curves that ran, each written in `space` for its observation's move (hindsight and
-    symmetric copies); None if any cannot be."""
-    acts = [to_action(c, o, space) for c, o in zip(curves, obs)]
-    return None if any(a is None for a in acts) else acts
-
-
-def move_aware_policy(rngs, uniform_share: float = 0.25) -> Policy:
-    """`move_aware_action` as a policy (episode i draws from rngs[i], as `random_policy`)."""
-    rngs = list(rngs)
-
-    def policy(obs, srcs, moves, idx=None):
-        idx = range(len(obs)) if idx is None else idx
-        return np.stack([move_aware_action(o, rngs[i], uniform_share) for o, i in zip(obs, idx)]).astype(np.float32)
-
-    policy.uses_index = True
-    return policy
+    return curve_to_action(c)
 
 
 def advance(e: Episode, obs: np.ndarray, action: np.ndarray, curve: Curve, result, M: int, rewards: Rewards) -> bool:
@@ -732,12 +541,7 @@ def episode_transitions(e: Episode, rewards: Rewards, move=None):
     # passages, for a terminal step with the pre-step rho (unused: no bootstrap from terminal states)
     last_params = e.params[-1] if e.outcome == "timeout" else params_before[-1]
     nxt[-1] = make_obs(e.points[-1], move, last_params)
-    act = e.actions
-    if relabel and e.action_space not in TABLE_SPACES:  # the same curves, written relative to the other move
-        act = _rewritten_actions(e.curves, obs, e.action_space)
-        if act is None:
-            return None
-    return obs, np.stack(act).astype(np.float32), rew, nxt, term
+    return obs, np.stack(e.actions).astype(np.float32), rew, nxt, term
 
 
 def her_copies(e: Episode, rewards: Rewards) -> list:
@@ -762,26 +566,12 @@ def her_copies(e: Episode, rewards: Rewards) -> list:
 #   reverse: link i -> 20 - i   P-data: topology.reverse               action: a0 -> -a0 (link -> 20-link)
 # An episode seen through either map (or both) is another valid episode of the same MDP; its goal
 # is every move from the mapped source that yields the mapped target.
-# Quarter turns about z (about the world origin, where the workspace square is centred) are
-# symmetries too (TrainConfig.augment_rotations, off by default): the table is a plane, and a turned
-# curve from the turned configuration gave the same P-data in 60 of 60 pairs, with points within
-# 6 microns in the median pair (bench.rotation_pairs). P-data is unchanged (a rotation keeps
-# over/under and signs):
-#   rotK:    (x, y) -> K quarter turns   P-data: unchanged    action: (a1, a2) -> (-a2, a1) per turn
-# The turn is applied first, then the mirror, then the reversal.
 
 SYMMETRIES = ("mirror", "reverse", "mirror+reverse")
-ROTATIONS = ("rot90", "rot180", "rot270")
-SYMMETRIES_WITH_ROTATIONS = SYMMETRIES + tuple(
-    "+".join([r] + ([s] if s else [])) for r in ROTATIONS for s in ("",) + SYMMETRIES)
-
-
-def _quarter_turns(sym: str) -> int:
-    return next((int(part[3:]) // 90 for part in sym.split("+") if part.startswith("rot")), 0)
 
 
 def _sym_points(points, sym):
-    q = rope_sim.turned_points(np.asarray(points, dtype=np.float64).reshape(N_POINTS, 3), _quarter_turns(sym))
+    q = np.array(points, dtype=np.float64).reshape(N_POINTS, 3)
     if "mirror" in sym:
         q[:, 1] = -q[:, 1]
     if "reverse" in sym:
@@ -804,8 +594,6 @@ def _sym_pdata(p, sym):
 
 def _sym_action(a, sym):
     a = np.array(a, dtype=np.float32)
-    for _ in range(_quarter_turns(sym)):
-        a[1], a[2] = -a[2], a[1]
     if "mirror" in sym:
         a[2] = -a[2]
     if "reverse" in sym:
@@ -816,12 +604,11 @@ def _sym_action(a, sym):
 
 
 def transform_episode(e: Episode, sym: str) -> "Episode | None":
-    """The episode under a symmetry (one of SYMMETRIES_WITH_ROTATIONS: 'mirror', 'reverse',
-    'mirror+reverse', 'rot90', 'rot90+mirror', ...): points, passage positions, actions and states
-    mapped; the goal is the first move from the mapped source that yields the mapped target (None if
+    """The episode under a symmetry (one of SYMMETRIES: 'mirror', 'reverse', 'mirror+reverse'):
+    points, passage positions, actions and states mapped; the goal is the first move from the mapped source that yields the mapped target (None if
     there is none, or for invalid episodes). Snapshots are not mapped (the copy is for learning, not
-    for restarting the simulator; `rope_sim.turned_snapshot` turns one)."""
-    if sym not in SYMMETRIES_WITH_ROTATIONS:
+    for restarting the simulator)."""
+    if sym not in SYMMETRIES:
         raise ValueError(f"unknown symmetry {sym!r}")
     if e.outcome == "invalid" or not e.actions:
         return None
@@ -837,11 +624,8 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     f.points = [_sym_points(p, sym) for p in e.points]
     f.params = [_sym_params(p, sym) for p in e.params]
     f.pdatas = [_sym_pdata(p, sym) for p in e.pdatas]
-    if e.action_space in TABLE_SPACES:
-        f.actions = [_sym_action(a, sym) for a in e.actions]
-        f.curves = [to_curve(a, None, e.action_space) for a in f.actions]
-    else:  # map the curves that ran, then write them in the action space of the mapped move
-        f.curves = [action_to_curve(_sym_action(curve_to_action(c), sym)) for c in e.curves]
+    f.actions = [_sym_action(a, sym) for a in e.actions]
+    f.curves = [to_curve(a, None, e.action_space) for a in f.actions]
     f.rewards = list(e.rewards)
     f.snapshots = list(e.snapshots)
     f.ok = list(e.ok)
@@ -849,15 +633,9 @@ def transform_episode(e: Episode, sym: str) -> "Episode | None":
     pts_before = [start.points] + f.points[:-1]
     par_before = [start.params] + f.params[:-1]
     f.obs = [make_obs(pts_before[j], move, par_before[j]) for j in range(len(f.curves))]
-    if e.action_space not in TABLE_SPACES:
-        f.actions = _rewritten_actions(f.curves, f.obs, e.action_space)
-        if f.actions is None:
-            return None
     return f
 
 
-def with_images(e: Episode, rotations: bool = False) -> list[Episode]:
-    """The episode, then its images under SYMMETRIES (and the quarter turns, with `rotations`) that
-    exist: what augmentation stores."""
-    syms = SYMMETRIES_WITH_ROTATIONS if rotations else SYMMETRIES
-    return [e] + [f for f in (transform_episode(e, sym) for sym in syms) if f is not None]
+def with_images(e: Episode) -> list[Episode]:
+    """The episode, then its images under SYMMETRIES that exist: what augmentation stores."""
+    return [e] + [f for f in (transform_episode(e, sym) for sym in SYMMETRIES) if f is not None]

@@ -55,34 +55,31 @@ class PriorData:
     by_type: dict = field(default_factory=dict)  # move type -> success labels (symmetric copies included)
     labels: list = field(default_factory=list)  # (src, move, achieved) of every success label, in order
 
-    def buffers(self, seed: int = 0, obs_dim: int = OBS_DIM) -> dict:
-        """One sac.ReplayBuffer per agent key, holding exactly its prior transitions (the first
-        `obs_dim` numbers of each observation: mdp.OBS_BASE_DIM for agents without the move frame)."""
+    def buffers(self, seed: int = 0) -> dict:
+        """One sac.ReplayBuffer per agent key, holding exactly its prior transitions."""
         out = {}
         for i, (k, tr) in enumerate(sorted(self.transitions.items())):
-            b = sac.ReplayBuffer(obs_dim, tr[1].shape[1] if len(tr[1]) else ACT_DIM, max(len(tr[0]), 1),
+            b = sac.ReplayBuffer(OBS_DIM, tr[1].shape[1] if len(tr[1]) else ACT_DIM, max(len(tr[0]), 1),
                                  seed=seed * 1000 + 97 + i)
-            b.add(*mdp.cut_obs(tr, obs_dim))
+            b.add(*tr)
             out[k] = b
         return out
 
 
-def labelled_episodes(e: mdp.Episode, augment: bool = True, rotations: bool = False) -> list:
-    """A one-curve episode and (augment) its symmetric images (`rotations`: with the quarter turns);
-    invalid ones dropped."""
+def labelled_episodes(e: mdp.Episode, augment: bool = True) -> list:
+    """A one-curve episode and (augment) its symmetric images; invalid ones dropped."""
     if e.outcome == "invalid" or not e.actions:
         return []
-    return mdp.with_images(e, rotations) if augment else [e]
+    return mdp.with_images(e) if augment else [e]
 
 
 def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed, *, augment: bool = True,
-            her: bool = True, batch: int = 64, rotations: bool = False, policy=None,
-            action_space: str = "curve") -> PriorData:
+            her: bool = True, batch: int = 64, policy=None, action_space: str = "curve") -> PriorData:
     """`n_curves` random curves, one per start drawn by `sample(n, rng)`, labelled (see the module
     docstring). `seed` (an int or a list of ints) fixes the starts, the moves and the curves.
     `policy(rngs) -> mdp.Policy` replaces the random curves by a policy's (one generator per curve,
-    as `mdp.random_policy` takes), for rounds of goal-conditioned supervised learning. With
-    `action_space` "segment" the random actions are uniform in that space (mdp.ACTION_SPACES)."""
+    as `mdp.random_policy` takes), for rounds of goal-conditioned supervised learning. The actions
+    are read in `action_space` (mdp.ACTION_SPACES)."""
     if n_curves < 0:
         raise ValueError(f"n_curves={n_curves} must be >= 0")
     seed = list(np.atleast_1d(seed).astype(int))
@@ -107,7 +104,7 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
             if mdp.successor_moves(e.src).get(e.achieved):
                 data.success_curves += 1
             data.goal_curves += bool(e.success)
-            for f in labelled_episodes(e, augment, rotations):
+            for f in labelled_episodes(e, augment):
                 lab = [(f.move, episode_transitions(f, rewards))]
                 if her:
                     lab += her_copies(f, rewards)
@@ -233,18 +230,18 @@ def _collect_args(tr) -> dict:
     """`collect`'s arguments for trainer `tr`, after (pool, sample)."""
     cfg = tr.cfg
     args = dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=tr.partition, seed=[tr.seed, tr.level],
-                augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64), rotations=cfg.augment_rotations)
-    if cfg.action_space != "curve":  # absent for the curve space: its cache identity stays as before
+                augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64))
+    if cfg.action_space != "curve":  # absent for the curve space
         args["action_space"] = cfg.action_space
-    return {**args, "policy": mdp.move_aware_policy} if cfg.explore == "move-aware" else args
+    return args
 
 
 def _cache_ident(tr, args: dict) -> str:
     """What the prior data depends on: `collect`'s arguments, and the start archive."""
     start = tr.dir / "archive_start.npz"
     digest = hashlib.sha256(util.read_bytes(start, "knot archive", 2**31)).hexdigest() if start.is_file() else ""
-    args = {**args, "policy": args["policy"].__name__} if "policy" in args else args  # uniform: as before
-    return json.dumps({"format": "knot-prior-v1", **args, "rewards": dataclasses.astuple(args["rewards"]),
+    # v2: observations of eta ++ rho only (v1 caches also held a 12-number move frame)
+    return json.dumps({"format": "knot-prior-v2", **args, "rewards": dataclasses.astuple(args["rewards"]),
                        "start": digest}, sort_keys=True)
 
 
@@ -296,7 +293,7 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
     info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
             "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
             "collect_seconds": time.time() - t0, "fresh": bool(fresh), "cached": cached, "bc": {}}
-    for key, buf in data.buffers(tr.seed, tr.obs_dim).items():
+    for key, buf in data.buffers(tr.seed).items():
         tr.agent(key)
         tr.learn_from[key] = MixedBuffer(tr.buffers[key], buf, cfg.prior_ratio)
     if fresh:
@@ -306,7 +303,7 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
                 tr.archive.add(p, snap, pts)
         if cfg.bc_steps > 0:
             for i, (key, (o, a)) in enumerate(sorted(data.successes.items())):
-                info["bc"][key] = bc_warm_start(tr.agent(key), o[:, :tr.obs_dim], a, cfg.bc_steps, tr.sac_cfg.batch_size,
+                info["bc"][key] = bc_warm_start(tr.agent(key), o, a, cfg.bc_steps, tr.sac_cfg.batch_size,
                                                 tr.sac_cfg.actor_lr, seed=tr.seed * 1000 + 31 + i)
             tr.save_agents("bc", sorted(data.successes))
     info["step"] = tr.step

@@ -14,10 +14,9 @@ from train import Archive, TrainConfig, level_sources, sample_goals
 
 
 class RopeEnv(gym.Env):
-    """obs = eta(q) ++ rho(A) (mdp.OBS_DIM floats), action in [-1, 1]^4, decoded in `cfg.action_space`:
-    "curve" (`mdp.action_to_curve`) or "segment" (`mdp.segment_action_to_curve`, relative to the
-    requested move's segments in the observation the action was chosen on); in [-1, 1]^5 for
-    "two-hand" (`mdp.two_hand_action_to_curve`).
+    """obs = eta(q) ++ rho(A) (mdp.OBS_DIM floats), action in [-1, 1]^4, decoded in `cfg.action_space`
+    (mdp.ACTION_SPACES; "curve": `mdp.action_to_curve`); in [-1, 1]^5 for "two-hand"
+    (`mdp.two_hand_action_to_curve`).
 
     reset(options={'start': mdp.Start, 'move': move}) sets the goal explicitly; otherwise the goal is
     drawn uniformly from the level's transitions with a stored source and the start uniformly from

@@ -206,40 +206,6 @@ class Curve:
         return Curve(N_LINKS - 1 - self.link, -self.dx, -self.dy, self.z_max, held)
 
 
-def turned_curve(c: Curve, quarter_turns: int) -> Curve:
-    """The curve turned by quarter_turns x 90 degrees about z: (dx, dy) -> (-dy, dx) per turn."""
-    dx, dy = c.dx, c.dy
-    for _ in range(quarter_turns % 4):
-        dx, dy = -dy, dx
-    return Curve(c.link, dx, dy, c.z_max, c.held)
-
-
-def turned_points(points: np.ndarray, quarter_turns: int) -> np.ndarray:
-    """Points (..., 3) turned by quarter_turns x 90 degrees about the world z axis: (x, y) -> (-y, x) per turn."""
-    q = np.array(points, dtype=np.float64)
-    for _ in range(quarter_turns % 4):
-        q[..., 0], q[..., 1] = -q[..., 1].copy(), q[..., 0].copy()
-    return q
-
-
-def turned_snapshot(snap: np.ndarray, quarter_turns: int) -> np.ndarray:
-    """A snapshot turned by quarter_turns x 90 degrees about the world z axis: the root link's (link
-    10's free joint) position and linear velocity turned, its orientation pre-multiplied by the turn;
-    the hinge angles and the root's angular velocity (in its own frame) are relative and unchanged."""
-    out = np.array(snap, dtype=np.float64)
-    k = quarter_turns % 4
-    half = 0.25 * math.pi * k
-    qw, qz = math.cos(half), math.sin(half)  # the turn (w, 0, 0, z)
-    for _ in range(k):  # position xy, then (after nq) linear velocity xy
-        out[0], out[1] = -out[1], out[0]
-    w, x, y, z = out[3:7]
-    out[3:7] = (qw * w - qz * z, qw * x - qz * y, qw * y + qz * x, qw * z + qz * w)
-    nq = 7 + 2 * (N_LINKS - 1)
-    for _ in range(k):
-        out[nq], out[nq + 1] = -out[nq + 1], out[nq]
-    return out
-
-
 def random_curve(rng: np.random.Generator) -> Curve:
     """A curve drawn uniformly over the ranges."""
     return Curve(

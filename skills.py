@@ -21,7 +21,7 @@ import numpy as np
 import mdp
 import sac
 import util
-from mdp import (OBS_BASE_DIM, OBS_DIM, Episode, Policy, Rewards, agent_key, move_type, partition_key, random_policy,
+from mdp import (OBS_DIM, Episode, Policy, Rewards, agent_key, move_type, partition_key, random_policy,
                  run_episodes, successor_moves)
 
 
@@ -123,10 +123,10 @@ class Skills:
                 agents[k] = load_agent(f)
                 spaces[k] = conf["train"].get("action_space", "curve")
                 mdp.check_action_space(spaces[k])
-                if agents[k].obs_dim not in (OBS_BASE_DIM, OBS_DIM) or agents[k].act_dim != mdp.act_dim(spaces[k]):
+                if agents[k].obs_dim != OBS_DIM or agents[k].act_dim != mdp.act_dim(spaces[k]):
                     raise ValueError(f"{f}: an agent for observations of {agents[k].obs_dim} and actions of "
                                      f"{agents[k].act_dim}, not a rope skill of the {spaces[k]} space "
-                                     f"({OBS_BASE_DIM} or {OBS_DIM}, {mdp.act_dim(spaces[k])})")
+                                     f"({OBS_DIM}, {mdp.act_dim(spaces[k])})")
         if not agents:
             raise ValueError(f"{path}: no agent files in best/ or last/")
         return cls(agents, partition, M, rewards, source=str(path), spaces=spaces)
@@ -159,9 +159,8 @@ class Skills:
 
     def act(self, obs: np.ndarray, srcs: Sequence, moves: Sequence, deterministic: bool = False) -> np.ndarray:
         """Batched actions: obs (B, OBS_DIM) with each row's source P-data and move; rows are grouped
-        by agent so each agent runs one forward pass. An agent without the move frame reads the first
-        OBS_BASE_DIM numbers of each row. With two-hand agents among them the rows have 5 numbers, and
-        a one-hand agent's fifth (unread) is its first."""
+        by agent so each agent runs one forward pass. With two-hand agents among them the rows have 5
+        numbers, and a one-hand agent's fifth (unread) is its first."""
         obs = np.asarray(obs, np.float32).reshape(-1, OBS_DIM)
         keys = [self.key_for(s, m) for s, m in zip(srcs, moves)]
         width = max(a.act_dim for a in self.agents.values())
@@ -170,7 +169,7 @@ class Skills:
             rows = [i for i, kk in enumerate(keys) if kk == k]
             a = self.agents[k]
             # exact: the same actions on any CPU, so that an eval record replays anywhere
-            out[rows, :a.act_dim] = a.act(obs[rows, :a.obs_dim], deterministic=deterministic, exact=True).reshape(len(rows), a.act_dim)
+            out[rows, :a.act_dim] = a.act(obs[rows], deterministic=deterministic, exact=True).reshape(len(rows), a.act_dim)
             out[rows, a.act_dim:] = out[rows, :1]
         return out
 

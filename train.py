@@ -35,7 +35,7 @@ import rope_sim
 import sac
 import topology
 import util
-from mdp import (OBS_BASE_DIM, OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
+from mdp import (OBS_DIM, RHO_DIM, Episode, Policy, Rewards, Start, agent_key, crossings,
                  episode_transitions, her_copies, moves_of, partition_key, run_episodes)
 from rope_sim import N_POINTS
 from skills import (EVAL_SEED, agent_seed, evaluate_goals, level_dirs, load_agent, read_config)
@@ -68,28 +68,15 @@ class TrainConfig:
     augment: bool = True
     """Also store every episode (and its hindsight copies) under the rope's mirror and reversal
     symmetries (4x the data per curve)."""
-    augment_rotations: bool = False
-    """With augment: also under the quarter turns about z (16x the data per curve; mdp.ROTATIONS),
-    which keep the P-data of a rope lying on the table."""
-    move_frame: bool = False
-    """The agents also see where the move's segments lie: their middle links and centroids and the
-    vector between them (mdp.move_frame; 127 inputs instead of 115)."""
     random_steps: int = 1000
     """Uniform random actions for the first this many real steps (curves) of a run."""
     random_frac: float = 0.2
     """After that, this share of the episodes still runs uniform random actions (exploration that
     keeps feeding the buffer successes and hindsight copies; off-policy SAC learns from them)."""
-    explore: str = "uniform"
-    """What the exploring curves are (the first random_steps, the random_frac episodes and the
-    prior data): 'uniform' random curves, or 'move-aware' (mdp.move_aware_action: a quarter
-    uniform, the rest carry a link of the requested move's over segment across its under segment;
-    a prior over curves that reads only which links the move names, never an outcome)."""
     action_space: str = "curve"
-    """What the agents' action numbers mean: 'curve', the curve (link, dx, dy, z_max) itself;
-    'segment', the curve relative to the requested move's segments (mdp.ACTION_SPACES: the grabbed
-    link's place along the over segment, an aim point along the under segment, how far past it,
-    z_max; uniform exploration there is move-aware, so `explore` must stay 'uniform'); 'two-hand',
-    the curve and a fifth number, the link a second hand holds in place meanwhile, or none."""
+    """What the agents' action numbers mean (mdp.ACTION_SPACES): 'curve', the curve (link, dx, dy,
+    z_max) itself; 'two-hand', the curve and a fifth number, the link a second hand holds in place
+    meanwhile, or none."""
     buffer_capacity: int = 300_000
     """Replay capacity per agent (transitions, hindsight copies included)."""
     archive_cap: int = 200
@@ -114,10 +101,6 @@ class TrainConfig:
     """Window (episodes) of the rolling success rate per agent."""
     torch_threads: int = 1
     """torch.set_num_threads for the learner (1 suits a shared 2-core box)."""
-    warm_start: bool = False
-    """C / AC, level k > 0: a new agent starts from the actor and critics (not alpha, which starts
-    at init_alpha; fresh optimisers) of the previous levels' best agent serving the fewest-crossings
-    fallback of its key (G{k-1}, then G{k-2}, ...), instead of from scratch."""
     prior_curves: int = 0
     """Prior data (prior.py): this many single random curves from the level's start archive, each
     labelled in hindsight with every move it performs, before the online episodes; they count as
@@ -446,15 +429,10 @@ class _Trainer:
         self.eval_curves = 0
         self.elapsed = 0.0  # wall seconds of earlier sessions (resume)
         self.last_eval: dict = {}
-        self.warm_started: dict = {}  # key -> the agent file it started from
         self.learn_from: dict = {}  # key -> what its updates sample (prior.MixedBuffer), else its buffer
         self.rng = np.random.default_rng([seed, level, 11])
 
     # -- agents ----------------------------------------------------------------------------------
-    @property
-    def obs_dim(self) -> int:
-        return OBS_DIM if self.cfg.move_frame else OBS_BASE_DIM
-
     def spaces(self, src, move) -> str:
         """The action space of the agent serving (src, move): the run's own, for every agent."""
         return self.cfg.action_space
@@ -462,30 +440,11 @@ class _Trainer:
     def agent(self, key):
 
         if key not in self.agents:
-            self.agents[key] = sac.SAC(self.obs_dim, mdp.act_dim(self.cfg.action_space), self.sac_cfg, seed=agent_seed(self.seed, key))
-            if self.cfg.warm_start:
-                self._warm_start(key, self.agents[key])
-            self.buffers[key] = sac.ReplayBuffer(self.obs_dim, mdp.act_dim(self.cfg.action_space), self.cfg.buffer_capacity,
+            self.agents[key] = sac.SAC(OBS_DIM, mdp.act_dim(self.cfg.action_space), self.sac_cfg, seed=agent_seed(self.seed, key))
+            self.buffers[key] = sac.ReplayBuffer(OBS_DIM, mdp.act_dim(self.cfg.action_space), self.cfg.buffer_capacity,
                                                      seed=agent_seed(self.seed + 1, key))
             self.rolling.setdefault(key, deque(maxlen=self.cfg.rolling))
         return self.agents[key]
-
-    def _warm_start(self, key: str, agent) -> None:
-
-        if self.partition not in ("C", "AC") or self.level == 0:
-            return
-        mtype = key.partition("_")[2]  # AC keys are G{n}_{move type}
-        for c in range(self.level - 1, -1, -1):
-            f = level_dir(self.dir.parent, c) / "best" / f"{partition_key(self.partition, c, mtype)}.pt"
-            if f.is_file():
-                src = load_agent(f)
-                if src.obs_dim != agent.obs_dim:
-                    raise ValueError(f"warm start from {f}: an agent of {src.obs_dim} inputs, this run's have "
-                                     f"{agent.obs_dim} (--move-frame must match)")
-                for name in ("actor", "critic", "critic_target"):
-                    getattr(agent, name).load_state_dict(getattr(src, name).state_dict())
-                self.warm_started[key] = str(f)
-                return
 
     def policy(self, deterministic: bool) -> Policy:
         def pol(obs, srcs, moves):
@@ -493,7 +452,7 @@ class _Trainer:
             out = np.empty((len(obs), mdp.act_dim(self.cfg.action_space)), np.float32)
             for k in set(keys):
                 rows = [i for i, kk in enumerate(keys) if kk == k]
-                out[rows] = self.agent(k).act(obs[rows, :self.obs_dim], deterministic=deterministic).reshape(len(rows), -1)
+                out[rows] = self.agent(k).act(obs[rows], deterministic=deterministic).reshape(len(rows), -1)
             return out
 
         return pol
@@ -626,15 +585,8 @@ def train(
     return result
 
 
-EXPLORE = ("uniform", "move-aware")
-
-
 def _check_config(cfg: TrainConfig) -> None:
-    if cfg.explore not in EXPLORE:
-        raise ValueError(f"explore={cfg.explore!r} must be one of {', '.join(EXPLORE)}")
     mdp.check_action_space(cfg.action_space)
-    if cfg.action_space != "curve" and cfg.explore != "uniform":
-        raise ValueError(f"explore={cfg.explore!r} needs action_space='curve' (uniform segment actions already aim at the move)")
     if not 0.0 <= cfg.random_frac <= 1.0:
         raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
     if not cfg.checkpoint_seconds > 0:
@@ -680,7 +632,7 @@ def _start(tr: _Trainer, pool, out: Path) -> None:
     tr.archive.cap = cfg.archive_cap
     config = {"partition": tr.partition, "level": level, "seed": seed, "workers": tr.workers,
               "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(tr.sac_cfg),
-              "obs_dim": tr.obs_dim, "act_dim": mdp.act_dim(tr.cfg.action_space), "rho_dim": RHO_DIM}
+              "obs_dim": OBS_DIM, "act_dim": mdp.act_dim(tr.cfg.action_space), "rho_dim": RHO_DIM}
     if tr.recipe is not None:
         config["recipe"] = tr.recipe
     util.write_json(d / "config.json", config)
@@ -704,11 +656,24 @@ def _resume(tr: _Trainer) -> None:
     util.write_text(metrics, "".join(ln + "\n" for ln in kept))
 
 
+# settings earlier versions had, at the value that means "off": a run that had it off resumes
+RETIRED = {"move_frame": False, "explore": "uniform", "warm_start": False, "augment_rotations": False}
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """The TrainConfig a run's config.json recorded (ValueError for a setting this version lacks)."""
+    d = dict(d)
+    for k, off in RETIRED.items():
+        if k in d and d.pop(k) != off:
+            raise ValueError(f"it was trained with {k}, which this version no longer has")
+    return util.typed_dataclass(TrainConfig, d, "train")
+
+
 def _saved_configs(d: Path):
     """(TrainConfig, SACConfig) of the run in level folder d, from its config.json (ValueError naming it)."""
     saved = read_config(d)
     try:
-        cfg = util.typed_dataclass(TrainConfig, saved["train"], "train")
+        cfg = config_from_dict(saved["train"])
         sac_cfg = sac.config_from_dict(util.check_types(sac.SACConfig, saved["sac"], "sac", unknown_ok=True))
         _check_config(cfg)
     except (KeyError, TypeError, ValueError) as e:
@@ -751,7 +716,6 @@ def _result(tr: _Trainer, out, wall, interrupted) -> dict:
         "seconds": wall,
         "archive": {"states": len(tr.archive.states()), "configurations": len(tr.archive)} if hasattr(tr, "archive") else {},
         "interrupted": interrupted,
-        "warm_started": dict(tr.warm_started),
     }
 
 
@@ -781,7 +745,7 @@ def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
         tr.agent(key)
         if not is_random:
             tr.rolling[key].append(e.success)
-        for f in mdp.with_images(e, cfg.augment_rotations) if cfg.augment else [e]:
+        for f in mdp.with_images(e) if cfg.augment else [e]:
             _store(tr, f, rewards)
     return new
 
@@ -836,15 +800,13 @@ def _shown(tr: _Trainer, steps: int, rates, roll: dict) -> dict:
 
 
 def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
-    """The agents' stochastic policy, with exploring actions (TrainConfig.explore) for the flagged episodes."""
+    """The agents' stochastic policy, with uniform random actions for the flagged episodes."""
     agents = tr.policy(deterministic=False)
 
     def pol(obs, srcs, moves, idx=None):
         flags = random_rows[np.asarray(idx, dtype=int)]
         out = np.empty((len(obs), mdp.act_dim(tr.cfg.action_space)), np.float32)
-        if flags.any() and tr.cfg.explore == "move-aware":
-            out[flags] = [mdp.move_aware_action(o, tr.rng) for o in obs[flags]]
-        elif flags.any():
+        if flags.any():
             out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), mdp.act_dim(tr.cfg.action_space)))
         if (~flags).any():
             keep = np.nonzero(~flags)[0]
@@ -859,12 +821,12 @@ def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
     """An episode's transitions into its agent's buffer, and its hindsight copies into theirs."""
     key = agent_key(tr.partition, e.src, e.move)
     tr.agent(key)
-    tr.buffers[key].add(*mdp.cut_obs(episode_transitions(e, rewards), tr.obs_dim))
+    tr.buffers[key].add(*episode_transitions(e, rewards))
     if tr.cfg.her:
         for m, trans in her_copies(e, rewards):
             k2 = agent_key(tr.partition, e.src, m)
             tr.agent(k2)
-            tr.buffers[k2].add(*mdp.cut_obs(trans, tr.obs_dim))
+            tr.buffers[k2].add(*trans)
 
 
 def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):

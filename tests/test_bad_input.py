@@ -562,7 +562,7 @@ case("eval-policies", EVAL[:4] + ["skills", "--policies", "{d}/none"] + EVAL[5:]
 for opt, v, why in [("--level", "-1", "--level"), ("--level", "11", "--level"), ("--steps", "0", "--steps"),
                     ("--partition", "X", "--partition"), ("--hidden", "abc", "--hidden"), ("--hidden", "0,0", "--hidden"),
                     ("--hidden", "99999,2", "--hidden"), ("--M", "0", "M=0"), ("--M", "1000", "M=1000"),
-                    ("--n-envs", "0", "n_envs=0"), ("--random-frac", "2", "random_frac=2"), ("--explore", "segments", "explore="),
+                    ("--n-envs", "0", "n_envs=0"), ("--random-frac", "2", "random_frac=2"), ("--action-space", "segments", "action space"),
                     ("--reward-goal", "nan", "--reward-goal"), ("--reward-stay", "x", "--reward-stay"),
                     ("--gamma", "2", "gamma"), ("--buffer-capacity", "0", "buffer_capacity=0"),
                     ("--buffer-capacity", "1000000000", "buffer_capacity=1000000000"),

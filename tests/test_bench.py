@@ -51,27 +51,6 @@ def run_curve_from_straight(sim, curve):
     return rope_sim.run_curve(sim, sim.reset(), curve).snapshot
 
 
-def test_quarter_turns_keep_the_topology():
-    """The premise of TrainConfig.augment_rotations: a curve turned by 90 degrees from the turned
-    configuration gives the same P-data (points agree to about a centimetre, as a translated rope's
-    do: the physics is close to, not exactly, invariant)."""
-    import rope_sim
-
-    sim = rope_sim.RopeSim()
-    snap = run_curve_from_straight(sim, rope_sim.Curve(5, 0.1, 0.15, 0.04))
-    sim.restore(rope_sim.turned_snapshot(snap, 1))
-    q = sim.points()
-    sim.restore(snap)
-    p = sim.points()
-    assert np.allclose(q, np.stack([-p[:, 1], p[:, 0], p[:, 2]], 1), atol=1e-12)
-    assert np.allclose(rope_sim.turned_snapshot(snap, 4), snap)
-    c = rope_sim.Curve(3, 0.2, -0.1, 0.03)
-    assert rope_sim.turned_curve(c, 1) == rope_sim.Curve(3, 0.1, 0.2, 0.03)
-    with bench.Pool(2) as pool:
-        rot = bench.rotation_pairs(24, seed=4, pool=pool)
-    assert rot["valid_pairs"] >= 22 and rot["rotation_agreement"] >= 0.9, rot
-
-
 def test_reversal_pairs_without_a_pool_equal_the_pool():
     with bench.Pool(1) as pool:
         a = bench.reversal_pairs(6, seed=3, pool=pool)

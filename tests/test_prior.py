@@ -93,17 +93,6 @@ def test_a_policy_replaces_the_random_curves(pool, arch, data):
     np.testing.assert_array_equal(got.transitions["G0"][1], np.tile(fixed, (len(got.transitions["G0"][1]), 1)))
 
 
-def test_quarter_turns_add_their_images_to_the_prior_data(pool, arch, data):
-    """With rotations the same curves give four times the transitions and the labels (each image is
-    also turned 3 ways), and the same set of labels (a turn keeps every state and move)."""
-    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
-    turned = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], rotations=True)
-    assert turned.success_curves == data.success_curves and len(turned.labels) == 4 * len(data.labels)
-    assert set(map(str, turned.labels)) == set(map(str, data.labels))
-    assert len(turned.transitions["G0"][0]) == 4 * len(data.transitions["G0"][0])
-    np.testing.assert_array_equal(turned.transitions["G0"][1][0], data.transitions["G0"][1][0])
-
-
 def test_bc_raises_the_log_likelihood_of_the_successes(data):
     obs, act = data.successes["G0"]
     agent = sac.SAC(mdp.OBS_DIM, mdp.ACT_DIM, sac.SACConfig(hidden=(32, 32)), seed=0)
@@ -139,28 +128,10 @@ def test_mixed_buffer_draws_the_ratio_from_each():
     assert mix.sample(8)[2].tolist() == [1, 1, 0, 0, 0, 0, 0, 0]
 
 
-def test_move_aware_prior_data_is_labelled_by_topology_and_seeded(pool, arch, data):
-    """Structured exploration (mdp.move_aware_policy) in place of the uniform curves: other
-    actions, the same hindsight labelling (each label is the move topology computes), and a seed
-    fixes them."""
-    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
-    got = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], policy=mdp.move_aware_policy)
-    assert got.curves == 48 and not np.array_equal(got.transitions["G0"][1][:8], data.transitions["G0"][1][:8])
-    for src, move, achieved in got.labels:
-        assert topology.apply_move(src, move) == achieved
-        assert move in mdp.successor_moves(src)[achieved]
-    again = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], policy=mdp.move_aware_policy)
-    for x, y in zip(again.transitions["G0"], got.transitions["G0"]):
-        np.testing.assert_array_equal(x, y)
-
-
-@pytest.mark.parametrize("move_frame,explore,space", [(False, "uniform", "curve"), (True, "uniform", "curve"),
-                                                     (False, "move-aware", "curve"), (False, "uniform", "segment")])
-def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore, space):
+def test_training_with_prior_data_end_to_end(tmp_path):
     cfg = train.TrainConfig(n_envs=4, random_steps=0, eval_every=0, eval_episodes=4, checkpoint_every=1000,
                             level0_variants=4, buffer_capacity=5000, log_seconds=0.0, M=3,
-                            prior_curves=24, bc_steps=5, reward_stay=-0.05, reward_other=-0.25,
-                            move_frame=move_frame, explore=explore, action_space=space)
+                            prior_curves=24, bc_steps=5, reward_stay=-0.05, reward_other=-0.25)
     sac_cfg = sac.SACConfig(hidden=(16, 16), learning_starts=16, batch_size=16)
     out = tmp_path / "run"
     r = train.train("C", 0, steps=40, workers=1, seed=0, out=out, cfg=cfg, sac_cfg=sac_cfg, progress=False)
@@ -174,10 +145,9 @@ def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore, spac
     # a resumed run reads the same prior data back from the run folder and keeps its step count; a
     # copy without the cache collects it again and continues to the same agent
     assert (d / prior.CACHE).is_file() and not pri[0]["cached"]
-    if not move_frame:
-        twin = tmp_path / "twin"
-        shutil.copytree(out, twin)
-        (twin / "level0" / prior.CACHE).unlink()
+    twin = tmp_path / "twin"
+    shutil.copytree(out, twin)
+    (twin / "level0" / prior.CACHE).unlink()
     r2 = train.train("C", 0, steps=48, workers=1, seed=0, out=out, resume=True, cfg=cfg, sac_cfg=sac_cfg,
                      progress=False)
     lines = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
@@ -185,22 +155,19 @@ def test_training_with_prior_data_end_to_end(tmp_path, move_frame, explore, spac
     assert len(pri2) == 2 and not pri2[1]["fresh"] and pri2[1]["transitions"] == pri[0]["transitions"]
     assert pri2[1]["cached"] and pri2[1]["success_labels"] == pri[0]["success_labels"]
     assert r2["steps"] >= 48
-    if not move_frame:
-        r3 = train.train("C", 0, steps=48, workers=1, seed=0, out=twin, resume=True, cfg=cfg, sac_cfg=sac_cfg,
-                         progress=False)
-        assert r3["steps"] == r2["steps"] and r3["updates"] == r2["updates"]
-        a, b = sac.SAC.load(d / "last" / "G0.pt"), sac.SAC.load(twin / "level0" / "last" / "G0.pt")
-        for x, y in zip(a.actor.state_dict().values(), b.actor.state_dict().values()):
-            torch.testing.assert_close(x, y, rtol=0, atol=0)
-    # the agents' input size follows --move-frame, in the files and the config, across the resume
-    dim = mdp.OBS_DIM if move_frame else mdp.OBS_BASE_DIM
-    assert json.loads((d / "config.json").read_text())["obs_dim"] == dim
+    r3 = train.train("C", 0, steps=48, workers=1, seed=0, out=twin, resume=True, cfg=cfg, sac_cfg=sac_cfg,
+                     progress=False)
+    assert r3["steps"] == r2["steps"] and r3["updates"] == r2["updates"]
+    a, b = sac.SAC.load(d / "last" / "G0.pt"), sac.SAC.load(twin / "level0" / "last" / "G0.pt")
+    for x, y in zip(a.actor.state_dict().values(), b.actor.state_dict().values()):
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
+    # the trained folder loads as skills that act as its agent does
+    assert json.loads((d / "config.json").read_text())["obs_dim"] == mdp.OBS_DIM
     sk = skills.Skills.load(out)
-    assert sk.agents["G0"].obs_dim == dim
-    assert json.loads((d / "config.json").read_text())["train"]["action_space"] == space
-    assert sk.space_for(topology.parse_pdata(""), mdp.moves_of(topology.parse_pdata(""))[0]) == space
+    assert sk.agents["G0"].obs_dim == mdp.OBS_DIM
     s0 = topology.parse_pdata("")
     m = mdp.moves_of(s0)[0]
+    assert sk.space_for(s0, m) == "curve"
     o = np.random.default_rng(2).normal(size=(2, mdp.OBS_DIM)).astype(np.float32)
     np.testing.assert_array_equal(sk.act(o, [s0] * 2, [m] * 2, True),
-                                  sk.agents["G0"].act(o[:, :dim], deterministic=True, exact=True))
+                                  sk.agents["G0"].act(o, deterministic=True, exact=True))

@@ -36,10 +36,21 @@ def test_each_shipped_level_names_a_recipe_that_holds_its_settings(level):
     for part, saved in ((rec.train, conf["train"]), (rec.sac, conf["sac"])):
         mine = dataclasses.asdict(part)
         for k, v in saved.items():
-            if k in RETIRED or k in ("move_frame", "augment_rotations", "explore", "action_space"):
+            if k in RETIRED:
                 continue
             assert mine[k] == (tuple(v) if isinstance(v, list) else v), (name, k)
     assert rec.train.rewards.stay == -0.05 and rec.train.rewards.other == -0.25
+
+
+@pytest.mark.parametrize("level", LEVELS)
+def test_shipped_configs_read_as_this_versions_settings(level):
+    """Retired settings recorded off (warm_start: false) read as absent; recorded on, refused."""
+    conf = json.loads((ROOT / "policies" / f"level{level}" / "config.json").read_text())
+    cfg = train.config_from_dict(conf["train"])
+    assert cfg.rewards == train.load_recipe(ROOT / "recipes" / f"skills-C-level{level}.yaml").train.rewards
+    for key, on in (("warm_start", True), ("move_frame", True), ("augment_rotations", True), ("explore", "move-aware")):
+        with pytest.raises(ValueError, match=key):
+            train.config_from_dict({**conf["train"], key: on})
 
 
 def test_a_shipped_recipe_loads_by_its_bare_name():

@@ -2,7 +2,6 @@
 real training / resume / evaluation runs on the real simulator."""
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -23,7 +22,6 @@ import skills
 import torch
 import topology
 import train
-import util
 from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, Episode, Rewards, Start, action_to_curve, agent_key, curve_to_action,
                  encode_move, episode_transitions, her_copies, observe, step_outcome)
 from train import Archive, TrainConfig
@@ -127,134 +125,6 @@ def test_action_to_curve_equal_link_shares_and_ranges():
         action_to_curve(np.zeros(3))
 
 
-def test_move_frame_locates_the_moves_segments(straight):
-    """The frame is computed from rho's masks and the points: on the straight rope (along x) each
-    segment's centroid is the mean of its links' centres, its direction is along the rope, and its
-    a0 picks a link of the segment."""
-    _, pts = straight
-    eta = mdp.scale_eta(observe(pts)).reshape(22, 3)
-    centres = 0.5 * (eta[:-1, :2] + eta[1:, :2])
-    p2 = _states_by_crossings(2)[2][0]
-    params = np.array([3.5, 8.25, 12.0, 17.75])
-    seen = set()
-    for m in mdp.moves_of(p2):
-        t = mdp.move_type(m)
-        o = mdp.make_obs(pts, m, params)
-        assert o.shape == (OBS_DIM,) and np.array_equal(o[:mdp.OBS_BASE_DIM], np.concatenate(
-            [mdp.scale_eta(observe(pts)), encode_move(m, params)]))
-        f = o[mdp.OBS_BASE_DIM:]
-        rho = encode_move(m, params)
-        masks = rho[3:24], rho[24:45]
-        for k, mask in enumerate(masks):
-            a0, c, d = f[5 * k], f[5 * k + 1:5 * k + 3], f[5 * k + 3:5 * k + 5]
-            np.testing.assert_allclose(c, (mask[:, None] * centres).sum(0) / mask.sum(), atol=1e-5)
-            np.testing.assert_allclose(d, [np.sign(pts[-1, 0] - pts[0, 0]), 0.0], atol=1e-3)
-            assert mask[action_to_curve(np.array([a0, 0, 0, 0])).link] > 0
-        np.testing.assert_allclose(f[10:], f[6:8] - f[1:3], atol=1e-6)
-        if t == "R1":
-            np.testing.assert_array_equal(f[:5], f[5:10])
-        seen.add(t)
-    assert seen == {"R1", "R2", "Cross"}
-
-
-def test_move_aware_curves_carry_the_over_segment_across_the_under_one():
-    """Structured exploration (mdp.move_aware_action) on real level-1 starts: every non-uniform
-    curve grabs a link of the move's over segment and lands within ACROSS_REACH (plus noise) of a
-    link of its under segment; a seed fixes the draws, and uniform_share=1 is the uniform action."""
-    goals = skills.load_goals(ROOT / "policies" / "level1" / "goals.npz")
-    seen = set()
-    for start, m in goals[:30]:
-        obs = mdp.make_obs(start.points, m, start.params)
-        rho = encode_move(m, start.params)
-        over, under = np.flatnonzero(rho[3:24] > 0), np.flatnonzero(rho[24:45] > 0)
-        p = np.asarray(start.points)[:, :2]
-        centres = 0.5 * (p[:-1] + p[1:])
-        rng = np.random.default_rng(5)
-        acts = [mdp.move_aware_action(obs, rng, uniform_share=0.0) for _ in range(20)]
-        again = np.random.default_rng(5)
-        np.testing.assert_array_equal(acts, [mdp.move_aware_action(obs, again, uniform_share=0.0) for _ in range(20)])
-        for a in acts:
-            c = action_to_curve(a)
-            assert c.link in set(over.tolist())
-            land = centres[c.link] + [c.dx, c.dy]
-            dist = np.hypot(*(centres[under] - land).T).min()
-            assert dist <= mdp.ACROSS_REACH + 0.1 or max(abs(c.dx), abs(c.dy)) >= 0.5 - 1e-6
-        seen.add(mdp.move_type(m))
-    assert seen == {"R1", "R2", "Cross"}
-    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
-    r2.random()  # the draw that picks uniform or move-aware
-    np.testing.assert_array_equal(mdp.move_aware_action(obs, r1, uniform_share=1.0),
-                                  r2.uniform(-1.0, 1.0, ACT_DIM).astype(np.float32))
-
-
-def _same_curve(c, d, tol):
-    return c.link == d.link and abs(c.dx - d.dx) <= tol and abs(c.dy - d.dy) <= tol and abs(c.z_max - d.z_max) <= 1e-6
-
-
-def test_segment_actions_name_curves_by_the_moves_segments():
-    """The segment action space on real level-1 starts: a0 picks a link of the over segment (its
-    ends at -1 and +1), a2 pushes the landing point further from the grabbed link, and writing the
-    decoded curve back gives an action that decodes to the same curve."""
-    goals = skills.load_goals(ROOT / "policies" / "level1" / "goals.npz")
-    rng = np.random.default_rng(0)
-    missed = 0
-    for start, m in goals[:30]:
-        obs = mdp.make_obs(start.points, m, start.params)
-        rho = encode_move(m, start.params)
-        over = np.flatnonzero(rho[3:24] > 0)
-        p = np.asarray(start.points)[:, :2]
-        centres = 0.5 * (p[:-1] + p[1:])
-        for a in rng.uniform(-1, 1, (20, ACT_DIM)):
-            c = mdp.to_curve(a, obs, "segment")
-            assert c.link in set(over.tolist())
-            b = mdp.to_action(c, obs, "segment")
-            if b is None:
-                missed += 1
-                continue
-            assert _same_curve(mdp.to_curve(b, obs, "segment"), c, 1e-6)
-            near, far = (mdp.to_curve(np.r_[a[:2], x, a[3]], obs, "segment") for x in (-1.0, 1.0))
-            dist = [np.hypot(*(centres[k.link] + [k.dx, k.dy] - centres[c.link])) for k in (near, far)]
-            assert dist[1] >= dist[0] - 1e-9 or max(abs(far.dx), abs(far.dy)) >= 0.5 - 1e-6
-        ends = [mdp.to_curve(np.array([x, 0, 0, 0]), obs, "segment").link for x in (-1.0, 1.0)]
-        strong = np.flatnonzero(rho[3:24] > 0.5)
-        assert ends == [int((strong if len(strong) else over).min()), int((strong if len(strong) else over).max())]
-    assert missed <= 12  # of 600: only landing points clipped to the curve's range are not expressible
-    start, m = goals[0]
-    off = sorted(set(range(rope_sim.N_LINKS)) - set(np.flatnonzero(encode_move(m, start.params)[3:24] > 0).tolist()))
-    assert off and mdp.to_action(mdp.Curve(off[0], 0.1, 0.1, 0.01), mdp.make_obs(start.points, m, start.params),
-                                 "segment") is None  # the grabbed link is not on the move's over segment
-    with pytest.raises(ValueError, match="unknown action space"):
-        mdp.check_action_space("table")
-
-
-def test_segment_space_hindsight_and_images_keep_the_curves_that_ran():
-    """Real one-curve episodes with uniform segment actions: each curve is its action decoded on its
-    observation; hindsight copies and symmetric images rewrite the same curve relative to their own
-    move, and decode back to it (within the 1 cm of an expressible curve)."""
-    goals = skills.load_goals(ROOT / "policies" / "level1" / "goals.npz")
-    rngs = [np.random.default_rng([9, i]) for i in range(len(goals))]
-    with rope_sim.Pool(1) as pool:
-        eps = mdp.run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], mdp.random_policy(rngs), 1,
-                               rewards=RW, spaces=lambda s, m: "segment")
-    copies = images = 0
-    for e in eps:
-        assert e.action_space == "segment"
-        if e.outcome == "invalid":
-            continue
-        assert _same_curve(mdp.to_curve(e.actions[0], e.obs[0], "segment"), e.curves[0], 0.0)
-        for m, (o, a, r, _, _) in her_copies(e, RW):
-            assert mdp.target_of(e.src, m) == e.achieved and r[-1] == RW.goal
-            assert _same_curve(mdp.to_curve(a[0], o[0], "segment"), e.curves[0], 0.0101)
-            copies += 1
-        f = mdp.transform_episode(e, "mirror")
-        if f is not None:  # the curve that ran, mirrored, written relative to the mirrored move
-            c = e.curves[0]
-            assert _same_curve(f.curves[0], mdp.Curve(c.link, c.dx, -c.dy, c.z_max), 1e-6)
-            assert _same_curve(mdp.to_curve(f.actions[0], f.obs[0], "segment"), f.curves[0], 0.0101)
-            images += 1
-    assert copies > 0 and images > 0
-
-
 def test_observe_centres_the_middle_link(straight):
     _, pts = straight
     shifted = pts + np.array([0.3, -0.2, 0.0])
@@ -333,7 +203,7 @@ def test_her_relabels_to_every_move_that_yields_the_achieved_successor(straight)
         np.testing.assert_array_equal(a, act)
         rho = encode_move(m, [])
         for row in o:
-            np.testing.assert_array_equal(row[mdp.OBS_POINTS_DIM:mdp.OBS_BASE_DIM], rho)
+            np.testing.assert_array_equal(row[mdp.OBS_POINTS_DIM:], rho)
             np.testing.assert_array_equal(row[:-RHO_DIM], obs[0][:-RHO_DIM])
     # a success is also copied to the other moves with the same target, never to itself
     e2 = _fake_episode(straight, move, [target], "goal")
@@ -369,8 +239,7 @@ def test_symmetry_augmentation_is_consistent(straight):
     e.curves = [action_to_curve(e.actions[0])]
     e.rewards, e.pdatas, e.params, e.points = [1.0], [pd], [params], [loop]
     e.snapshots, e.ok, e.outcome = [snap], [True], "goal"
-    assert len(mdp.SYMMETRIES_WITH_ROTATIONS) == 15 and len(set(mdp.SYMMETRIES_WITH_ROTATIONS)) == 15
-    for sym in mdp.SYMMETRIES_WITH_ROTATIONS:
+    for sym in mdp.SYMMETRIES:
         f = mdp.transform_episode(e, sym)
         assert f is not None and f.outcome == "goal" and f.rewards == [1.0]
         # the mapped states are what the P-data routine says of the mapped points
@@ -380,26 +249,14 @@ def test_symmetry_augmentation_is_consistent(straight):
         assert mdp.crossings(f.start.points)[0] == f.src == S0
         c0, c1 = e.curves[0], f.curves[0]
         assert c1.link == (20 - c0.link if "reverse" in sym else c0.link)
-        turned = rope_sim.turned_curve(c0, mdp._quarter_turns(sym))  # the turn first, then the mirror
-        assert c1.dy == pytest.approx(-turned.dy if "mirror" in sym else turned.dy) and c1.dx == pytest.approx(turned.dx)
+        assert c1.dy == pytest.approx(-c0.dy if "mirror" in sym else c0.dy) and c1.dx == pytest.approx(c0.dx)
         o, a, r, n2, t = episode_transitions(f, RW)
-        np.testing.assert_array_equal(o[0][mdp.OBS_POINTS_DIM:mdp.OBS_BASE_DIM], encode_move(f.move, f.start.params))
+        np.testing.assert_array_equal(o[0][mdp.OBS_POINTS_DIM:], encode_move(f.move, f.start.params))
     mirrored = mdp.transform_episode(e, "mirror")
     assert mirrored.target == topology.mirror(pd) and mirrored.target != pd
-    # a quarter turn keeps the P-data; four are the identity; the turned points are what the
-    # simulator shows for the turned snapshot
-    turned = mdp.transform_episode(e, "rot90")
-    assert turned.target == pd and turned.move == e.move
-    back = e
-    for _ in range(4):
-        back = mdp.transform_episode(back, "rot90")
-    np.testing.assert_allclose(back.points[0], e.points[0], atol=1e-12)
-    np.testing.assert_allclose(back.actions[0], e.actions[0], atol=1e-7)
-    np.testing.assert_allclose(back.obs[0], e.obs[0], atol=1e-5)
-    sim = rope_sim.RopeSim()
-    sim.restore(rope_sim.turned_snapshot(snap, 1))
-    np.testing.assert_allclose(sim.points(), turned.start.points, atol=1e-12)
-    assert len(mdp.with_images(e)) == 4 and len(mdp.with_images(e, rotations=True)) == 16
+    assert len(mdp.with_images(e)) == 4
+    with pytest.raises(ValueError, match="unknown symmetry"):
+        mdp.transform_episode(e, "rot90")
 
 
 # ---- partitions -----------------------------------------------------------------------------
@@ -498,19 +355,6 @@ def test_gymnasium_env(straight):
         done = term or trunc
         assert r in (1.0, 0.0, -1.0)
     assert t <= 2 and (trunc == (info["outcome"] in ("timeout", "invalid")))
-
-
-def test_gymnasium_env_in_the_segment_space(straight):
-    env = rope_env.RopeEnv(cfg=train.TrainConfig(M=2, action_space="segment"))
-    move = mdp.moves_of(S0)[0]
-    obs, _ = env.reset(seed=0, options={"start": Start(*straight), "move": move})
-    a = np.array([0.3, -0.2, 0.5, 0.1], dtype=np.float32)
-    _, _, _, _, info = env.step(a)
-    # the action names a curve relative to the move's segments, as training and the planner decode it
-    assert info["curve"] == mdp.segment_action_to_curve(a, obs) != mdp.action_to_curve(a)
-    assert env.episode.action_space == "segment"
-    with pytest.raises(ValueError, match="action space"):
-        rope_env.RopeEnv(cfg=train.TrainConfig(action_space="polar"))
 
 
 def _tiny(steps_eval=100):
@@ -651,24 +495,3 @@ def test_failure_kind_names_what_happened_instead():
     assert kind(src, "invalid") == "invalid"
 
 
-def test_warm_start_copies_the_previous_levels_agent(tmp_path):
-    import sac
-
-    cfg, sac_cfg = _tiny()
-    (tmp_path / "level0" / "best").mkdir(parents=True)
-    g0 = sac.SAC(mdp.OBS_BASE_DIM, ACT_DIM, sac_cfg, seed=123)  # without the move frame, as the default run
-    with torch.no_grad():
-        g0.log_alpha.fill_(-5.0)  # a G0 whose alpha has collapsed
-    util.save_torch(g0.state_dict(), tmp_path / "level0" / "best" / "G0.pt")
-    warm = train._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True), sac_cfg, None, False)
-    cold = train._Trainer("C", 1, tmp_path, 0, 1, cfg, sac_cfg, None, False)
-    a, b = warm.agent("G1"), cold.agent("G1")
-    for p, q in zip(a.actor.parameters(), g0.actor.parameters()):
-        assert torch.equal(p, q)
-    assert warm.warm_started == {"G1": str(tmp_path / "level0" / "best" / "G0.pt")} and not cold.warm_started
-    assert a.alpha == pytest.approx(sac_cfg.init_alpha)  # alpha restarts: the new level needs exploring
-    assert not all(torch.equal(p, q) for p, q in zip(b.actor.parameters(), g0.actor.parameters()))
-    framed = train._Trainer("C", 1, tmp_path, 0, 1, dataclasses.replace(cfg, warm_start=True, move_frame=True),
-                            sac_cfg, None, False)
-    with pytest.raises(ValueError, match="move-frame must match"):
-        framed.agent("G1")

@@ -115,7 +115,6 @@ def test_curve_held_validation_and_lists():
     assert Curve.from_list([4, 0.1, -0.2, 0.03, 12.0]).held == 12
     assert Curve.from_list([4, 0.1, -0.2, 0.03, None]).held is None
     assert h.mirrored() == Curve(16, -0.1, 0.2, 0.03, 8) and h.mirrored().mirrored() == h
-    assert rs.turned_curve(h, 1).held == 12
     for bad, name in ((21, "held=21"), (-1, "held=-1"), (4, "held=4"), (6, "held=6"), (2.5, "held=2.5"), (True, "held=True")):
         with pytest.raises(ValueError, match=name.replace(".", r"\.")):
             Curve(4, 0.1, -0.2, 0.03, bad)
