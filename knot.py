@@ -301,8 +301,11 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
     """
     import bench as bench_mod
 
-    res = bench_mod.bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3,  # BadInput: exit 2
-                              sequential_update, log=display.log)
+    try:
+        res = bench_mod.bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3,
+                                  sequential_update, log=display.log)
+    except util.BadInput as e:  # stable-baselines3 missing: one line, exit 2
+        fail(one_line(e))
     for item in bench_mod.sac_report(res):
         report.print(item)
     if as_json:
