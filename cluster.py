@@ -43,7 +43,8 @@ QUIET_ENV = {
 # What a cluster needs of the package: the flat modules (pyproject's py-modules), the sweeps
 # package, and the data files that planner.py / evaluate.py find beside them.
 CODE_MODULES = ("knot", "util", "evidence", "trajectory", "rope_sim", "topology", "knots", "sac", "mdp", "rope_env", "skills", "train", "prior",
-                "inverse", "planner", "evaluate", "pictures", "bench", "display", "options", "cluster")
+                "inverse", "planner", "evaluate", "pictures", "bench", "display", "options", "cluster",
+                "archive", "skill_eval")
 CODE_DATA = ("policies",)
 ROOT = Path(__file__).resolve().parent
 

@@ -214,7 +214,7 @@ def train_progress(quiet: bool = False):
 # result tables (printed on stdout by the CLI)
 # ---------------------------------------------------------------------------------------------
 def skill_eval_table(res: dict, level: int):
-    """The table of `evaluate.skill_eval`'s result, and one line per executor and move type on what the
+    """The table of `skill_eval.skill_eval`'s result, and one line per executor and move type on what the
     failed episodes did instead."""
     from rich.console import Group
     from rich.table import Table

@@ -312,7 +312,7 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
         emit_json(res)
 
 
-# ---- skills commands (train.py, skills.py) ----
+# ---- skills commands (train.py, skills.py, skill_eval.py) ----
 # `knot train`'s settings are options generated from train.TrainConfig and sac.SACConfig (options.py).
 
 
@@ -411,15 +411,15 @@ def skill_eval_cmd(policies, level, episodes, executor, inverse_path, workers, s
 
     Example: knot skill-eval --policies runs/skills-C --level 0 --episodes 200 --executor both --json
     """
-    import evaluate
     import planner
+    import skill_eval
 
     policies = _policies(policies) or planner.DEFAULT_POLICIES
     if not os.path.isdir(policies):
         fail(f"--policies {policies}: no such folder (`shipped` names the skills that ship with knot)")
     try:
-        res = evaluate.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic,
-                                  which=which, inverse_path=inverse_path)
+        res = skill_eval.skill_eval(policies, level, episodes, executor, workers, deterministic=not stochastic,
+                                    which=which, inverse_path=inverse_path)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(one_line(e))
     report.print(display.skill_eval_table(res, level))
@@ -440,11 +440,11 @@ def export_policies_cmd(src, dst, which, force, as_json):
 
     Example: knot export-policies runs/skills-C runs/policies-C
     """
-    import evaluate
+    import skill_eval
 
     _checked(util.check_out_dir, dst, "DST")
     try:
-        m = evaluate.export_policies(src, dst, which, force=force)
+        m = skill_eval.export_policies(src, dst, which, force=force)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(one_line(e))
     for name, lv in m["levels"].items():

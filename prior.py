@@ -3,7 +3,7 @@ hindsight, a behaviour-cloning warm start of the actor on them, and RLPD-style m
 
   * `collect(pool, sample, n_curves, ...)` runs `n_curves` single random curves from start
     configurations drawn by `sample(n, rng) -> [(mdp.Start, move)]` (train passes
-    `train.sample_goals` on the level's start archive, so each curve also carries a randomly
+    `archive.sample_goals` on the level's start archive, so each curve also carries a randomly
     chosen legal move). Every result is labelled with every legal move from its source that yields
     the state it reached (`mdp.successor_moves(src)[achieved]`): those are the *successes*
     (reward goal, terminal). The curve's own random move gives the rest of the data, with the

@@ -10,7 +10,8 @@ import numpy as np
 
 import mdp
 import rope_sim
-from train import Archive, TrainConfig, level_sources, sample_goals
+from archive import Archive, level_sources, sample_goals
+from train import TrainConfig
 
 
 class RopeEnv(gym.Env):

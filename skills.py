@@ -1,4 +1,5 @@
-"""Trained skills: load a policies folder, act with the agent a partition assigns, export actors.
+"""Trained skills: load a policies folder, act with the agent a partition assigns, export actors
+(skill_eval.py measures them).
 
 A policies folder is what `knot train` writes (OUT/level{K}/ with config.json and best/, last/
 agent files) or the small actor-only form that `export_policies` writes and `policies/` ships.
@@ -21,8 +22,7 @@ import numpy as np
 import mdp
 import sac
 import util
-from mdp import (OBS_DIM, Episode, Policy, Rewards, agent_key, move_type, partition_key, random_policy,
-                 run_episodes, successor_moves)
+from mdp import OBS_DIM, Policy, Rewards, move_type, partition_key
 
 
 def agent_seed(seed: int, key: str) -> int:
@@ -254,130 +254,3 @@ def write_manifest(dst, records: dict, which: str = "best") -> dict:
                                       **rec}
     util.write_json(dst / "MANIFEST.json", manifest)
     return manifest
-
-
-# ---------------------------------------------------------------------------------------------
-# measuring skills on (start configuration, move) goals
-# ---------------------------------------------------------------------------------------------
-EVAL_SEED = 20240601  # the fixed goal sets and random-curve baselines are drawn with it
-
-
-FAILURE_KINDS = ("no change", "fewer crossings", "same move type, other parameters", "another move type",
-                 "not one move", "invalid")
-
-
-def failure_kind(e: Episode) -> str:
-    """What a failed episode did instead of its move: nothing ('no change', a time-out); lost
-    crossings the move should have kept ('fewer crossings': no move here removes one); one legal
-    move, of the goal's type or of another; a change no single move makes ('not one move'); or an
-    unstable curve ('invalid')."""
-    if e.outcome == "invalid":
-        return "invalid"
-    src, got = e.src, e.achieved
-    if got == src:
-        return "no change"
-    if got.n < src.n:
-        return "fewer crossings"
-    moves = successor_moves(src).get(got)
-    if not moves:
-        return "not one move"
-    if any(move_type(m) == move_type(e.move) for m in moves):
-        return "same move type, other parameters"
-    return "another move type"
-
-
-def evaluate_goals(pool, goals, policy, M, rewards, partition, batch: int = 64, spaces=None) -> dict:
-    """Run the (Start, move) goals with `policy` (None: random, seeded per goal), whose actions are in
-    the action space `spaces(src, move)` names (default: curves); success stats."""
-    eps = []
-    if policy is None:
-        policy = random_policy([np.random.default_rng([EVAL_SEED, 1, i]) for i in range(len(goals))])
-    for b in range(0, len(goals), batch):
-        chunk = goals[b : b + batch]
-        if getattr(policy, "uses_index", False):
-            base = policy
-
-            def pol(obs, srcs, moves, idx=None, _b=b, _base=base):
-                return _base(obs, srcs, moves, idx=[_b + i for i in idx])
-
-            pol.uses_index = True
-        else:
-            pol = policy
-        eps += run_episodes(pool, [g[0] for g in chunk], [g[1] for g in chunk], pol, M, rewards=rewards,
-                            spaces=spaces)
-    per_agent: dict = {}
-    per_type: dict = {}
-    outcomes: dict = {}
-    failures: dict = {}  # move type -> failure kind -> episodes
-    for e in eps:
-        k = agent_key(partition, e.src, e.move)
-        per_agent.setdefault(k, []).append(e.success)
-        per_type.setdefault(move_type(e.move), []).append(e.success)
-        outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
-        if not e.success:
-            kinds, kind = failures.setdefault(move_type(e.move), {}), failure_kind(e)
-            kinds[kind] = kinds.get(kind, 0) + 1
-    n = len(eps)
-    succ = sum(e.success for e in eps)
-    return {
-        "success_rate": succ / n if n else 0.0,
-        "successes": int(succ),
-        "episodes": n,
-        "per_agent": {k: float(np.mean(v)) for k, v in sorted(per_agent.items())},
-        "per_move_type": {k: float(np.mean(v)) for k, v in sorted(per_type.items())},
-        "outcomes": outcomes,
-        "failures": {t: {k: v[k] for k in FAILURE_KINDS if k in v} for t, v in sorted(failures.items())},
-        "curves": int(sum(len(e.actions) + (e.outcome == "invalid") for e in eps)),
-    }
-
-
-# ---------------------------------------------------------------------------------------------
-# fixed goal sets: what `knot skill-eval` measures a policies folder on
-# ---------------------------------------------------------------------------------------------
-GOALS_FILE = "goals.npz"  # in a level folder, beside config.json
-MAX_GOALS = 10_000
-MAX_GOALS_BYTES = 256 * 2**20  # 10,000 goals unpack to about 60 MB
-
-
-def save_goals(path, goals) -> None:
-    """A fixed goal set [(mdp.Start, move)] as an .npz: snapshots, points, each source's P-data, the
-    move's index among `mdp.moves_of(source)`, and its target (checked when it is read back)."""
-    srcs = [s.pdata for s, _ in goals]
-    util.save_npz(path, snapshots=np.stack([np.asarray(s.snapshot, np.float64) for s, _ in goals]),
-                  points=np.stack([np.asarray(s.points, np.float64) for s, _ in goals]),
-                  src=np.array([p.compact() for p in srcs], dtype=str),
-                  move_index=np.array([mdp.moves_of(p).index(m) for p, (_, m) in zip(srcs, goals)], dtype=np.int64),
-                  target=np.array([mdp.target_of(p, m).compact() for p, (_, m) in zip(srcs, goals)], dtype=str))
-
-
-def load_goals(path) -> list:
-    """Read a goal set written by `save_goals` (ValueError naming the file for anything else)."""
-    import topology
-
-    path = Path(path)
-    try:
-        z = util.load_npz(path, "goal set", max_unpacked=MAX_GOALS_BYTES)
-        snaps, pts, src, idx, target = (z[k] for k in ("snapshots", "points", "src", "move_index", "target"))
-        n = len(src)
-        if any(a.dtype.kind not in "iuf" for a in (snaps, pts, idx)) or any(a.dtype.kind != "U" for a in (src, target)):
-            raise ValueError("arrays of the wrong types")
-        if not 0 < n <= MAX_GOALS or pts.shape != (n, mdp.N_POINTS, 3) or len(snaps) != n or len(idx) != n \
-                or len(target) != n or not np.isfinite(pts).all() or not np.isfinite(snaps).all():
-            raise ValueError("arrays of the wrong shape or with non-finite values")
-        if np.abs(pts).max() > 100 or np.abs(snaps).max() > 1e6:
-            raise ValueError("values far outside a rope's configuration")
-        goals = []
-        for i in range(n):
-            p = topology.parse_pdata(str(src[i]))
-            moves = mdp.moves_of(p)
-            if not 0 <= int(idx[i]) < len(moves):
-                raise ValueError(f"goal {i}: move {int(idx[i])} of {len(moves)}")
-            m = moves[int(idx[i])]
-            if mdp.target_of(p, m) != topology.parse_pdata(str(target[i])):
-                raise ValueError(f"goal {i}: the move does not lead to its recorded target")
-            goals.append((mdp.Start(snaps[i], pts[i], p), m))
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such goal set") from None
-    except (OSError, KeyError, ValueError, IndexError) as e:
-        raise ValueError(f"{path}: not a knot goal set ({util.one_line(e)})") from None
-    return goals

@@ -123,9 +123,9 @@ def summary(rows: list[dict], n: int) -> dict:
 
 
 def level_starts(level: int, limit: int | None = None) -> list:
-    import skills
+    import skill_eval
 
-    goals = skills.load_goals(f"policies/level{level}/goals.npz")[:limit]
+    goals = skill_eval.load_goals(f"policies/level{level}/goals.npz")[:limit]
     return [(s, [m], mdp.target_of(s.pdata, m), f"level{level}#{k}") for k, (s, m) in enumerate(goals)]
 
 

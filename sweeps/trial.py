@@ -169,11 +169,11 @@ def run_trial(config: dict, trial_dir: Path, report: Callable[[dict], None]) -> 
 
 def _skill_eval(train_dir: Path, levels: list, ev: dict) -> dict:
     """`knot skill-eval` of each trained level (its fixed goals, the best agents), pooled."""
-    import evaluate
+    import skill_eval
 
     by_level, successes, episodes = {}, 0, 0
     for level in levels:
-        r = evaluate.skill_eval(str(train_dir), level, episodes=ev["skill_episodes"], workers=ev["workers"])
+        r = skill_eval.skill_eval(str(train_dir), level, episodes=ev["skill_episodes"], workers=ev["workers"])
         by_level[str(level)] = r["success_rate"]
         successes += r["successes"]
         episodes += r["episodes"]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+import archive
 import mdp
 import prior
 import rope_sim
@@ -28,11 +29,11 @@ def pool():
 
 @pytest.fixture(scope="module")
 def arch(pool):
-    return train.level0_archive(pool, 16, seed=0)
+    return archive.level0_archive(pool, 16, seed=0)
 
 
 def _collect(pool, arch, n=48, seed=(0, 0)):
-    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
+    draw = lambda k, rng: archive.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
     return prior.collect(pool, draw, n, REWARDS, "C", list(seed))
 
 
@@ -63,7 +64,7 @@ def test_labels_are_the_moves_topology_computes(data):
 def test_labels_go_to_the_agent_serving_their_move(pool, arch):
     """Partition A: a hindsight label of another move type goes to that type's agent (as train._store
     routes hindsight copies), so each agent's successes are of its own type."""
-    draw = lambda k, rng: train.sample_goals(arch, "A", 0, k, rng)  # noqa: E731
+    draw = lambda k, rng: archive.sample_goals(arch, "A", 0, k, rng)  # noqa: E731
     d = prior.collect(pool, draw, 48, REWARDS, "A", [0, 0])
     assert d.successes and set(d.successes) <= set(mdp.MOVE_TYPES)
     counts = {k: len(v[0]) for k, v in d.successes.items()}
@@ -83,7 +84,7 @@ def test_collection_is_deterministic_under_a_seed(pool, arch, data):
 def test_a_policy_replaces_the_random_curves(pool, arch, data):
     """`policy` (for rounds of goal-conditioned supervised learning) acts instead of the uniform
     curves; the random one given explicitly is the default, and the goal curves are counted."""
-    draw = lambda k, rng: train.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
+    draw = lambda k, rng: archive.sample_goals(arch, "C", 0, k, rng)  # noqa: E731
     same = prior.collect(pool, draw, 48, REWARDS, "C", [0, 0], policy=mdp.random_policy)
     np.testing.assert_array_equal(same.transitions["G0"][1], data.transitions["G0"][1])
     assert same.goal_curves == data.goal_curves <= data.success_curves

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import mdp
 import planner
 import sac
-import mdp
+import skill_eval
 import skills
 import topology
 from knot import cli
@@ -51,8 +52,8 @@ def test_shipped_goal_sets_load_and_skill_eval_runs_on_the_shipped_skills():
     import topology
 
     for k in (0, 1, 2):
-        goals = skills.load_goals(SHIPPED / f"level{k}" / skills.GOALS_FILE)
+        goals = skill_eval.load_goals(SHIPPED / f"level{k}" / skill_eval.GOALS_FILE)
         assert len(goals) == 100 and all(s.pdata.n == k for s, _ in goals)
         assert all(topology.pdata_from_points(s.points) == s.pdata for s, _ in goals[:20])
-    res = evaluate.skill_eval(SHIPPED, 0, episodes=6, executor="all")
+    res = skill_eval.skill_eval(SHIPPED, 0, episodes=6, executor="all")
     assert {res[n]["episodes"] for n in ("skills", "random", "inverse")} == {6}

@@ -13,18 +13,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import archive
 import evaluate
 import mdp
 import rope_env
 import rope_sim
 import sac
+import skill_eval
 import skills
-import torch
 import topology
+import torch
 import train
 from mdp import (ACT_DIM, OBS_DIM, RHO_DIM, Episode, Rewards, Start, action_to_curve, agent_key, curve_to_action,
                  encode_move, episode_transitions, her_copies, observe, step_outcome)
-from train import Archive, TrainConfig
+from archive import Archive
+from train import TrainConfig
 
 RW = Rewards(1.0, 0.0, -1.0)
 
@@ -277,17 +280,17 @@ def test_partition_mapping_for_every_variant():
     assert expect_types[1] == {"R1", "R2", "Cross"}
     with pytest.raises(ValueError):
         agent_key("B", S0, mdp.moves_of(S0)[0])
-    assert train.level_sources("C", 2) == (2, 2) and train.level_sources("AC", 1) == (1, 1)
-    assert train.level_sources("G", 2) == (0, 2) and train.level_sources("A", 0) == (0, 0)
+    assert archive.level_sources("C", 2) == (2, 2) and archive.level_sources("AC", 1) == (1, 1)
+    assert archive.level_sources("G", 2) == (0, 2) and archive.level_sources("A", 0) == (0, 0)
     # goal space for a level: only sources of the level's crossing number that have configurations
     arch = Archive(cap=3)
     for n, states in enumerate(levels):
         for p in states[:2]:
             arch.add(p, np.zeros(5), np.zeros((22, 3)))
-    space = train.goal_space(arch, "C", 1)
+    space = archive.goal_space(arch, "C", 1)
     assert space and all(src.n == 1 and src in arch for src, _ in space)
-    assert {src.n for src, _ in train.goal_space(arch, "G", 2)} == {0, 1, 2}
-    assert len(train.goal_space(arch, "AC", 1)) == sum(len(mdp.moves_of(p)) for p in arch.states(1, 1))
+    assert {src.n for src, _ in archive.goal_space(arch, "G", 2)} == {0, 1, 2}
+    assert len(archive.goal_space(arch, "AC", 1)) == sum(len(mdp.moves_of(p)) for p in arch.states(1, 1))
 
 
 # ---- archive --------------------------------------------------------------------------------
@@ -405,15 +408,15 @@ def test_short_training_resume_eval_and_load(tmp_path):
     np.testing.assert_array_equal(shipped.act(o, [S0] * 3, [m] * 3, True), sk.act(o, [S0] * 3, [m] * 3, True))
     with pytest.raises(ValueError, match="no trained skills"):
         skills.export_policies(tmp_path / "ship" / "level0" / "best", tmp_path / "x")
-    ev = evaluate.skill_eval(out, 0, episodes=4, executor="both")
+    ev = skill_eval.skill_eval(out, 0, episodes=4, executor="both")
     assert ev["skills"]["episodes"] == ev["random"]["episodes"] == 4
-    ev2 = evaluate.skill_eval(out, 0, episodes=4, executor="random")
+    ev2 = skill_eval.skill_eval(out, 0, episodes=4, executor="random")
     assert ev2["success_rate"] == ev["random"]["success_rate"]  # same goals, same seeded curves
     with pytest.raises(ValueError):
-        evaluate.skill_eval(out, 3, episodes=4)
+        skill_eval.skill_eval(out, 3, episodes=4)
     # an exported folder carries its goal set: skill-eval on it measures the same goals
-    evaluate.export_policies(out, tmp_path / "ship2")
-    ev3 = evaluate.skill_eval(tmp_path / "ship2", 0, episodes=4, executor="all")
+    skill_eval.export_policies(out, tmp_path / "ship2")
+    ev3 = skill_eval.skill_eval(tmp_path / "ship2", 0, episodes=4, executor="all")
     assert ev3["goals"].endswith("goals.npz") and ev3["skills"]["successes"] == ev["skills"]["successes"]
     assert ev3["random"]["successes"] == ev["random"]["successes"] and ev3["inverse"]["episodes"] == 4
     # the next level starts from this level's archive (or says why it cannot)
@@ -485,7 +488,7 @@ def test_failure_kind_names_what_happened_instead():
     (goal, target), (_, other_r1) = r1s[0], next((m, d) for m, d in r1s if d != r1s[0][1])
     r2 = next(d for d, ms in moves.items() if mdp.move_type(ms[0]) == "R2" and d != target)
     far = next(d for _, d in topology.successors(r2) if d not in moves)  # two moves away
-    kind = lambda got, outcome="other": skills.failure_kind(  # noqa: E731
+    kind = lambda got, outcome="other": skill_eval.failure_kind(  # noqa: E731
         mdp.Episode(src, goal, target, None, pdatas=[got], outcome=outcome))
     assert kind(src, "timeout") == "no change"
     assert kind(S0) == "fewer crossings"

@@ -16,8 +16,9 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     ["util", "topology", "sac", "rope_sim", "evidence"],
     ["knots", "mdp", "trajectory", "cluster"],
-    ["pictures", "skills", "prior"],
-    ["train", "inverse"],
+    ["pictures", "skills", "prior", "archive", "inverse"],
+    ["skill_eval"],
+    ["train"],
     ["rope_env", "planner"],
     ["evaluate", "bench", "display", "options", "sweeps.report"],
     ["sweeps.trial"],

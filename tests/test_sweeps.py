@@ -4,7 +4,7 @@ folder), a real end-to-end `knot sweep sweeps/smoke.yaml` on Ray Tune (CSV, tria
 learning curve in Tune's logs, resume), a sweep whose driver is killed with SIGKILL, a trial that
 fails while the other finishes, and RayPool against a Ray head started here (same results as
 serial execution). Nothing is mocked in the end-to-end tests: the trials run the real train.train,
-evaluate.skill_eval and evaluate.run_eval."""
+skill_eval.skill_eval and evaluate.run_eval."""
 from __future__ import annotations
 
 import csv
@@ -189,7 +189,7 @@ def test_shipped_sweep_files():
     assert len({sum(steps for _, steps, _ in plan) for plan in plans.values()}) == 1
     assert [lv for lv, _, _ in plans["C"]] == [lv for lv, _, _ in plans["AC"]] == [0, 1, 2]
     assert [lv for lv, _, _ in plans["G"]] == [lv for lv, _, _ in plans["A"]] == [2]
-    assert train.level_sources("G", 2) == (0, 2) and train.level_sources("C", 2) == (2, 2)
+    assert archive.level_sources("G", 2) == (0, 2) and archive.level_sources("C", 2) == (2, 2)
     for sw in (parts, load_sweep(ROOT / "sweeps" / "rewards.yaml")):
         assert sw.eval["sets"] == ["3-medium", "3-hard"] and sw.eval["seeds"] == [0, 7]
         assert isinstance(sw.eval["max_curves"], int) and sw.eval["skill_episodes"] > 0
@@ -634,7 +634,9 @@ def ray_head(tmp_path):
 POOL_CLIENT = r"""
 import json, sys
 import numpy as np
+import archive
 import rope_sim
+import skill_eval
 from cluster import make_pool, RayPool
 sim = rope_sim.RopeSim()
 snap0 = sim.reset()
