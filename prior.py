@@ -16,8 +16,9 @@ hindsight, a behaviour-cloning warm start of the actor on them, and RLPD-style m
     successful curves (an MSE leaves the std at its random initial value).
   * `MixedBuffer(online, prior, ratio)`: what SAC samples from; each batch holds round(ratio *
     batch) prior transitions and the rest online (RLPD's symmetric sampling, Ball et al. 2023).
-  * `attach(trainer, pool, sample, fresh)`: the trainer's hook (train.py calls it when
-    TrainConfig.prior_curves > 0).
+  * `for_run(run_dir, pool, sample, args, fresh)`: a run's prior data (`collect_args` for a
+    TrainConfig), kept in the run folder so that a resumed run reads it back; the trainer
+    (train.py, when TrainConfig.prior_curves > 0) builds its batches and warm start from it.
 
 Imports only modules below train (mdp, rope_sim, sac, util): train imports this module.
 """
@@ -29,6 +30,7 @@ import json
 import math
 import time
 import zipfile
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,29 +218,28 @@ class MixedBuffer:
 
 
 # ---------------------------------------------------------------------------------------------
-# the trainer's hook
+# a run's prior data, kept in its folder
 # ---------------------------------------------------------------------------------------------
 
 
 # A resumed run needs the same prior transitions again; collecting them costs as much as the first
-# time (30,000 curves: ~12 min on 2 workers), so the run folder keeps them. Only the transitions
-# and the summary are kept: the archive offers and the warm start happen on a fresh run only.
+# time, so the run folder keeps them. Only the transitions and the summary are kept: the archive
+# offers and the warm start happen on a fresh run only.
 CACHE = "prior.npz"
 
 
-def _collect_args(tr) -> dict:
-    """`collect`'s arguments for trainer `tr`, after (pool, sample)."""
-    cfg = tr.cfg
-    args = dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=tr.partition, seed=[tr.seed, tr.level],
+def collect_args(cfg, partition: str, seed: int, level: int) -> dict:
+    """`collect`'s arguments (after pool, sample) for a run of TrainConfig `cfg`."""
+    args = dict(n_curves=cfg.prior_curves, rewards=cfg.rewards, partition=partition, seed=[seed, level],
                 augment=cfg.augment, her=cfg.her, batch=max(cfg.n_envs, 64))
     if cfg.action_space != "curve":  # absent for the curve space
         args["action_space"] = cfg.action_space
     return args
 
 
-def _cache_ident(tr, args: dict) -> str:
+def _cache_ident(run_dir, args: dict) -> str:
     """What the prior data depends on: `collect`'s arguments, and the start archive."""
-    start = tr.dir / "archive_start.npz"
+    start = Path(run_dir) / "archive_start.npz"
     digest = hashlib.sha256(util.read_bytes(start, "knot archive", 2**31)).hexdigest() if start.is_file() else ""
     # v2: observations of eta ++ rho only (v1 caches also held a 12-number move frame)
     return json.dumps({"format": "knot-prior-v2", **args, "rewards": dataclasses.astuple(args["rewards"]),
@@ -270,21 +271,12 @@ def load_cache(path, ident: str) -> PriorData | None:
     return data
 
 
-def attach(tr, pool, sample, fresh: bool) -> dict:
-    """Collect the prior data of trainer `tr` (train._Trainer), make every agent with prior data
-    learn from a MixedBuffer, and for a new run (`fresh`): count the prior curves as real steps,
-    offer their results to the archive, and warm-start each agent's actor on its successes
-    (TrainConfig.bc_steps; saved as DIR/bc/<agent>.pt). A resumed run reads the same data back
-    from DIR/prior.npz (or, without it, collects it again: same seed, same data) and keeps its
-    agents and step count. Returns a summary for metrics.jsonl."""
-    cfg = tr.cfg
-    if not 0.0 <= cfg.prior_ratio <= 1.0:
-        raise ValueError(f"prior_ratio={cfg.prior_ratio} must be in [0, 1]")
-    if cfg.bc_steps < 0:
-        raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
+def for_run(run_dir, pool, sample, args: dict, fresh: bool) -> tuple[PriorData, dict]:
+    """A run's prior data and its summary for metrics.jsonl: collected (`collect(pool, sample,
+    **args)`) and kept in RUN_DIR/prior.npz, or, for a resumed run (not `fresh`), read back from
+    it (without it, collected again: same seed, same data)."""
     t0 = time.time()
-    args = _collect_args(tr)
-    cache, ident = tr.dir / CACHE, _cache_ident(tr, args)
+    cache, ident = Path(run_dir) / CACHE, _cache_ident(run_dir, args)
     data = None if fresh else load_cache(cache, ident)
     cached = data is not None
     if data is None:
@@ -293,19 +285,4 @@ def attach(tr, pool, sample, fresh: bool) -> dict:
     info = {"curves": data.curves, "invalid": data.invalid, "success_curves": data.success_curves,
             "success_labels": data.by_type, "transitions": {k: len(v[0]) for k, v in data.transitions.items()},
             "collect_seconds": time.time() - t0, "fresh": bool(fresh), "cached": cached, "bc": {}}
-    for key, buf in data.buffers(tr.seed).items():
-        tr.agent(key)
-        tr.learn_from[key] = MixedBuffer(tr.buffers[key], buf, cfg.prior_ratio)
-    if fresh:
-        tr.step += data.curves
-        for p, snap, pts in data.reached:
-            if p.n <= cfg.archive_max_crossings:
-                tr.archive.add(p, snap, pts)
-        if cfg.bc_steps > 0:
-            for i, (key, (o, a)) in enumerate(sorted(data.successes.items())):
-                info["bc"][key] = bc_warm_start(tr.agent(key), o, a, cfg.bc_steps, tr.sac_cfg.batch_size,
-                                                tr.sac_cfg.actor_lr, seed=tr.seed * 1000 + 31 + i)
-            tr.save_agents("bc", sorted(data.successes))
-    info["step"] = tr.step
-    info["seconds"] = time.time() - t0
-    return info
+    return data, info

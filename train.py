@@ -210,12 +210,16 @@ def check_run_dir(out, level: int, resume: bool, force: bool) -> Path:
     return d if resume else util.check_fresh_dir(d, force, "--out level folder")
 
 
-class _Trainer:
+MAX_METRICS_BYTES = 256 * 2**20  # one line per evaluation and per stage: a long run writes a few MB
+
+
+class Trainer:
     """The training state of one (partition, level) run; `train()` drives it."""
 
-    def __init__(self, partition, level, out, seed, workers, cfg: TrainConfig, sac_cfg, archive_path, progress):
+    def __init__(self, partition, level, out, seed, workers, cfg: TrainConfig, sac_cfg, archive_path, progress,
+                 recipe: str | None = None):
         self.partition, self.level, self.seed, self.workers = partition, int(level), int(seed), int(workers)
-        self.cfg, self.sac_cfg = cfg, sac_cfg
+        self.cfg, self.sac_cfg, self.recipe = cfg, sac_cfg, recipe
         self.dir = level_dir(out, level)
         self.archive_path = archive_path
         self.progress = progress
@@ -303,6 +307,209 @@ class _Trainer:
             msg = " ".join(str(e).split())[:200]
             raise ValueError(f"{path}: damaged knot skills checkpoint ({type(e).__name__}: {msg})") from None
 
+    # -- a run: start or resume, the rounds, the evaluations ---------------------------------------
+    def _start(self, pool, out: Path) -> None:
+        """A new run: its start archive (see `train`), config.json and an empty metrics.jsonl."""
+        cfg, d, level, seed = self.cfg, self.dir, self.level, self.seed
+        start = self.start if self.start is not None else level0_archive(pool, cfg.level0_variants, seed=seed, cap=cfg.archive_cap)
+        start.save(d / "archive_start.npz")
+        self.archive_start = start
+        self.archive = Archive.load(d / "archive_start.npz", seed=seed)
+        self.archive.cap = cfg.archive_cap
+        config = {"partition": self.partition, "level": level, "seed": seed, "workers": self.workers,
+                  "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(self.sac_cfg),
+                  "obs_dim": OBS_DIM, "act_dim": mdp.act_dim(self.cfg.action_space), "rho_dim": RHO_DIM}
+        if self.recipe is not None:
+            config["recipe"] = self.recipe
+        util.write_json(d / "config.json", config)
+        util.write_text(d / "metrics.jsonl", "")
+
+    def _resume(self) -> None:
+        """Continue from checkpoint.pt with the run's own settings; metrics.jsonl loses the lines the
+        killed segment wrote after the checkpoint, so that its steps never go backwards. The run's
+        settings were read by `_precheck`."""
+        d = self.dir
+        self.load_checkpoint()
+        self.archive_start = Archive.load(d / "archive_start.npz", seed=self.seed)
+        self.archive = Archive.load(d / "archive.npz", seed=self.seed + self.step)
+        metrics = d / "metrics.jsonl"
+        lines = util.read_text(metrics, "metrics log", MAX_METRICS_BYTES).splitlines() if os.path.lexists(metrics) else []
+        kept = [ln for ln in lines if _line_step(ln) <= self.step]
+        util.write_text(metrics, "".join(ln + "\n" for ln in kept))
+
+    def _precheck(self, out: Path, resuming: bool) -> None:
+        """Read before any worker starts: a resumed run's config, or a new run's start archive
+        (`self.start`; None: build one)."""
+        prev = level_dir(out, self.level - 1) / "archive.npz"
+        if resuming:
+            self.cfg, self.sac_cfg = _saved_configs(self.dir)
+        elif self.archive_path is None and self.level > 0 and not prev.exists():
+            raise ValueError(f"level {self.level} starts from level {self.level - 1}'s archive: {prev} not found "
+                             f"(train level {self.level - 1} first, or pass --archive)")
+        path = self.archive_path if self.archive_path is not None else prev if self.level > 0 else None
+        self.start = Archive.load(path, seed=self.seed) if path is not None and not resuming else None
+
+    def _result(self, out, wall, interrupted) -> dict:
+        total_updates = sum(a.n_updates for a in self.agents.values())
+        return {
+            "out": str(out), "dir": str(self.dir), "partition": self.partition, "level": self.level,
+            "steps": self.step, "episodes": self.episodes, "invalid_episodes": self.invalid,
+            "success_rate": self.last_eval.get("success_rate", 0.0),
+            "best_success_rate": {k: v for k, v in self.best.items()},
+            "rolling_success": {k: (float(np.mean(v)) if v else 0.0) for k, v in self.rolling.items()},
+            "updates": total_updates,
+            "curves_per_s": self.step / wall if wall > 0 else 0.0,
+            "updates_per_s": total_updates / wall if wall > 0 else 0.0,
+            "seconds": wall,
+            "archive": {"states": len(self.archive.states()), "configurations": len(self.archive)} if hasattr(self, "archive") else {},
+            "interrupted": interrupted,
+        }
+
+    def _collect(self, pool, rewards: Rewards) -> dict:
+        """One round: n_envs episodes (some with random actions), archived, stored with their hindsight
+        and symmetric copies. Returns {agent key: real curves it got}."""
+        cfg = self.cfg
+        goals = sample_goals(self.archive, self.partition, self.level, cfg.n_envs, self.rng)
+        if self.step < cfg.random_steps:
+            flags = np.ones(len(goals), bool)
+        else:
+            flags = self.rng.random(len(goals)) < cfg.random_frac
+        eps = run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], self._mixed_policy(flags), cfg.M,
+                           rewards=rewards, spaces=self.spaces)
+        new: dict = {}
+        for e, is_random in zip(eps, flags):
+            self.step += len(e.actions) + (1 if e.outcome == "invalid" else 0)
+            self.episodes += 1
+            for j, ok in enumerate(e.ok):
+                if ok and e.pdatas[j].n <= cfg.archive_max_crossings:
+                    self.archive.add(e.pdatas[j], e.snapshots[j], e.points[j])
+            if e.outcome == "invalid":
+                self.invalid += 1
+                continue
+            key = agent_key(self.partition, e.src, e.move)
+            new[key] = new.get(key, 0) + len(e.actions)
+            self.agent(key)
+            if not is_random:
+                self.rolling[key].append(e.success)
+            for f in mdp.with_images(e) if cfg.augment else [e]:
+                self._store(f, rewards)
+        return new
+
+    def _run_loop(self, pool, steps, eval_set, rewards, metrics, t0, max_seconds):
+        cfg = self.cfg
+        prog = self.progress if callable(self.progress) else None  # the caller's display (`display.train_progress`)
+        win_t, win_steps, win_upd = time.time(), self.step, sum(a.n_updates for a in self.agents.values())
+        last_log = 0.0
+        last_ck_t = time.time()
+        next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every > 0 else None
+        next_ck = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+        rates = (0.0, 0.0)
+        while self.step < steps:
+            if max_seconds is not None and time.time() - t0 > max_seconds:
+                break
+            for key, n in self._collect(pool, rewards).items():
+                self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=n)
+            now = time.time()
+            if now - win_t >= 5.0:
+                upd = sum(a.n_updates for a in self.agents.values())
+                rates = ((self.step - win_steps) / (now - win_t), (upd - win_upd) / (now - win_t))
+                win_t, win_steps, win_upd = now, self.step, upd
+            roll = {k: float(np.mean(v)) for k, v in self.rolling.items() if v}
+            if prog is not None:
+                prog(self._shown(steps, rates, roll))
+            if now - last_log >= cfg.log_seconds:
+                last_log = now
+                _jsonl(metrics, {"kind": "train", "time": now, "seconds": self.elapsed + now - t0, "step": self.step,
+                                 "episodes": self.episodes, "curves_per_s": rates[0], "updates_per_s": rates[1],
+                                 "rolling_success": roll, "alpha": {k: a.alpha for k, a in self.agents.items()},
+                                 "buffer": {k: len(b) for k, b in self.buffers.items()},
+                                 "archive_states": len(self.archive.states()), "archive_configurations": len(self.archive)})
+            if next_eval is not None and self.step >= next_eval:
+                next_eval += cfg.eval_every
+                self._eval_and_keep_best(pool, eval_set, rewards, metrics, t0)
+            if self.step >= next_ck or now - last_ck_t >= cfg.checkpoint_seconds:
+                next_ck = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                last_ck_t = now
+                self.save_checkpoint(self.elapsed + now - t0)
+        if not self.last_eval or self.last_eval.get("step") != self.step:
+            self._eval_and_keep_best(pool, eval_set, rewards, metrics, t0)
+        if prog is not None:  # the last frame: the final step and evaluation
+            prog(self._shown(steps, rates, {k: float(np.mean(v)) for k, v in self.rolling.items() if v}))
+
+    def _shown(self, steps: int, rates, roll: dict) -> dict:
+        """What a progress display shows of a training run."""
+        return {"tag": f"{self.partition} level {self.level}", "step": self.step, "steps": steps, "rolling": roll,
+                "curves_per_s": rates[0], "updates_per_s": rates[1], "archive_states": len(self.archive.states()),
+                "eval": self.last_eval["success_rate"] if self.last_eval else None}
+
+    def _use_prior(self, pool, fresh: bool) -> dict:
+        """Prior data (prior.py): every agent with prior transitions learns from a prior.MixedBuffer;
+        a new run (`fresh`) also counts the prior curves as real steps, offers their results to the
+        archive, and warm-starts each agent's actor on its successes (TrainConfig.bc_steps; saved
+        as DIR/bc/<agent>.pt). A resumed run keeps its agents and step count. Returns the summary
+        for metrics.jsonl."""
+        t0, cfg = time.time(), self.cfg
+        draw = lambda n, rng: sample_goals(self.archive_start, self.partition, self.level, n, rng)  # noqa: E731
+        args = prior.collect_args(cfg, self.partition, self.seed, self.level)
+        data, info = prior.for_run(self.dir, pool, draw, args, fresh)
+        for key, buf in data.buffers(self.seed).items():
+            self.agent(key)
+            self.learn_from[key] = prior.MixedBuffer(self.buffers[key], buf, cfg.prior_ratio)
+        if fresh:
+            self.step += data.curves
+            for p, snap, pts in data.reached:
+                if p.n <= cfg.archive_max_crossings:
+                    self.archive.add(p, snap, pts)
+            if cfg.bc_steps > 0:
+                for i, (key, (o, a)) in enumerate(sorted(data.successes.items())):
+                    info["bc"][key] = prior.bc_warm_start(self.agent(key), o, a, cfg.bc_steps, self.sac_cfg.batch_size,
+                                                          self.sac_cfg.actor_lr, seed=self.seed * 1000 + 31 + i)
+                self.save_agents("bc", sorted(data.successes))
+        info["step"] = self.step
+        info["seconds"] = time.time() - t0
+        return info
+
+    def _mixed_policy(self, random_rows: np.ndarray) -> Policy:
+        """The agents' stochastic policy, with uniform random actions for the flagged episodes."""
+        agents = self.policy(deterministic=False)
+
+        def pol(obs, srcs, moves, idx=None):
+            flags = random_rows[np.asarray(idx, dtype=int)]
+            out = np.empty((len(obs), mdp.act_dim(self.cfg.action_space)), np.float32)
+            if flags.any():
+                out[flags] = self.rng.uniform(-1.0, 1.0, (int(flags.sum()), mdp.act_dim(self.cfg.action_space)))
+            if (~flags).any():
+                keep = np.nonzero(~flags)[0]
+                out[keep] = agents(obs[keep], [srcs[i] for i in keep], [moves[i] for i in keep])
+            return out
+
+        pol.uses_index = True
+        return pol
+
+    def _store(self, e: Episode, rewards: Rewards) -> None:
+        """An episode's transitions into its agent's buffer, and its hindsight copies into theirs."""
+        key = agent_key(self.partition, e.src, e.move)
+        self.agent(key)
+        self.buffers[key].add(*episode_transitions(e, rewards))
+        if self.cfg.her:
+            for m, trans in her_copies(e, rewards):
+                k2 = agent_key(self.partition, e.src, m)
+                self.agent(k2)
+                self.buffers[k2].add(*trans)
+
+    def _eval_and_keep_best(self, pool, eval_set, rewards, metrics, t0):
+        res = evaluate_goals(pool, eval_set, self.policy(deterministic=True), self.cfg.M, rewards, self.partition,
+                             spaces=self.spaces)
+        self.eval_curves += res["curves"]
+        res["step"] = self.step
+        self.last_eval = res
+        improved = [k for k, v in res["per_agent"].items() if k in self.agents and (k not in self.best or v > self.best[k])]
+        for k in improved:
+            self.best[k] = res["per_agent"][k]
+        self.save_agents("best", improved)
+        _jsonl(metrics, {"kind": "eval", "time": time.time(), "seconds": self.elapsed + time.time() - t0, **res,
+                         "improved": improved})
+
 
 def _jsonl(path: Path, obj: dict) -> None:
     util.append_line(path, json.dumps(obj, default=float))
@@ -340,12 +547,12 @@ def train(
     cfg = cfg or TrainConfig()
     sac_cfg = sac_cfg or sac.SACConfig()
     check_args(partition, level, steps, workers, cfg)
-    tr = _Trainer(partition, level, Path(out), seed, workers, cfg, sac_cfg, archive, progress)
-    tr.recipe = None if recipe is None else str(recipe)
+    tr = Trainer(partition, level, Path(out), seed, workers, cfg, sac_cfg, archive, progress,
+                 None if recipe is None else str(recipe))
     if (tr.dir / "checkpoint.pt").exists() and not resume:
         raise ValueError(f"{tr.dir} already holds a run: pass --resume to continue it or choose another --out")
     resumed = resume and (tr.dir / "checkpoint.pt").exists()
-    _precheck(tr, Path(out), resumed)
+    tr._precheck(Path(out), resumed)
     tr.dir.mkdir(parents=True, exist_ok=True)
     old_term = _sigterm_as_ctrl_c()
     own_pool = pool is None
@@ -353,16 +560,15 @@ def train(
     interrupted = False
     t0 = time.time()
     try:
-        _resume(tr) if resumed else _start(tr, pool, Path(out))
+        tr._resume() if resumed else tr._start(pool, Path(out))
         if tr.cfg.torch_threads > 0:
             torch.set_num_threads(tr.cfg.torch_threads)
         eval_set = eval_goals(tr.archive_start, partition, level, tr.cfg.eval_episodes)
         for src, m in goal_space(tr.archive_start, partition, level):
             tr.agent(agent_key(partition, src, m))
         if tr.cfg.prior_curves > 0:
-            draw = lambda n, rng: sample_goals(tr.archive_start, partition, level, n, rng)  # noqa: E731
-            _jsonl(tr.dir / "metrics.jsonl", {"kind": "prior", **prior.attach(tr, pool, draw, fresh=not resumed)})
-        _run_loop(tr, pool, steps, eval_set, tr.cfg.rewards, tr.dir / "metrics.jsonl", t0, max_seconds)
+            _jsonl(tr.dir / "metrics.jsonl", {"kind": "prior", **tr._use_prior(pool, fresh=not resumed)})
+        tr._run_loop(pool, steps, eval_set, tr.cfg.rewards, tr.dir / "metrics.jsonl", t0, max_seconds)
     except KeyboardInterrupt:
         interrupted = True
     except BaseException:
@@ -377,7 +583,7 @@ def train(
             tr.save_checkpoint(wall)
             if not tr.best:  # no evaluation happened yet: last is the best we have
                 tr.save_agents("best")
-        result = _result(tr, out, wall, interrupted)
+        result = tr._result(out, wall, interrupted)
         _jsonl(tr.dir / "metrics.jsonl", {"kind": "end", **result})
     finally:
         if own_pool:  # a pool passed in is the caller's to close
@@ -387,8 +593,11 @@ def train(
 
 def _check_config(cfg: TrainConfig) -> None:
     mdp.check_action_space(cfg.action_space)
-    if not 0.0 <= cfg.random_frac <= 1.0:
-        raise ValueError(f"random_frac={cfg.random_frac} must be in [0, 1]")
+    for name in ("random_frac", "prior_ratio"):
+        if not 0.0 <= getattr(cfg, name) <= 1.0:
+            raise ValueError(f"{name}={getattr(cfg, name)} must be in [0, 1]")
+    if cfg.bc_steps < 0:
+        raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
     if not cfg.checkpoint_seconds > 0:
         raise ValueError(f"checkpoint_seconds={cfg.checkpoint_seconds} must be > 0")
     for name, lo, hi in (("M", 1, 100), ("n_envs", 1, 4096), ("buffer_capacity", 1, 10**8), ("eval_episodes", 1, 10**5),
@@ -422,40 +631,6 @@ def _restore_sigterm(old) -> None:
             pass
 
 
-def _start(tr: _Trainer, pool, out: Path) -> None:
-    """A new run: its start archive (see `train`), config.json and an empty metrics.jsonl."""
-    cfg, d, level, seed = tr.cfg, tr.dir, tr.level, tr.seed
-    start = tr.start if tr.start is not None else level0_archive(pool, cfg.level0_variants, seed=seed, cap=cfg.archive_cap)
-    start.save(d / "archive_start.npz")
-    tr.archive_start = start
-    tr.archive = Archive.load(d / "archive_start.npz", seed=seed)
-    tr.archive.cap = cfg.archive_cap
-    config = {"partition": tr.partition, "level": level, "seed": seed, "workers": tr.workers,
-              "train": dataclasses.asdict(cfg), "sac": dataclasses.asdict(tr.sac_cfg),
-              "obs_dim": OBS_DIM, "act_dim": mdp.act_dim(tr.cfg.action_space), "rho_dim": RHO_DIM}
-    if tr.recipe is not None:
-        config["recipe"] = tr.recipe
-    util.write_json(d / "config.json", config)
-    util.write_text(d / "metrics.jsonl", "")
-
-
-MAX_METRICS_BYTES = 256 * 2**20  # one line per evaluation and per stage: a long run writes a few MB
-
-
-def _resume(tr: _Trainer) -> None:
-    """Continue from checkpoint.pt with the run's own settings; metrics.jsonl loses the lines the
-    killed segment wrote after the checkpoint, so that its steps never go backwards. The run's
-    settings were read by `_precheck`."""
-    d = tr.dir
-    tr.load_checkpoint()
-    tr.archive_start = Archive.load(d / "archive_start.npz", seed=tr.seed)
-    tr.archive = Archive.load(d / "archive.npz", seed=tr.seed + tr.step)
-    metrics = d / "metrics.jsonl"
-    lines = util.read_text(metrics, "metrics log", MAX_METRICS_BYTES).splitlines() if os.path.lexists(metrics) else []
-    kept = [ln for ln in lines if _line_step(ln) <= tr.step]
-    util.write_text(metrics, "".join(ln + "\n" for ln in kept))
-
-
 # settings earlier versions had, at the value that means "off": a run that had it off resumes
 RETIRED = {"move_frame": False, "explore": "uniform", "warm_start": False, "augment_rotations": False}
 
@@ -481,18 +656,6 @@ def _saved_configs(d: Path):
     return cfg, sac_cfg
 
 
-def _precheck(tr: _Trainer, out: Path, resuming: bool) -> None:
-    """Read before any worker starts: a resumed run's config, or a new run's start archive (`tr.start`, None: build one)."""
-    prev = level_dir(out, tr.level - 1) / "archive.npz"
-    if resuming:
-        tr.cfg, tr.sac_cfg = _saved_configs(tr.dir)
-    elif tr.archive_path is None and tr.level > 0 and not prev.exists():
-        raise ValueError(f"level {tr.level} starts from level {tr.level - 1}'s archive: {prev} not found "
-                         f"(train level {tr.level - 1} first, or pass --archive)")
-    path = tr.archive_path if tr.archive_path is not None else prev if tr.level > 0 else None
-    tr.start = Archive.load(path, seed=tr.seed) if path is not None and not resuming else None
-
-
 def _line_step(line: str) -> float:
     """The training step a metrics.jsonl line was written at (inf for a damaged line: dropped)."""
     try:
@@ -500,147 +663,6 @@ def _line_step(line: str) -> float:
         return float(rec.get("step", rec.get("steps", 0)))
     except (ValueError, AttributeError, TypeError):
         return float("inf")
-
-
-def _result(tr: _Trainer, out, wall, interrupted) -> dict:
-    total_updates = sum(a.n_updates for a in tr.agents.values())
-    return {
-        "out": str(out), "dir": str(tr.dir), "partition": tr.partition, "level": tr.level,
-        "steps": tr.step, "episodes": tr.episodes, "invalid_episodes": tr.invalid,
-        "success_rate": tr.last_eval.get("success_rate", 0.0),
-        "best_success_rate": {k: v for k, v in tr.best.items()},
-        "rolling_success": {k: (float(np.mean(v)) if v else 0.0) for k, v in tr.rolling.items()},
-        "updates": total_updates,
-        "curves_per_s": tr.step / wall if wall > 0 else 0.0,
-        "updates_per_s": total_updates / wall if wall > 0 else 0.0,
-        "seconds": wall,
-        "archive": {"states": len(tr.archive.states()), "configurations": len(tr.archive)} if hasattr(tr, "archive") else {},
-        "interrupted": interrupted,
-    }
-
-
-def _collect(tr: _Trainer, pool, rewards: Rewards) -> dict:
-    """One round: n_envs episodes (some with random actions), archived, stored with their hindsight
-    and symmetric copies. Returns {agent key: real curves it got}."""
-    cfg = tr.cfg
-    goals = sample_goals(tr.archive, tr.partition, tr.level, cfg.n_envs, tr.rng)
-    if tr.step < cfg.random_steps:
-        flags = np.ones(len(goals), bool)
-    else:
-        flags = tr.rng.random(len(goals)) < cfg.random_frac
-    eps = run_episodes(pool, [g[0] for g in goals], [g[1] for g in goals], _mixed_policy(tr, flags), cfg.M,
-                       rewards=rewards, spaces=tr.spaces)
-    new: dict = {}
-    for e, is_random in zip(eps, flags):
-        tr.step += len(e.actions) + (1 if e.outcome == "invalid" else 0)
-        tr.episodes += 1
-        for j, ok in enumerate(e.ok):
-            if ok and e.pdatas[j].n <= cfg.archive_max_crossings:
-                tr.archive.add(e.pdatas[j], e.snapshots[j], e.points[j])
-        if e.outcome == "invalid":
-            tr.invalid += 1
-            continue
-        key = agent_key(tr.partition, e.src, e.move)
-        new[key] = new.get(key, 0) + len(e.actions)
-        tr.agent(key)
-        if not is_random:
-            tr.rolling[key].append(e.success)
-        for f in mdp.with_images(e) if cfg.augment else [e]:
-            _store(tr, f, rewards)
-    return new
-
-
-def _run_loop(tr: _Trainer, pool, steps, eval_set, rewards, metrics, t0, max_seconds):
-    cfg = tr.cfg
-    prog = tr.progress if callable(tr.progress) else None  # the caller's display (`display.train_progress`)
-    win_t, win_steps, win_upd = time.time(), tr.step, sum(a.n_updates for a in tr.agents.values())
-    last_log = 0.0
-    last_ck_t = time.time()
-    next_eval = (tr.step // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every > 0 else None
-    next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-    rates = (0.0, 0.0)
-    while tr.step < steps:
-        if max_seconds is not None and time.time() - t0 > max_seconds:
-            break
-        for key, n in _collect(tr, pool, rewards).items():
-            tr.agents[key].update(tr.learn_from.get(key, tr.buffers[key]), env_steps=n)
-        now = time.time()
-        if now - win_t >= 5.0:
-            upd = sum(a.n_updates for a in tr.agents.values())
-            rates = ((tr.step - win_steps) / (now - win_t), (upd - win_upd) / (now - win_t))
-            win_t, win_steps, win_upd = now, tr.step, upd
-        roll = {k: float(np.mean(v)) for k, v in tr.rolling.items() if v}
-        if prog is not None:
-            prog(_shown(tr, steps, rates, roll))
-        if now - last_log >= cfg.log_seconds:
-            last_log = now
-            _jsonl(metrics, {"kind": "train", "time": now, "seconds": tr.elapsed + now - t0, "step": tr.step,
-                             "episodes": tr.episodes, "curves_per_s": rates[0], "updates_per_s": rates[1],
-                             "rolling_success": roll, "alpha": {k: a.alpha for k, a in tr.agents.items()},
-                             "buffer": {k: len(b) for k, b in tr.buffers.items()},
-                             "archive_states": len(tr.archive.states()), "archive_configurations": len(tr.archive)})
-        if next_eval is not None and tr.step >= next_eval:
-            next_eval += cfg.eval_every
-            _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
-        if tr.step >= next_ck or now - last_ck_t >= cfg.checkpoint_seconds:
-            next_ck = (tr.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-            last_ck_t = now
-            tr.save_checkpoint(tr.elapsed + now - t0)
-    if not tr.last_eval or tr.last_eval.get("step") != tr.step:
-        _eval_and_keep_best(tr, pool, eval_set, rewards, metrics, t0)
-    if prog is not None:  # the last frame: the final step and evaluation
-        prog(_shown(tr, steps, rates, {k: float(np.mean(v)) for k, v in tr.rolling.items() if v}))
-
-
-def _shown(tr: _Trainer, steps: int, rates, roll: dict) -> dict:
-    """What a progress display shows of a training run."""
-    return {"tag": f"{tr.partition} level {tr.level}", "step": tr.step, "steps": steps, "rolling": roll,
-            "curves_per_s": rates[0], "updates_per_s": rates[1], "archive_states": len(tr.archive.states()),
-            "eval": tr.last_eval["success_rate"] if tr.last_eval else None}
-
-
-def _mixed_policy(tr: _Trainer, random_rows: np.ndarray) -> Policy:
-    """The agents' stochastic policy, with uniform random actions for the flagged episodes."""
-    agents = tr.policy(deterministic=False)
-
-    def pol(obs, srcs, moves, idx=None):
-        flags = random_rows[np.asarray(idx, dtype=int)]
-        out = np.empty((len(obs), mdp.act_dim(tr.cfg.action_space)), np.float32)
-        if flags.any():
-            out[flags] = tr.rng.uniform(-1.0, 1.0, (int(flags.sum()), mdp.act_dim(tr.cfg.action_space)))
-        if (~flags).any():
-            keep = np.nonzero(~flags)[0]
-            out[keep] = agents(obs[keep], [srcs[i] for i in keep], [moves[i] for i in keep])
-        return out
-
-    pol.uses_index = True
-    return pol
-
-
-def _store(tr: _Trainer, e: Episode, rewards: Rewards) -> None:
-    """An episode's transitions into its agent's buffer, and its hindsight copies into theirs."""
-    key = agent_key(tr.partition, e.src, e.move)
-    tr.agent(key)
-    tr.buffers[key].add(*episode_transitions(e, rewards))
-    if tr.cfg.her:
-        for m, trans in her_copies(e, rewards):
-            k2 = agent_key(tr.partition, e.src, m)
-            tr.agent(k2)
-            tr.buffers[k2].add(*trans)
-
-
-def _eval_and_keep_best(tr: _Trainer, pool, eval_set, rewards, metrics, t0):
-    res = evaluate_goals(pool, eval_set, tr.policy(deterministic=True), tr.cfg.M, rewards, tr.partition,
-                         spaces=tr.spaces)
-    tr.eval_curves += res["curves"]
-    res["step"] = tr.step
-    tr.last_eval = res
-    improved = [k for k, v in res["per_agent"].items() if k in tr.agents and (k not in tr.best or v > tr.best[k])]
-    for k in improved:
-        tr.best[k] = res["per_agent"][k]
-    tr.save_agents("best", improved)
-    _jsonl(metrics, {"kind": "eval", "time": time.time(), "seconds": tr.elapsed + time.time() - t0, **res,
-                     "improved": improved})
 
 
 # ---------------------------------------------------------------------------------------------

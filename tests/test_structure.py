@@ -102,12 +102,12 @@ def test_skills_and_planner_do_not_import_gymnasium():
 
 
 def test_module_and_function_lengths():
-    """No module above 900 lines; no function above 80 unless the line above its def says why
+    """No module above 850 lines; no function above 80 unless the line above its def says why
     (a comment starting `# long:`)."""
     long = []
     for module in sorted(LAYER):
         lines = _path(module).read_text().splitlines()
-        assert len(lines) <= 900, f"{module}.py has {len(lines)} lines"
+        assert len(lines) <= 850, f"{module}.py has {len(lines)} lines"
         for node in ast.walk(ast.parse("\n".join(lines))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 first = min([node.lineno] + [d.lineno for d in node.decorator_list])
