@@ -110,7 +110,7 @@ def collect(pool, sample, n_curves: int, rewards: Rewards, partition: str, seed,
                 lab = [(f.move, episode_transitions(f, rewards))]
                 if her:
                     lab += her_copies(f, rewards)
-                for m, tr in lab:  # each label goes to the agent serving its move, as train._store does
+                for m, tr in lab:  # each label goes to the agent serving its move, as train.Trainer._store does
                     key = agent_key(partition, f.src, m)
                     acc.setdefault(key, []).append(tr)
                     if m != f.move or f.success:

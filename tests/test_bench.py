@@ -11,6 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 import bench
+import sac
 import knot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,13 +87,24 @@ def test_bench_topology_figures():
     assert "target >= 20,000" in lines[0] and "8541 states" in lines[1]
 
 
-def test_bench_sac_config_is_explicit():
-    """The Pendulum figures do not follow sac.SACConfig's defaults (the rope skills' settings)."""
+def test_bench_sac_config_is_sb3s_algorithm():
+    """The Pendulum comparison runs our SAC with the algorithm settings of the SB3 SAC it is
+    compared with (SB3's own defaults, read from its signature), not with sac.SACConfig's defaults
+    (the rope skills' settings); the command's --lr, --hidden and update order reach it."""
+    pytest.importorskip("stable_baselines3")
+    import inspect
+
+    from stable_baselines3 import SAC as SB3SAC
+
+    sb3 = {k: p.default for k, p in inspect.signature(SB3SAC.__init__).parameters.items()}
     cfg = bench._sac_bench_config(3e-4, (64, 64), sequential_update=True)
-    assert (cfg.actor_lr, cfg.critic_lr, cfg.alpha_lr) == (3e-4,) * 3
-    assert (cfg.hidden, cfg.batch_size, cfg.learning_starts, cfg.gamma, cfg.tau, cfg.utd) == \
-        ((64, 64), 256, 100, 0.99, 0.005, 1.0)
-    assert (cfg.init_alpha, cfg.target_entropy, cfg.n_critics, cfg.sequential_update) == (1.0, None, 2, True)
+    assert (cfg.actor_lr, cfg.critic_lr, cfg.alpha_lr, cfg.hidden, cfg.sequential_update) == (3e-4, 3e-4, 3e-4, (64, 64), True)
+    assert (cfg.batch_size, cfg.learning_starts, cfg.gamma, cfg.tau) == tuple(sb3[k] for k in
+                                                                               ("batch_size", "learning_starts", "gamma", "tau"))
+    assert cfg.utd == sb3["gradient_steps"] / sb3["train_freq"]  # one gradient step per environment step
+    assert sb3["ent_coef"] == "auto" and cfg.autotune and cfg.init_alpha == 1.0  # SB3's 'auto' starts alpha at 1
+    assert sb3["target_entropy"] == "auto" and cfg.target_entropy is None  # -act_dim
+    assert cfg != sac.SACConfig(actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, hidden=(64, 64), sequential_update=True)
 
 
 def test_bench_sac_without_sb3_says_how_to_install(monkeypatch):

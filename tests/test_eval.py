@@ -23,7 +23,6 @@ import knots
 import planner
 import topology
 import util
-from rope_sim import Pool
 from ray_head import ray_head as ray_head_cluster
 
 
@@ -37,12 +36,6 @@ EASY = evaluate.load_testsets()["sets"]["3-easy"]
 ONE = topology.parse_pdata("1: O 2 +\n2: U 1 +")  # the most common 1-crossing diagram from random curves
 
 
-@pytest.fixture(scope="module")
-def pool():
-    with Pool(1) as p:
-        yield p
-
-
 class Boom(planner.RandomExecutor):
     def episodes(self, *a, **k):
         raise RuntimeError("boom inside the executor")
@@ -53,12 +46,15 @@ def _records(folder: Path) -> dict:
 
 
 # ---- the paper's curve budget ----
-def test_paper_curves_is_the_readme_derivation():
-    """18 parallel episodes of 2 curves paced by the longest (7), then 6 replays, 0.721 s a curve, 30 min."""
-    move_s, move_curves = (7 + 6) * 0.721, 18 * 2 + 6
-    assert evaluate.PAPER_CURVES == round(1800 / move_s * move_curves, -3) == 8000
-    assert evaluate.ONE_PROCESS_CURVES == round(1800 / 0.721, -2) == 2500
-    assert f"{evaluate.PAPER_CURVES:,}" in (ROOT / "README.md").read_text()
+def test_the_paper_budget_is_what_paper_means_and_the_tables_read():
+    """`--max-curves paper` is the budget the README states, its runs are labelled as the paper's,
+    and every table reads success at the one-process budget and at the paper's."""
+    assert evaluate.parse_max_curves("paper") == evaluate.PAPER_CURVES
+    assert f"`--max-curves paper` = {evaluate.PAPER_CURVES:,}" in (ROOT / "README.md").read_text()
+    assert evaluate.budget_label(1800.0, evaluate.PAPER_CURVES).endswith("(paper)")
+    assert not evaluate.budget_label(1800.0, evaluate.ONE_PROCESS_CURVES).endswith("(paper)")
+    assert evaluate.REPORT_CURVES == (evaluate.ONE_PROCESS_CURVES, evaluate.PAPER_CURVES)
+    assert evaluate.ONE_PROCESS_CURVES < evaluate.PAPER_CURVES
 
 
 def test_parse_max_curves():

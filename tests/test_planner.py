@@ -15,17 +15,11 @@ import knots
 import planner
 import topology
 import trajectory
-from rope_sim import Curve, Pool
+from rope_sim import Curve
 
 EASY = evaluate.load_testsets()["sets"]["3-easy"]
 ONE = topology.parse_pdata("1: O 2 +\n2: U 1 +")  # the most common 1-crossing diagram from random curves
 UNKNOT = topology.parse_pdata("")
-
-
-@pytest.fixture(scope="module")
-def pool():
-    with Pool(1) as p:
-        yield p
 
 
 # ---- plans ----

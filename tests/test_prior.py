@@ -12,19 +12,12 @@ import torch
 import archive
 import mdp
 import prior
-import rope_sim
 import sac
 import skills
 import topology
 import train
 
 REWARDS = mdp.Rewards(1.0, -0.05, -0.25)
-
-
-@pytest.fixture(scope="module")
-def pool():
-    with rope_sim.Pool(1) as p:
-        yield p
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +55,7 @@ def test_labels_are_the_moves_topology_computes(data):
 
 
 def test_labels_go_to_the_agent_serving_their_move(pool, arch):
-    """Partition A: a hindsight label of another move type goes to that type's agent (as train._store
+    """Partition A: a hindsight label of another move type goes to that type's agent (as train.Trainer._store
     routes hindsight copies), so each agent's successes are of its own type."""
     draw = lambda k, rng: archive.sample_goals(arch, "A", 0, k, rng)  # noqa: E731
     d = prior.collect(pool, draw, 48, REWARDS, "A", [0, 0])
