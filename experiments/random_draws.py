@@ -9,6 +9,7 @@ import numpy as np
 
 import mdp
 import rope_sim
+import skill_eval
 import skills
 import util
 
@@ -18,11 +19,11 @@ def draws(n: int, policies: str = "policies", goals: int | None = None) -> dict:
     out = {"draws": n, "levels": {}}
     with rope_sim.Pool(1) as pool:
         for level in (0, 1, 2):
-            gs = skills.load_goals(f"{policies}/level{level}/goals.npz")[:goals]
+            gs = skill_eval.load_goals(f"{policies}/level{level}/goals.npz")[:goals]
             rates = []
             for k in range(1, n + 1):
-                pol = mdp.random_policy([np.random.default_rng([skills.EVAL_SEED, k, i]) for i in range(len(gs))])
-                rates.append(skills.evaluate_goals(pool, gs, pol, sk.M, sk.rewards, sk.partition)["success_rate"])
+                pol = mdp.random_policy([np.random.default_rng([skill_eval.EVAL_SEED, k, i]) for i in range(len(gs))])
+                rates.append(skill_eval.evaluate_goals(pool, gs, pol, sk.M, sk.rewards, sk.partition)["success_rate"])
             out["levels"][level] = {"rates": rates, "mean": float(np.mean(rates))}
             print(level, rates, round(float(np.mean(rates)), 3), flush=True)
     return out

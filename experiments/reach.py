@@ -11,6 +11,7 @@ import numpy as np
 
 import mdp
 import rope_sim
+import skill_eval
 import skills
 import util
 
@@ -18,7 +19,7 @@ import util
 def reach(level: int, n: int, policies: str = "policies", goals: int | None = None) -> dict:
     """The per-goal counts and their summary (a JSON-ready dict)."""
     sk = skills.Skills.load(policies)
-    gs = skills.load_goals(f"{policies}/level{level}/goals.npz")[:goals]
+    gs = skill_eval.load_goals(f"{policies}/level{level}/goals.npz")[:goals]
     t0 = time.time()
     with rope_sim.Pool(1) as pool:
         eps = mdp.run_episodes(pool, [g[0] for g in gs], [g[1] for g in gs], sk.policy(True), sk.M, rewards=sk.rewards)
