@@ -60,7 +60,7 @@ def test_no_committed_file_holds_an_absolute_path_of_this_machine():
 
 
 def test_the_machine_path_rule_catches_what_it_should():
-    for s in ('"trajectory": "/work/main/results/x.json"', ". /root/.venv/bin/activate", "cd /tmp/before",
+    for s in ('"trajectory": "/work/knot/results/x.json"', ". /root/.venv/bin/activate", "cd /tmp/before",
               "/home/runner/work/knot", "/Users/me/knot"):
         assert MACHINE_PATH.search(s), s
     for s in ("results/eval-paper/run.sh", "$SCRATCH/before", "~/tmp/x", "a/tmp/b", "https://x.org/home/y", "/usr/bin/env"):
@@ -99,10 +99,21 @@ def test_table_one_resumes_from_the_committed_records(tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert {p: p.read_bytes() for p in (out / "runs").rglob("*.json")} == before  # nothing run again
-    row = [x for x in (out / "table.md").read_text().splitlines() if x.startswith("| 3-easy |")]
-    committed = [x for x in (ROOT / "results" / "eval-paper" / "table.md").read_text().splitlines()
-                 if x.startswith("| 3-easy |")]
-    assert row == committed and len(row) == 1
+    row = _row(out / "table.md", "3-easy")
+    committed = _row(ROOT / "results" / "eval-paper" / "table.md", "3-easy")
+    assert row and all(committed.get(col) == cell for col, cell in row.items())
+
+
+def _row(table_md: Path, set_name: str) -> dict:
+    """{column header: cell} of a set's row in the first table of a table.md that has it (columns
+    the committed table has beyond a copy's, such as another search's, are not compared)."""
+    header = None
+    for line in table_md.read_text().splitlines():
+        if line.startswith("| set |"):
+            header = [c.strip() for c in line.strip("|").split("|")]
+        elif line.startswith(f"| {set_name} |") and header:
+            return dict(zip(header, (c.strip() for c in line.strip("|").split("|"))))
+    return {}
 
 
 def _scripts() -> list[str]:

@@ -12,7 +12,6 @@ import pytest
 import evidence
 import planner
 import topology
-from rope_sim import Pool
 
 ROOT = Path(__file__).resolve().parents[1]
 P = topology.parse_pdata
@@ -20,12 +19,6 @@ UNKNOT = P("")
 ONE = P("1: O 2 +\n2: U 1 +")
 ONE_B = P("1: U 2 -\n2: O 1 -")
 TWO = P("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")
-
-
-@pytest.fixture(scope="module")
-def pool():
-    with Pool(1) as p:
-        yield p
 
 
 def _diamond():
@@ -122,3 +115,15 @@ def test_an_unknown_search_is_a_one_line_error(tmp_path):
     with pytest.raises(ValueError, match="unknown search"):
         planner.tie([ONE], "random", cfg=planner.SearchConfig(search="greedy"))
     assert not (tmp_path / "o").exists()
+
+
+def test_evidence_search_reproduces_its_committed_records(pool):
+    """The default search's Table I records (results/eval-paper, +evidence columns) stay valid: a
+    rerun gives the same run, curve for curve."""
+    rel = "results/eval-paper/runs/3-medium/skills-C+evidence/cap1800s_c8000/g02_s0.json"
+    rec, traj = _committed(rel)
+    goals = [topology.parse_pdata(g) for g in rec["goals"]]
+    r = planner.tie(goals, "skills", budget_s=rec["cap_s"], seed=rec["seed"], pool=pool, max_curves=rec["max_curves"])
+    assert rec["search"] == "evidence" and r.success and r.curves == rec["curves"]
+    assert [s["curve"] for s in r.trajectory["steps"]] == [s["curve"] for s in traj["steps"]]
+    assert r.stats["edges"] == rec["edges"] and r.stats["breakdown"] == rec["breakdown"]
