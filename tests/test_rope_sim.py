@@ -8,23 +8,7 @@ import pytest
 
 import rope_sim as rs
 from rope_sim import Curve, Pool, RopeSim, run_curve
-
-
-@pytest.fixture(scope="module")
-def sim():
-    return RopeSim()
-
-
-def _walk_states(sim, n, seed, walk_len=6):
-    """Start states reached by short random walks from the straight rope."""
-    rng = np.random.default_rng(seed)
-    straight = sim.reset()
-    out, state = [], straight
-    for i in range(n):
-        out.append(state)
-        res = run_curve(sim, state, rs.random_curve(rng))
-        state = res.snapshot if res.ok and (i + 1) % walk_len else straight
-    return out
+from rope_walks import walk_states
 
 
 def _crossings(points):
@@ -131,7 +115,7 @@ def test_restore_equals_original(sim):
 
 
 def test_same_snapshot_and_curve_give_bit_identical_points(sim):
-    states = _walk_states(sim, 4, seed=2)
+    states = walk_states(sim, 4, seed=2)
     rng = np.random.default_rng(3)
     for snap in states:
         c = rs.random_curve(rng)
@@ -160,7 +144,7 @@ def test_execute_from_current_state_equals_run_curve(sim):
 
 
 def test_overlap_tracking_does_not_change_physics(sim):
-    snap = _walk_states(sim, 3, seed=5)[-1]
+    snap = walk_states(sim, 3, seed=5)[-1]
     c = Curve(7, 0.3, -0.1, 0.05)
     a = run_curve(sim, snap, c)
     b = run_curve(sim, snap, c, track_overlap=True)
@@ -185,7 +169,7 @@ def test_curve_moves_the_grasped_link_and_releases(sim):
 
 
 def test_rest_rule_leaves_a_slow_rope(sim):
-    snap = _walk_states(sim, 3, seed=6)[-1]
+    snap = walk_states(sim, 3, seed=6)[-1]
     res = run_curve(sim, snap, Curve(5, 0.2, 0.2, 0.04))
     assert res.settled
     sim.restore(res.snapshot)
@@ -211,7 +195,7 @@ def _check_flagged(res):
 
 def _random_curves(sim, n, seed):
     rng = np.random.default_rng(seed)
-    states = _walk_states(sim, n, seed)
+    states = walk_states(sim, n, seed)
     return [run_curve(sim, s, rs.random_curve(rng)) for s in states]
 
 
@@ -256,7 +240,7 @@ def test_blow_up_with_absurd_physics_is_flagged():
 def test_rope_does_not_pass_through_itself(sim):
     """Worst overlap of non-adjacent capsules over every step of 25 walk curves stays under 3 mm."""
     rng = np.random.default_rng(12)
-    states = _walk_states(sim, 25, seed=12)
+    states = walk_states(sim, 25, seed=12)
     worst = max(run_curve(sim, s, rs.random_curve(rng), track_overlap=True).max_overlap_mm for s in states)
     assert worst <= 3.0
 
@@ -305,7 +289,7 @@ def test_end_over_the_middle_makes_one_crossing_with_the_carried_end_on_top(sim)
 # ---- pool ----
 def test_pool_equals_serial(sim):
     rng = np.random.default_rng(9)
-    states = _walk_states(sim, 6, seed=9)
+    states = walk_states(sim, 6, seed=9)
     jobs = [(s, rs.random_curve(rng)) for s in states]
     serial = [run_curve(sim, s, c) for s, c in jobs]
     with Pool(2) as pool:

@@ -13,22 +13,7 @@ import rope_sim as rs
 import topology
 import trajectory
 from rope_sim import N_LINKS, Curve, RopeSim, run_curve
-
-
-@pytest.fixture(scope="module")
-def sim():
-    return RopeSim()
-
-
-def _walk_states(sim, n, seed, walk_len=5):
-    rng = np.random.default_rng(seed)
-    straight = sim.reset()
-    out, state = [], straight
-    for i in range(n):
-        out.append(state)
-        res = run_curve(sim, state, rs.random_curve(rng))
-        state = res.snapshot if res.ok and (i + 1) % walk_len else straight
-    return out
+from rope_walks import walk_states
 
 
 def _held_drift_mm(sim, snap, curve):
@@ -61,7 +46,7 @@ def test_held_link_stays_pinned_throughout_the_curve(sim):
         assert steps == res.steps - res.phase_steps["settle"]  # held until the release, not while it settles
     rng = np.random.default_rng(11)
     drifts = []
-    for snap in _walk_states(sim, 40, seed=4):
+    for snap in walk_states(sim, 40, seed=4, walk_len=5):
         c = mdp.two_hand_action_to_curve(rng.uniform(-1, 1, 5))
         if c.held is not None:
             drifts.append(_held_drift_mm(sim, snap, c)[0])
@@ -100,7 +85,7 @@ def test_no_held_link_is_bit_identical_to_the_one_hand_model(sim, monkeypatch):
     monkeypatch.undo()
     assert old.model.nmocap == 1 and sim.model.nmocap == 2 and old.model.neq == N_LINKS
     rng = np.random.default_rng(2)
-    for snap in _walk_states(sim, 12, seed=9):
+    for snap in walk_states(sim, 12, seed=9, walk_len=5):
         c = rs.random_curve(rng)
         a, b = run_curve(sim, snap, c), run_curve(old, snap, c)
         assert a.snapshot.tobytes() == b.snapshot.tobytes() and a.points.tobytes() == b.points.tobytes()
