@@ -605,10 +605,6 @@ class EvidenceSearch(Search):
     follows the plan while it hits. A blind executor's batch (random curves) counts as a try of every
     next state of its source at once."""
 
-    def __init__(self, plans: Plans, executor: Executor, pool: Pool, seed: int = 0,
-                 cfg: SearchConfig | None = None, sim: RopeSim | None = None):
-        super().__init__(plans, executor, pool, seed, cfg, sim)
-
     def step(self, deadline: float) -> None:
         self.stats["iterations"] += 1
         self.follow_plan(deadline)
@@ -668,7 +664,8 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
     `progress(search)` is called after every iteration (a display reads `progress_info(search)`)."""
     t_start = time.monotonic()
     deadline = t_start + float(budget_s)
-    check_search((cfg or SearchConfig()).search)
+    cfg = cfg or SearchConfig()
+    check_search(cfg.search)
     if isinstance(executor, str):
         executor = make_executor(executor, policies)
     goals = list(goals)
@@ -679,7 +676,6 @@ def tie(goals, executor: Executor | str = "random", budget_s: float = 1800.0, se
 
         pool = make_pool(workers, cfg=physics)
     try:
-        cfg = cfg or SearchConfig()
         search = make_search(plans, executor, CurveBudget(pool, max_curves), seed=seed, cfg=cfg)
         search.t0 = t_start
         next_log = t_start + log_every_s
