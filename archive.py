@@ -23,12 +23,15 @@ from mdp import Start, crossings, moves_of
 from rope_sim import N_POINTS
 
 
+MAX_LEVEL = 10  # source states of at most this many crossings
+
+
 def level_sources(partition: str, level: int) -> tuple[int, int]:
     """Crossing numbers of the source states a level trains on (inclusive range).
     C / AC: exactly `level` (curriculum); G / A: 0..level (one run, sources appear as reached)."""
     mdp.check_partition(partition)
-    if level < 0:
-        raise ValueError(f"level={level} must be >= 0")
+    if not 0 <= level <= MAX_LEVEL:
+        raise ValueError(f"level={level} must be in [0, {MAX_LEVEL}]")
     return (level, level) if partition in ("C", "AC") else (0, level)
 
 
@@ -162,7 +165,8 @@ def _check_archive_arrays(cap, keys, snaps, pts, idx, seen) -> None:
     mdp.check_configurations(snaps, pts)
     n, kind = len(snaps), (lambda a, kinds: a.dtype.kind in kinds)  # noqa: E731
     for name, good in (("cap", cap.shape == () and kind(cap, "iu") and 1 <= int(cap) <= 10**7),
-                       ("states", keys.ndim == 1 and kind(keys, "U")), ("seen", seen.shape == keys.shape and kind(seen, "iu")),
+                       ("states", keys.ndim == 1 and kind(keys, "U")), ("seen", seen.shape == keys.shape and kind(seen, "iu")
+                                                                    and (seen.size == 0 or 0 <= seen.min() <= seen.max() <= 10**12)),
                        ("state_index", idx.shape == (n,) and kind(idx, "iu") and (n == 0 or 0 <= idx.min() <= idx.max() < len(keys)))):
         if not good:
             raise ValueError(f"its {name} array does not fit the others")

@@ -89,8 +89,18 @@ def short_temp_dir() -> str:
 
 
 def _check_reachable(address: str) -> None:
-    """Fail fast on a HOST:PORT nobody listens on (`ray.init` would retry for minutes)."""
-    if address == "auto" or "://" in address:
+    """Fail fast on a HOST:PORT nobody listens on (`ray.init` would retry for minutes); `auto` is
+    the address in RAY_ADDRESS or the file `ray start` leaves (/tmp/ray/ray_current_cluster)."""
+    if address == "auto":
+        found = os.environ.get("RAY_ADDRESS", "").strip()
+        current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+        if not found and current.is_file():
+            found = current.read_text(errors="replace").strip().splitlines()[0] if current.stat().st_size else ""
+        if not found:
+            raise RuntimeError("cannot connect to the Ray cluster at 'auto': no running Ray instance was found "
+                               "(start one with `ray start --head`, or give --address HOST:PORT)")
+        address = found
+    if "://" in address or address == "auto":
         return
     host, _, port = address.rpartition(":")
     try:

@@ -309,7 +309,7 @@ def check_parallel(parallel: int | None, workers: int | None, address: str | Non
             raise util.BadInput(util.one_line(e)) from None
 
 
-def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str | None, report, done) -> None:
+def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str | None, report, done, log=None) -> None:
     """The runs as Ray tasks (`workers` CPUs each), at most `parallel` at a time (None: all), on a
     private local Ray of parallel × workers CPUs, or on the cluster at `address`."""
     from cluster import connect, short_temp_dir
@@ -318,6 +318,8 @@ def _run_ray(jobs, executors, workers: int, parallel: int | None, address: str |
     owns = False
     try:
         owns = connect(address, num_cpus=(parallel or 1) * workers, temp_dir=temp_dir)
+        if address is not None and log is not None:
+            log(f"eval on the Ray cluster {address}")
         import ray
 
         task = ray.remote(num_cpus=workers, max_retries=0)(_task_run)
@@ -424,7 +426,7 @@ def run_eval(set_name: str, executor, out, seeds=DEFAULT_SEEDS, cap_s: float | N
     if todo and in_process:
         _run_sequential(todo, executors, workers, pool, report, done)
     elif todo:
-        _run_ray(todo, executors, workers or 1, parallel, address, report, done)
+        _run_ray(todo, executors, workers or 1, parallel, address, report, done, log)
     write_reports(out)
     summaries = [_summary(set_name, column, cap_s, max_curves, seeds, goals,
                           [runs[job_key] for job_key in map(key, jobs) if job_key[0] == e])
@@ -507,12 +509,15 @@ def collect(out) -> dict:
 def read_manifest(path) -> dict:
     """One manifest.json, checked (BadInput naming it when it is damaged)."""
     m = util.read_json(path, "eval manifest")
-    num = (lambda x: isinstance(x, (int, float)) and not isinstance(x, bool))  # noqa: E731
+    integer = (lambda x, hi: isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= hi)  # noqa: E731
+    goal = (lambda g: isinstance(g, list) and len(g) == 2 and isinstance(g[0], str)  # noqa: E731
+            and isinstance(g[1], list) and all(isinstance(c, str) for c in g[1]))
     ok = (isinstance(m, dict) and isinstance(m.get("set"), str) and isinstance(m.get("column"), str)
-          and isinstance(m.get("seeds"), list) and all(isinstance(x, int) and not isinstance(x, bool) for x in m["seeds"])
-          and isinstance(m.get("goals"), list) and num(m.get("cap_s")) and m["cap_s"] > 0
-          and (m.get("max_curves") is None or (isinstance(m["max_curves"], int) and num(m["max_curves"])
-                                               and m["max_curves"] > 0)))
+          and isinstance(m.get("seeds"), list) and all(integer(x, util.MAX_SEED) for x in m["seeds"])
+          and isinstance(m.get("goals"), list) and all(goal(g) for g in m["goals"])
+          and isinstance(m.get("cap_s"), (int, float)) and not isinstance(m["cap_s"], bool)
+          and 0 < m["cap_s"] <= util.MAX_DURATION_S
+          and (m.get("max_curves") is None or (integer(m["max_curves"], util.MAX_COUNT) and m["max_curves"] > 0)))
     if not ok:
         raise util.BadInput(f"{path}: not an eval manifest (set, column, cap_s, seeds, goals); "
                             "delete its folder to drop that column")
@@ -525,17 +530,23 @@ def _read_record(path) -> dict | None:
         r = util.read_json(path, "run record")
     except util.BadInput:
         return None
-    num = (lambda x: isinstance(x, (int, float)) and not isinstance(x, bool))  # noqa: E731
+    num = (lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and 0 <= x <= util.MAX_COUNT)  # noqa: E731
     if (isinstance(r, dict) and isinstance(r.get("seed"), int) and isinstance(r.get("goal"), int)
             and isinstance(r.get("status"), str) and num(r.get("seconds")) and num(r.get("cap_s", 0))
-            and (r["status"] != "solved" or num(r.get("curves")))):
+            and num(r.get("curves", 0)) and (r["status"] != "solved" or num(r.get("curves")))):
         return r
     return None
 
 
-def check_folder(out) -> None:
-    """Before a run: every manifest already in the output folder OUT can be read (BadInput naming
-    the first that cannot), so that the reports at the end do not fail after the work."""
+def check_folder(out, set_name: str | None = None) -> None:
+    """Before a run: every manifest already in the output folder OUT can be read, and the reports'
+    files (table.md, table.json, the anytime plots) can be written (BadInput naming the first that
+    cannot), so that the reports at the end do not fail after the work."""
+    out = Path(out)
+    sets = {p.parent.name for p in out.glob("runs/*/*")} | ({set_name} if set_name else set())
+    for name in ["table.md", "table.json", *(f"anytime_{s}.png" for s in sorted(sets))]:
+        if os.path.lexists(out / name):
+            util.check_out_file(out / name, "report file")
     collect(out)
 
 

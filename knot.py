@@ -362,7 +362,7 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, force
     if recipe is not None:
         partition, level = apply_recipe(_checked(train.load_recipe, recipe), settings, partition, level)
     _local_workers(workers, _address(address))
-    out = out or f"runs/skills-{partition}"
+    out = f"runs/skills-{partition}" if out is None else out
     _checked(util.check_out_dir, out)
     run_dir = _checked(train.check_run_dir, out, level, resume, force)
     try:
@@ -652,15 +652,13 @@ def eval_cmd(set_name, seeds, cap, executor, policies, out, workers, max_curves,
     try:
         evaluate.set_goals(set_name)
         _checked(util.check_out_dir, out)
-        evaluate.check_folder(out)
+        evaluate.check_folder(out, set_name)
     except ValueError as e:
         fail(one_line(e))
     _checked(evaluate.check_parallel, parallel, workers, address)
     exs = [_planner_executor(x, policies) for x in (("skills", "random", "inverse") if executor == "all" else (executor,))]
     for ex in exs:
         _checked(evaluate.check_policies, out, set_name, ex, cap, max_curves, policies, search)
-    if address is not None:
-        display.log(f"eval on the Ray cluster {address}")
     try:
         with display.eval_progress(set_name, ", ".join(evaluate.column_for(ex, search) for ex in exs), quiet) as progress:
             summaries = evaluate.run_eval(set_name, exs, out, seeds=seeds, cap_s=cap, workers=workers, log=display.log,
@@ -790,7 +788,7 @@ def main():
         known = util.known_exit(e)
         if known or isinstance(e, SystemExit):
             fail(*known) if known else sys.exit(e.code)
-        if os.environ.get("KNOT_TRACEBACK"):
+        if os.environ.get("KNOT_TRACEBACK", "0").strip() not in ("", "0"):
             raise
         click.echo(f"error: internal error: {type(e).__name__}: {one_line(e)} (set KNOT_TRACEBACK=1 for the traceback)",
                    err=True)

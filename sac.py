@@ -104,8 +104,11 @@ class SACConfig:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
-        if self.batch_size < 1 or self.n_critics < 1 or self.learning_starts < 0:
-            raise ValueError("batch_size and n_critics must be >= 1, learning_starts >= 0")
+        for name, lo, hi in (("batch_size", 1, 2**20), ("n_critics", 1, 64), ("learning_starts", 0, 10**12)):
+            if not lo <= getattr(self, name) <= hi:
+                raise ValueError(f"{name} must be in [{lo}, {hi:,}], got {getattr(self, name)}")
+        if not self.log_std_min < self.log_std_max:
+            raise ValueError(f"log_std_min ({self.log_std_min}) must be below log_std_max ({self.log_std_max})")
         self.hidden = tuple(int(h) for h in self.hidden)
         return self
 

@@ -147,6 +147,9 @@ def load_recipe(path) -> Recipe:
         doc = yaml.safe_load(util.read_text(p, "recipe", max_bytes=2**16))  # safe: no object tags
     except yaml.YAMLError as e:
         raise util.BadInput(f"{p}: not valid YAML ({util.one_line(e, 200)})") from None
+    except RecursionError:
+        raise util.BadInput(f"{p}: nested deeper than {util.MAX_NESTING} levels") from None
+    util.check_nesting(doc, str(p))
     try:
         if not isinstance(doc, dict):
             raise TypeError("expected a mapping of partition, level, train and sac")
@@ -596,12 +599,13 @@ def _check_config(cfg: TrainConfig) -> None:
     for name in ("random_frac", "prior_ratio"):
         if not 0.0 <= getattr(cfg, name) <= 1.0:
             raise ValueError(f"{name}={getattr(cfg, name)} must be in [0, 1]")
-    if cfg.bc_steps < 0:
-        raise ValueError(f"bc_steps={cfg.bc_steps} must be >= 0")
-    if not cfg.checkpoint_seconds > 0:
-        raise ValueError(f"checkpoint_seconds={cfg.checkpoint_seconds} must be > 0")
+    for name in ("checkpoint_seconds", "log_seconds"):
+        if not 0 < getattr(cfg, name) <= util.MAX_DURATION_S:
+            raise ValueError(f"{name}={getattr(cfg, name)} must be > 0 and at most {util.MAX_DURATION_S:,} s")
     for name, lo, hi in (("M", 1, 100), ("n_envs", 1, 4096), ("buffer_capacity", 1, 10**8), ("eval_episodes", 1, 10**5),
-                         ("archive_cap", 1, 10**6), ("checkpoint_every", 1, 10**12), ("rolling", 1, 10**6), ("torch_threads", 0, 1024)):
+                         ("archive_cap", 1, 10**6), ("checkpoint_every", 1, 10**12), ("rolling", 1, 10**6), ("torch_threads", 0, 1024),
+                         ("random_steps", 0, util.MAX_COUNT), ("eval_every", 0, util.MAX_COUNT), ("level0_variants", 1, 10**6),
+                         ("archive_max_crossings", 0, 50), ("prior_curves", 0, 10**8), ("bc_steps", 0, 10**8)):
         if not lo <= getattr(cfg, name) <= hi:
             raise ValueError(f"{name}={getattr(cfg, name)} must be in [{lo}, {hi:,}]")
 

@@ -18,6 +18,7 @@ import json
 import math
 import os
 import re
+import signal
 import stat
 import sys
 import tempfile
@@ -52,6 +53,9 @@ def machine_state(e: OSError, where: str = "") -> MachineState | None:
             _stdout_gone()
             return MachineState(f"stdout: {what} (a full disk or /dev/full): the results were not all written")
         return MachineState(f"{place}: {what}; nothing half-written was kept, free some space and rerun")
+    if e.errno == errno.EFBIG:
+        return MachineState(f"{place or 'stdout'}: file too large for this process's file size limit (ulimit -f) "
+                            "or its file system; nothing half-written was kept")
     if e.errno == errno.EPIPE:
         if not place:
             _stdout_gone()
@@ -83,8 +87,9 @@ def known_exit(e: BaseException):
     or quota, a closed stdout, a pipe whose reader left, which click and rich make a quiet exit 1) or a
     file name too long (bad input, exit 2); None for anything else."""
     if isinstance(e, SystemExit):  # click's and rich's answer to EPIPE on stdout: a quiet exit 1
-        cause = e.__context__
-        piped = e.code == 1 and isinstance(cause, OSError) and cause.errno == errno.EPIPE
+        cause = e.__context__  # (click 8.3 exits after its handler, losing the context; it wraps stdout then)
+        piped = e.code == 1 and (isinstance(cause, OSError) and cause.errno == errno.EPIPE
+                                 or type(sys.stdout).__name__ == "_PacifyFlushWrapper")
         return (machine_state(OSError(errno.EPIPE, "")).args[0], MACHINE_STATE_EXIT) if piped else None
     if isinstance(e, OSError) and e.errno == errno.ENAMETOOLONG:
         return f"{e.filename}: a file or folder name longer than the file system allows (255 bytes)", 2
@@ -95,6 +100,8 @@ def known_exit(e: BaseException):
 def one_line(e: BaseException | str, limit: int = 300) -> str:
     """The first line of an exception's message (or its type name), at most `limit` characters."""
     text = str(e).strip()
+    if isinstance(e, (BadInput, MachineState)):  # knot's own one-line messages: a newline is in a name they quote
+        text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
     first = text.splitlines()[0] if text else (type(e).__name__ if isinstance(e, BaseException) else "")
     return first[:limit]
 
@@ -160,11 +167,36 @@ def _write_through(path: Path | None, mode: str):
         raise
 
 
+_OUT_ROOTS: list[tuple[str, str, str]] = []  # (absolute path, real path, option) of this process's output folders
+
+
+def confine(folder, what: str = "--out") -> None:
+    """From now on, a file written under `folder` must resolve inside it: a link planted there never
+    leads a write elsewhere (`check_confined`)."""
+    entry = (os.path.abspath(folder), os.path.realpath(folder), what)
+    if entry not in _OUT_ROOTS:
+        _OUT_ROOTS.append(entry)
+
+
+def check_confined(path) -> None:
+    """BadInput when `path` lies under an output folder given to `confine` but resolves, through a
+    symbolic link on the way, to a place outside it."""
+    a = os.path.abspath(path)
+    for root, real, what in _OUT_ROOTS:
+        if a != root and os.path.commonpath([root, a]) == root:
+            p = os.path.realpath(a)
+            if os.path.commonpath([real, p]) != real:
+                raise BadInput(f"{path}: a symbolic link on the way leads to {p}, outside {what} {root}; knot "
+                               "writes only inside its output folder")
+
+
 @contextmanager
 def atomic_write(path, mode: str = "wb"):
     """Open a temporary file beside `path` for writing; on a clean exit it replaces `path`.
     `-` writes to stdout; a FIFO or a character device is written through; a symbolic link is
-    followed and its target replaced."""
+    followed and its target replaced, unless it leads out of a confined output folder."""
+    if str(path) != "-":
+        check_confined(path)
     if is_stdout(path):  # `-`, /dev/stdout, or the file stdout is redirected to: written through fd 1
         with _write_through(None, mode) as f:
             yield f
@@ -180,6 +212,7 @@ def atomic_write(path, mode: str = "wb"):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:200]}.", suffix=".tmp")
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a written file gets the usual mode
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)  # Ctrl-C or SIGTERM lands after the write
     try:
         with os.fdopen(fd, mode) as f:
             yield f
@@ -193,11 +226,17 @@ def atomic_write(path, mode: str = "wb"):
         if state is not None:
             raise state from None
         raise
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+_HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 def append_line(path, line: str) -> None:
     """Append one line to a log file (metrics.jsonl) that must be a regular file."""
     path = Path(path)
+    check_confined(path)
     if _special_target(path) is not None:
         raise BadInput(f"{path}: is not a regular file; knot appends only to regular files")
     with open(path, "a") as f:
@@ -449,11 +488,13 @@ def _can_write_in(folder: Path) -> bool:
     return True
 
 
-def check_out_dir(path, what: str = "--out") -> Path:
+def check_out_dir(path, what: str = "--out", confined: bool = True) -> Path:
     """An output folder, checked before any work: an existing folder knot can write in, or one it
     can create (its nearest existing ancestor is a writable folder). BadInput naming it otherwise.
-    Nothing is created."""
+    Nothing is created; with `confined`, later writes under it must stay inside it (`confine`)."""
     p = Path(path)
+    if not str(path):
+        raise BadInput(f"{what} '': an empty folder name; give a folder, e.g. {what} runs/x")
     label = f"{what} {path}"
     long = [part for part in p.parts if len(os.fsencode(part)) > 255]
     if long:
@@ -470,7 +511,28 @@ def check_out_dir(path, what: str = "--out") -> Path:
         raise BadInput(f"{label}: cannot create it, {probe} is a file")
     if not _can_write_in(probe):
         raise BadInput(f"{label}: cannot write in {probe} (read-only or no permission)")
+    if confined:
+        confine(p, what)
+        no_escaping_links(p, what)
     return p
+
+
+MAX_SCANNED = 200_000  # entries of an output folder looked at for links that lead out of it
+
+
+def no_escaping_links(folder, what: str = "--out") -> None:
+    """BadInput, before any work, when a symbolic link inside output folder `folder` leads out of it
+    (knot would write through it later); links not followed, at most MAX_SCANNED entries looked at."""
+    real, seen = os.path.realpath(folder), 0
+    for root, dirs, files in os.walk(folder):
+        for name in dirs + files:
+            seen += 1
+            p = os.path.join(root, name)
+            if os.path.islink(p) and os.path.commonpath([real, os.path.realpath(p)]) != real:
+                raise BadInput(f"{p}: a symbolic link that leads to {os.path.realpath(p)}, outside {what} {folder}; "
+                               "knot writes only inside its output folder, so remove the link")
+        if seen > MAX_SCANNED:
+            return
 
 
 def check_out_file(path, what: str) -> Path:
@@ -484,7 +546,7 @@ def check_out_file(path, what: str) -> Path:
         _special_target(p)  # a block device or a socket is refused; a FIFO or a char device is written through
     except BadInput as e:
         raise BadInput(f"{what} {e}") from None
-    check_out_dir(p.parent if str(p.parent) else ".", f"{what} {path}: its folder")
+    check_out_dir(p.parent if str(p.parent) else ".", f"{what} {path}: its folder", confined=False)
     return p
 
 

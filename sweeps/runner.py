@@ -764,6 +764,10 @@ def run_sweep(sweep: Sweep, out="runs/sweeps", address: str | None = None,
         log(f"{len(done)} of {len(trials)} trials already done in {where}: reusing their results")
     t0 = time.time()
     if todo:
+        if address:
+            from cluster import _check_reachable
+
+            _check_reachable(address)  # before the line that says the trials run there
         log(f"running {len(todo)} trials on Ray Tune ({'cluster ' + address if address else 'this machine'}), "
             f"{todo[0].cpu:g} CPU each")
         _run_tune(todo, root, address, log, res.on_done)

@@ -32,6 +32,7 @@ import signal
 import stat
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -642,9 +643,11 @@ SITES = {  # where knot reads a file: (argv, the file under {d}, other files)
     "skill-eval-goals": (["skill-eval", "--policies", "{d}/run"], "run/level0/goals.npz", RUN),
     "train-recipe": (TRAIN + ["--config", "{d}/r.yaml"], "r.yaml", {}),
 }
+INSIDE_OUT = {"eval-manifest", "train-resume-checkpoint"}  # a link there leads out of --out: refused as such
 for site, (argv, rel, base) in SITES.items():
     env = {"KNOT_TESTSETS": "{d}/ts.json"} if site == "testsets" else {}
     for kind, (make, why) in SPECIAL.items():
+        why = "symbolic link" if site in INSIDE_OUT and kind in ("dev-zero", "dev-null", "link-to-fifo") else why
         case(f"{site}-{kind}", argv, ("{d}/" + rel, why), {**base, rel: make}, env=env)
     case(f"{site}-is-a-folder", argv, ("{d}/" + rel, "no inverse model" if site == "tie-inverse" else "folder"), {**{k: v for k, v in base.items() if k != rel}, rel + "/x": "x"},
          env=env)
@@ -829,6 +832,61 @@ for kind, arr in [("1e300", np.full((22, 3), 1e300)), ("1e7", np.full((22, 3), 1
                   ("int64-max", np.full((22, 3), 2**62, np.int64)), ("float16-inf", np.full((22, 3), np.inf, np.float16))]:
     case(f"show-points-huge-{kind}", ["show", "--points", "{d}/p.npy"], ("{d}/p.npy",), {"p.npy": npy(arr)})
 
+# -- a link planted inside --out that leads out of it: refused before any work, never written through --
+for kind, argv, rel, base in [
+        ("eval-table-md", EVAL, "out/table.md", {}), ("eval-table-json", EVAL, "out/table.json", {}),
+        ("eval-anytime", EVAL, "out/anytime_overhand.png", {}),
+        ("eval-record", EVAL, "out/runs/overhand/random+evidence/cap600s/g00_s0.json", {}),
+        ("train-resume-metrics", ["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
+         "run/level0/metrics.jsonl", {**RUN, "run/level0/checkpoint.pt": b"x"}),
+        ("train-resume-checkpoint", ["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
+         "run/level0/checkpoint.pt", RUN),
+        ("train-resume-archive", ["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
+         "run/level0/archive.npz", {**RUN, "run/level0/checkpoint.pt": b"x"}),
+        ("tie-force", TIE + ["--force"], "out/trajectory.json", {})]:
+    for target in ("{v}/notes.txt", "{v}/new.txt"):  # a file there, and a name not yet written
+        case(f"out-link-{kind}[{target.split('/')[-1]}]", argv, ("{d}/" + rel, "symbolic link", "outside"),
+             {**base, rel: link_to(target)})
+
+# -- numbers that had no range check: refused as the option that sets them --
+for opt, v, why in [("--level0-variants", "0", "level0_variants"), ("--level0-variants", "-3", "level0_variants"),
+                    ("--archive-max-crossings", "-1", "archive_max_crossings"), ("--eval-every", "-1", "eval_every"),
+                    ("--log-seconds", "-1", "log_seconds"), ("--log-seconds", "0", "log_seconds"),
+                    ("--random-steps", "-1", "random_steps"), ("--prior-curves", "-1", "prior_curves"),
+                    ("--prior-ratio", "1.5", "prior_ratio"), ("--bc-steps", "-1", "bc_steps"),
+                    ("--log-std-min", "3", "log_std_min"), ("--n-critics", "100000", "n_critics"),
+                    ("--batch-size", "99999999", "batch_size")]:
+    case(f"train{opt}[{v}]", TRAIN + [opt, v], why)
+for cmd, argv in [("eval", EVAL), ("tie", TIE), ("train", TRAIN)]:
+    case(f"{cmd}-out-empty", argv + ["--out", ""], "--out ''")
+
+GOOD_MANIFEST = {"set": "overhand", "column": "random", "cap_s": 600.0, "max_curves": None, "seeds": [0],
+                 "goals": [["overhand", ["1: U 2 -\n2: O 3 -\n3: U 1 -"]]]}
+for kind, over in [("cap-infinity", {"cap_s": float("inf")}), ("cap-huge", {"cap_s": 1e300}),
+                   ("goals-numbers", {"goals": [1, 2, 3]}), ("goals-code-numbers", {"goals": [["x", [1]]]}),
+                   ("seeds-negative", {"seeds": [-5]}), ("seeds-huge", {"seeds": [2**40]}),
+                   ("max-curves-huge", {"max_curves": 10**15})]:
+    case(f"eval-manifest-{kind}", EVAL, ("{d}/out/runs/overhand/random/manifest.json", "not an eval manifest"),
+         {"out/runs/overhand/random/manifest.json": json.dumps({**GOOD_MANIFEST, **over})})
+case("archive-seen-negative", ["archive", "{d}/a.npz"], ("{d}/a.npz", "seen"), {"a.npz": archive(seen=-np.ones(1, np.int64))})
+for depth in (100, 2500):
+    case(f"train-recipe-nested-{depth}", TRAIN + ["--config", "{d}/r.yaml"], ("{d}/r.yaml", "nested"),
+         {"r.yaml": "train: " + nested(depth)})
+case("train-recipe-level-11", TRAIN + ["--config", "{d}/r.yaml"], ("{d}/r.yaml", "level"),
+     {"r.yaml": "partition: C\nlevel: 11\n"})
+case("train-recipe-alias-bomb", TRAIN + ["--config", "{d}/r.yaml"], ("{d}/r.yaml",),
+     {"r.yaml": "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+         f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n" for p, c in zip("abcdefgh", "bcdefghi"))})
+case("replay-newline-in-name", ["replay", "{d}/a\nb.json"], "a\\nb.json")
+if not os.environ.get("RAY_ADDRESS") and not (Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster").exists():
+    case("eval-address-auto-no-ray", EVAL + ["--address", "auto"], ("auto", "no running Ray instance"))
+    case("sweep-address-auto-no-ray", ["sweep", "{d}/s.yaml", "--address", "auto", "--out", "{d}/out"],
+         ("auto", "no running Ray instance"), {"s.yaml": sweep()})
+case("sweep-address-refused", ["sweep", "{d}/s.yaml", "--address", "127.0.0.1:1", "--out", "{d}/out"], "127.0.0.1:1",
+     {"s.yaml": sweep()})
+case("eval-anytime-is-a-folder", EVAL, ("{d}/out/anytime_overhand.png", "folder"), {"out/anytime_overhand.png/x": "x"})
+case("eval-table-md-is-a-folder", EVAL, ("{d}/out/table.md", "folder"), {"out/table.md/x": "x"})
+
 
 # ---------------------------------------------------------------------------------------------
 # running a case
@@ -977,9 +1035,10 @@ def test_an_internal_error_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys)
         raise RuntimeError("boom\nsecond line")
 
     monkeypatch.setattr(knots, "named_targets", boom)
-    code, out, err = run_in_process(Case("targets", ["targets"], ()), tmp_path, monkeypatch, capsys)
-    assert code == 1 and "Traceback" not in err
-    assert err.strip() == "error: internal error: RuntimeError: boom (set KNOT_TRACEBACK=1 for the traceback)"
+    for env in ({}, {"KNOT_TRACEBACK": "0"}, {"KNOT_TRACEBACK": ""}):
+        code, out, err = run_in_process(Case("targets", ["targets"], (), env=env), tmp_path, monkeypatch, capsys)
+        assert code == 1 and "Traceback" not in err
+        assert err.strip() == "error: internal error: RuntimeError: boom (set KNOT_TRACEBACK=1 for the traceback)"
 
 
 def test_ctrl_c_in_train_exits_130_with_a_line_on_resuming(tmp_path):
@@ -1113,6 +1172,62 @@ def test_a_full_or_closed_stdout_exits_4(tmp_path):
     err = p.stderr.read()
     p.wait(60)
     assert "reader left" in _one_error_line(subprocess.CompletedProcess([], p.returncode, "", err))
+
+
+def test_a_broken_pipe_and_a_file_size_limit_exit_4(tmp_path):
+    r = _knot(None, tmp_path, shell="{knot} graph --list | head -1; exit ${PIPESTATUS[0]}")
+    assert "reader left" in _one_error_line(r)
+    import resource
+
+    (tmp_path / "t.json").write_text(trajectory(steps=[]))
+    r = subprocess.run([sys.executable, "-m", "knot", "replay", "t.json", "--points-out", "p.npy"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                       preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (0, resource.RLIM_INFINITY)))
+    assert "file size limit" in _one_error_line(r)
+    assert sorted(os.listdir(tmp_path)) == ["t.json"]  # no partial p.npy, no temporary file
+
+
+def test_a_signal_during_an_atomic_write_lands_after_it(tmp_path):
+    """SIGTERM (as train maps it, to KeyboardInterrupt) arriving inside a write: the file is whole."""
+    old = signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with util.atomic_write(tmp_path / "x.bin") as f:
+                f.write(b"a" * 1000)
+                os.kill(os.getpid(), signal.SIGTERM)
+                f.write(b"b" * 1000)
+        assert (tmp_path / "x.bin").read_bytes() == b"a" * 1000 + b"b" * 1000
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert [p.name for p in tmp_path.iterdir()] == ["x.bin"]
+
+
+def test_a_link_planted_under_out_after_the_checks_is_not_written_through(tmp_path):
+    out, victim = tmp_path / "out", tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    util.check_out_dir(out)
+    out.mkdir()
+    (out / "sub").symlink_to(tmp_path)  # a folder link that leads out
+    (out / "table.md").symlink_to(victim)
+    for path in (out / "table.md", out / "sub" / "victim.txt"):
+        with pytest.raises(util.BadInput, match="outside --out"):
+            util.write_text(path, "x")
+        with pytest.raises(util.BadInput, match="outside --out"):
+            util.append_line(path, "x")
+    assert victim.read_text() == "keep me"
+    (out / "inside.txt").write_text("old")
+    (out / "to-inside").symlink_to(out / "inside.txt")  # a link that stays inside is followed
+    util.write_text(out / "to-inside", "new")
+    assert (out / "inside.txt").read_text() == "new" and (out / "to-inside").is_symlink()
+
+
+def test_a_record_with_a_bad_number_is_run_again_not_a_crash(tmp_path):
+    import evaluate
+
+    for curves in ("many", -1, float("nan"), 10**15):
+        p = tmp_path / "g00_s0.json"
+        p.write_text(json.dumps({"seed": 0, "goal": 0, "status": "failed", "seconds": 1.0, "curves": curves}))
+        assert evaluate._read_record(p) is None
 
 
 def test_a_full_disk_exits_4_and_leaves_no_partial_file(tmp_path):
