@@ -239,8 +239,19 @@ def append_line(path, line: str) -> None:
     check_confined(path)
     if _special_target(path) is not None:
         raise BadInput(f"{path}: is not a regular file; knot appends only to regular files")
-    with open(path, "a") as f:
-        f.write(line + "\n")
+    data = (line + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        size = os.fstat(fd).st_size
+        try:
+            if os.write(fd, data) != len(data):
+                raise OSError(errno.ENOSPC, "short write")
+        except OSError as e:  # a full disk: never leave half a line
+            os.ftruncate(fd, size)
+            state = machine_state(e, str(path))
+            raise (state or e) from None
+    finally:
+        os.close(fd)
 
 
 def write_text(path, text: str) -> None:

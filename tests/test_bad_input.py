@@ -1221,6 +1221,24 @@ def test_a_link_planted_under_out_after_the_checks_is_not_written_through(tmp_pa
     assert (out / "inside.txt").read_text() == "new" and (out / "to-inside").is_symlink()
 
 
+def test_a_full_disk_leaves_no_half_line_in_a_log(tmp_path, monkeypatch):
+    import errno
+
+    log = tmp_path / "metrics.jsonl"
+    util.append_line(log, '{"step": 1}')
+    real_write = os.write
+
+    def half_then_full(fd, data):
+        real_write(fd, data[:len(data) // 2])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "write", half_then_full)
+    with pytest.raises(util.MachineState, match="no space left"):
+        util.append_line(log, '{"step": 2, "padding": "' + "x" * 100 + '"}')
+    monkeypatch.undo()
+    assert log.read_text() == '{"step": 1}\n'
+
+
 def test_a_record_with_a_bad_number_is_run_again_not_a_crash(tmp_path):
     import evaluate
 
