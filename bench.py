@@ -20,6 +20,7 @@ stable-baselines3 (the test extra) are imported inside the SAC functions only.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import statistics
 import time
@@ -549,4 +550,57 @@ def sac_report(res: dict) -> list:
                    f"SB3 {res['sb3_updates_per_s']:.1f}: x{res['updates_ratio']:.2f}; per CPU second "
                    f"ours {res['own_updates_per_cpu_s']:.1f}, SB3 {res['sb3_updates_per_cpu_s']:.1f}")
     out.append("[green]pass[/]" if res["pass"] else "[red]not all targets met[/]")
+    return out
+
+
+# ---- training: the sequential loop and the overlapped one, side by side ----
+def bench_train(steps: int = 1500, workers: int = 2, seed: int = 0, out=None, log=None) -> dict:
+    """curves/s, updates/s and the learner's idle share of `knot train`'s SAC loop, for the
+    sequential loop (staleness 0) and the overlapped one (staleness 1), in one run: the same seed and
+    settings (the shipped G0 recipe's, without its prior data and evaluations), on `workers` rope
+    processes; and the rope alone on the same number of workers (random curves, no learner)."""
+    import tempfile
+
+    import train
+
+    say = log or (lambda *_: None)
+    recipe = train.load_recipe("skills-C-level0")
+    res: dict = {"steps": steps, "workers": workers, "seed": seed, "utd": recipe.sac.utd, "loadavg_start": _loadavg()}
+    with tempfile.TemporaryDirectory(prefix="knot-bench-train-", dir=out) as tmp:
+        for staleness in (0, 1):
+            cfg = dataclasses.replace(recipe.train, prior_curves=0, bc_steps=0, eval_every=0, eval_episodes=8,
+                                      staleness=staleness)
+            say(f"training {steps} curves with staleness {staleness} on {workers} rope workers")
+            r = train.train(recipe.partition, recipe.level, steps=steps, workers=workers, seed=seed,
+                            out=os.path.join(tmp, f"s{staleness}"), cfg=cfg, sac_cfg=copy.deepcopy(recipe.sac),
+                            progress=False)
+            loop = r["loop"]
+            res[f"staleness_{staleness}"] = {
+                "curves_per_s": loop["curves"] / loop["seconds"], "updates_per_s": loop["updates"] / loop["seconds"],
+                "learner_idle_share": loop["wait_seconds"] / loop["seconds"], **loop}
+    say(f"the rope alone: random curves on {workers} workers")
+    sim = RopeSim(PhysicsConfig())
+    jobs = [(s, c) for s, c, _, _ in _walk_jobs(sim, 16 * workers, np.random.default_rng(seed), 10)]
+    with Pool(workers) as pool:
+        pool.run(jobs[: 2 * workers])
+        t0 = time.perf_counter()
+        pool.run(jobs)
+        res["rope_alone_curves_per_s"] = len(jobs) / (time.perf_counter() - t0)
+    s0, s1 = res["staleness_0"], res["staleness_1"]
+    res["overlap_speedup"] = s1["curves_per_s"] / s0["curves_per_s"]
+    res["overlap_share_of_rope_alone"] = s1["curves_per_s"] / res["rope_alone_curves_per_s"]
+    res["loadavg_end"] = _loadavg()
+    return res
+
+
+def train_report(res: dict) -> list:
+    out = [f"{res['steps']} curves a loop, {res['workers']} rope workers, seed {res['seed']}, UTD {res['utd']:g} "
+           f"(load average {res['loadavg_start']} at the start)"]
+    for s, name in ((0, "sequential"), (1, "overlapped")):
+        r = res[f"staleness_{s}"]
+        out.append(f"{name} (staleness {s}): {r['curves_per_s']:.1f} curves/s, {r['updates_per_s']:.1f} updates/s, "
+                   f"learner idle {100 * r['learner_idle_share']:.0f} %")
+    out.append(f"the rope alone: {res['rope_alone_curves_per_s']:.1f} curves/s")
+    out.append(f"overlapped / sequential: {res['overlap_speedup']:.2f}x; overlapped / rope alone: "
+               f"{100 * res['overlap_share_of_rope_alone']:.0f} %")
     return out

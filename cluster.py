@@ -225,13 +225,17 @@ class RayPool:
             self.close()
             raise
 
-    def run(self, jobs) -> list:
+    def _checked(self, jobs) -> list:
         jobs = [(np.asarray(s, dtype=np.float64), c) for s, c in jobs]
         for _, c in jobs:
             if not isinstance(c, self._curve_type):
                 raise TypeError("jobs must be (snapshot, Curve) pairs")
         if not self._actors:
             raise RuntimeError("RayPool is closed")
+        return jobs
+
+    def run(self, jobs) -> list:
+        jobs = self._checked(jobs)
         if not jobs:
             return []
         ray = self._ray
@@ -255,6 +259,15 @@ class RayPool:
             out[i] = ray.get(ref)
             submit(actor)
         return [r for chunk in out for r in chunk]
+
+    def submit(self, jobs):
+        """Start the curves, the chunks dealt to the actors in turn, and return a function that waits
+        for their results (in order): the driver works meanwhile (train's overlapped loop)."""
+        jobs = self._checked(jobs)
+        size = max(1, len(jobs) // (self.workers * 8))
+        refs = [self._actors[k % len(self._actors)].run.remote(jobs[i:i + size])
+                for k, i in enumerate(range(0, len(jobs), size))]
+        return lambda: [r for chunk in self._ray.get(refs) for r in chunk]
 
     def close(self) -> None:
         for actor in self._actors:

@@ -312,6 +312,27 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
         emit_json(res)
 
 
+@bench.command("train")
+@click.option("--steps", default=1500, show_default=True, type=click.IntRange(100, 10**6), help="curves a loop")
+@click.option("--workers", default=2, show_default=True, type=WORKERS, help="rope processes")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
+def bench_train_cmd(steps, workers, seed, as_json):
+    """Training's SAC loop: curves/s, updates/s and the learner's idle share of the sequential loop
+    and the overlapped one (--staleness 0 and 1), one after the other in one run with the same seed
+    and the shipped G0 recipe's settings (no prior data, no evaluations), and the rope alone on the
+    same workers. Reports figures only; its runs go to a temporary folder that is removed.
+    Example: knot bench train --json
+    """
+    import bench as bench_mod
+
+    res = bench_mod.bench_train(steps, workers, seed, log=display.log)
+    for item in bench_mod.train_report(res):
+        report.print(item)
+    if as_json:
+        emit_json(res)
+
+
 # ---- skills commands (train.py, skills.py, skill_eval.py) ----
 # `knot train`'s settings are options generated from train.TrainConfig and sac.SACConfig (options.py).
 

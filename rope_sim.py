@@ -657,6 +657,10 @@ def _worker_run(job):
     return run_curve(_WORKER_SIM, snap, curve)
 
 
+def _worker_run_many(jobs):
+    return [_worker_run(j) for j in jobs]
+
+
 _WORKER_PREFIX = "RopeSim"
 
 
@@ -733,19 +737,29 @@ class Pool:
                     os.environ[v] = old
 
     def run(self, jobs) -> list[CurveResult]:
+        return self.submit(jobs)()
+
+    def submit(self, jobs):
+        """Start the curves and return a function that waits for their results (in order), so that
+        the caller can work meanwhile. With one worker the curves run when it is called."""
         jobs = [(np.asarray(s, dtype=np.float64), c) for s, c in jobs]
         for _, c in jobs:
             if not isinstance(c, Curve):
                 raise TypeError("jobs must be (snapshot, Curve) pairs")
         if self._sim is not None:
-            return [run_curve(self._sim, s, c) for s, c in jobs]
+            sim = self._sim
+            return lambda: [run_curve(sim, s, c) for s, c in jobs]
         if self._pool is None:
             raise RuntimeError("Pool is closed")
+        chunk = max(1, len(jobs) // (self.workers * 8))
+        futures = [self._pool.submit(_worker_run_many, jobs[i:i + chunk]) for i in range(0, len(jobs), chunk)]
+        return lambda: self._results(futures)
+
+    def _results(self, futures) -> list[CurveResult]:
         from concurrent.futures.process import BrokenProcessPool
 
-        chunk = max(1, len(jobs) // (self.workers * 8))
         try:
-            return list(self._pool.map(_worker_run, jobs, chunksize=chunk))
+            return [r for f in futures for r in f.result()]
         except BrokenProcessPool as e:
             # a worker died (killed, out of memory, crashed): start fresh workers and tell the caller
             self._pool.shutdown(wait=False, cancel_futures=True)

@@ -107,6 +107,11 @@ class TrainConfig:
     bc_steps: int = 0
     """With prior data: Adam steps of behaviour cloning (maximum likelihood of the tanh-Gaussian
     actor on the prior successes, SAC's batch size and actor_lr) before SAC starts."""
+    staleness: int = 0
+    """Rounds the acting policy may lag the learner. 0: the sequential loop (collect a round, then
+    take its updates). 1: the overlapped loop: a round's updates are taken in M slices while the rope
+    workers simulate the next round's curves, so acting and learning overlap (as deterministic as
+    the sequential loop: the slices are fixed by the data, not by timing)."""
 
     @property
     def rewards(self) -> Rewards:
@@ -237,6 +242,10 @@ class Trainer:
         self.elapsed = 0.0  # wall seconds of earlier sessions (resume)
         self.last_eval: dict = {}
         self.learn_from: dict = {}  # key -> what its updates sample (prior.MixedBuffer), else its buffer
+        self.owed: dict = {}  # staleness 1: key -> real curves of the last round whose updates are pending
+        self.slices = 0  # ... and how many of their M slices were taken
+        self.wait_s = 0.0  # seconds the learner waited for the rope workers (this session)
+        self.loop: dict = {}
         self.rng = np.random.default_rng([seed, level, 11])
 
     # -- agents ----------------------------------------------------------------------------------
@@ -282,6 +291,7 @@ class Trainer:
             "rolling": {k: [bool(x) for x in v] for k, v in self.rolling.items()},
             "agents": {k: a.state_dict() for k, a in self.agents.items()},
             "buffers": {k: b.state_dict() for k, b in self.buffers.items()} if self.cfg.save_buffers else {},
+            "owed": dict(self.owed), "slices": self.slices,
         }
         util.save_torch(ck, self.dir / "checkpoint.pt")
 
@@ -306,6 +316,10 @@ class Trainer:
             for k, sd in ck["buffers"].items():
                 self.agent(k)
                 self.buffers[k].load_state_dict(sd)
+            self.owed = {k: util.file_number(n, f"owed.{k}", 0, util.MAX_COUNT, True) for k, n in ck.get("owed", {}).items()}
+            self.slices = util.file_number(ck.get("slices", 0), "slices", 0, 100, True)
+            for k in self.owed:
+                self.agent(k)
         except (KeyError, TypeError, ValueError, RuntimeError, IndexError, AttributeError) as e:
             msg = " ".join(str(e).split())[:200]
             raise ValueError(f"{path}: damaged knot skills checkpoint ({type(e).__name__}: {msg})") from None
@@ -363,6 +377,8 @@ class Trainer:
             "updates": total_updates,
             "curves_per_s": self.step / wall if wall > 0 else 0.0,
             "updates_per_s": total_updates / wall if wall > 0 else 0.0,
+            "staleness": self.cfg.staleness,
+            "loop": self.loop,  # the SAC loop alone: its curves, seconds, waits for the rope, updates
             "seconds": wall,
             "archive": {"states": len(self.archive.states()), "configurations": len(self.archive)} if hasattr(self, "archive") else {},
             "interrupted": interrupted,
@@ -407,12 +423,21 @@ class Trainer:
         next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every > 0 else None
         next_ck = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         rates = (0.0, 0.0)
+        t_start, first = time.time(), self.step
+        upd0 = sum(a.n_updates for a in self.agents.values())
         while self.step < steps:
             if max_seconds is not None and time.time() - t0 > max_seconds:
                 break
-            for key, n in self._collect(pool, rewards).items():
-                self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=n)
+            if cfg.staleness == 0:
+                for key, n in self._collect(_Rope(self, pool), rewards).items():
+                    self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=n)
+            else:  # the last round's updates, a slice while each step's curves run, then what is left
+                new = self._collect(_Rope(self, pool, lambda: self._pay(1)), rewards)
+                self._pay(cfg.M)
+                self.owed, self.slices = new, 0
             now = time.time()
+            self.loop = {"curves": self.step - first, "seconds": now - t_start, "wait_seconds": self.wait_s,
+                         "updates": sum(a.n_updates for a in self.agents.values()) - upd0}
             if now - win_t >= 5.0:
                 upd = sum(a.n_updates for a in self.agents.values())
                 rates = ((self.step - win_steps) / (now - win_t), (upd - win_upd) / (now - win_t))
@@ -438,6 +463,15 @@ class Trainer:
             self._eval_and_keep_best(pool, eval_set, rewards, metrics, t0)
         if prog is not None:  # the last frame: the final step and evaluation
             prog(self._shown(steps, rates, {k: float(np.mean(v)) for k, v in self.rolling.items() if v}))
+
+    def _pay(self, k: int) -> None:
+        """Take the next `k` of the M slices of the owed updates (each agent's share of them exact)."""
+        M, done = self.cfg.M, self.slices
+        self.slices = min(M, done + k)
+        for key, n in self.owed.items():
+            part = n * self.slices // M - n * done // M
+            if part > 0:
+                self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=part)
 
     def _shown(self, steps: int, rates, roll: dict) -> dict:
         """What a progress display shows of a training run."""
@@ -512,6 +546,24 @@ class Trainer:
         self.save_agents("best", improved)
         _jsonl(metrics, {"kind": "eval", "time": time.time(), "seconds": self.elapsed + time.time() - t0, **res,
                          "improved": improved})
+
+
+class _Rope:
+    """The rope pool as the training loop sees it: it counts the seconds the learner waits for the
+    curves, and with `work` (the overlapped loop) starts the curves, works, then waits for them."""
+
+    def __init__(self, trainer: Trainer, pool, work=None):
+        self.trainer, self.pool, self.work = trainer, pool, work
+
+    def run(self, jobs) -> list:
+        submit = getattr(self.pool, "submit", None) if self.work is not None else None
+        pending = submit(jobs) if submit is not None else None
+        if self.work is not None:
+            self.work()  # a pool that cannot start curves early: the same work, before them
+        t = time.perf_counter()
+        res = pending() if pending is not None else self.pool.run(jobs)
+        self.trainer.wait_s += time.perf_counter() - t
+        return res
 
 
 def _jsonl(path: Path, obj: dict) -> None:
@@ -599,13 +651,15 @@ def _check_config(cfg: TrainConfig) -> None:
     for name in ("random_frac", "prior_ratio"):
         if not 0.0 <= getattr(cfg, name) <= 1.0:
             raise ValueError(f"{name}={getattr(cfg, name)} must be in [0, 1]")
-    for name in ("checkpoint_seconds", "log_seconds"):
-        if not 0 < getattr(cfg, name) <= util.MAX_DURATION_S:
-            raise ValueError(f"{name}={getattr(cfg, name)} must be > 0 and at most {util.MAX_DURATION_S:,} s")
+    for name, lo in (("checkpoint_seconds", 1e-9), ("log_seconds", 0.0)):  # log_seconds 0: a line every round
+        if not lo <= getattr(cfg, name) <= util.MAX_DURATION_S:
+            raise ValueError(f"{name}={getattr(cfg, name)} must be {'> 0' if lo else '>= 0'} and at most "
+                             f"{util.MAX_DURATION_S:,} s")
     for name, lo, hi in (("M", 1, 100), ("n_envs", 1, 4096), ("buffer_capacity", 1, 10**8), ("eval_episodes", 1, 10**5),
                          ("archive_cap", 1, 10**6), ("checkpoint_every", 1, 10**12), ("rolling", 1, 10**6), ("torch_threads", 0, 1024),
                          ("random_steps", 0, util.MAX_COUNT), ("eval_every", 0, util.MAX_COUNT), ("level0_variants", 1, 10**6),
-                         ("archive_max_crossings", 0, 50), ("prior_curves", 0, 10**8), ("bc_steps", 0, 10**8)):
+                         ("archive_max_crossings", 0, 50), ("prior_curves", 0, 10**8), ("bc_steps", 0, 10**8),
+                         ("staleness", 0, 1)):
         if not lo <= getattr(cfg, name) <= hi:
             raise ValueError(f"{name}={getattr(cfg, name)} must be in [{lo}, {hi:,}]")
 

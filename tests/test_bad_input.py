@@ -851,7 +851,7 @@ for kind, argv, rel, base in [
 # -- numbers that had no range check: refused as the option that sets them --
 for opt, v, why in [("--level0-variants", "0", "level0_variants"), ("--level0-variants", "-3", "level0_variants"),
                     ("--archive-max-crossings", "-1", "archive_max_crossings"), ("--eval-every", "-1", "eval_every"),
-                    ("--log-seconds", "-1", "log_seconds"), ("--log-seconds", "0", "log_seconds"),
+                    ("--log-seconds", "-1", "log_seconds"), ("--log-seconds", "1e9", "log_seconds"),
                     ("--random-steps", "-1", "random_steps"), ("--prior-curves", "-1", "prior_curves"),
                     ("--prior-ratio", "1.5", "prior_ratio"), ("--bc-steps", "-1", "bc_steps"),
                     ("--log-std-min", "3", "log_std_min"), ("--n-critics", "100000", "n_critics"),

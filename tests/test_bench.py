@@ -77,6 +77,20 @@ def test_bench_sim_cli_reports_every_figure():
     assert bad.exit_code == 2
 
 
+def test_bench_train_cli_reports_both_loops_and_the_rope_alone(tmp_path):
+    r = CliRunner().invoke(knot.cli, ["bench", "train", "--steps", "100", "--workers", "2", "--json"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output.strip().splitlines()[-1])
+    s0, s1 = res["staleness_0"], res["staleness_1"]
+    for loop in (s0, s1):
+        assert loop["curves"] >= 100 and 0 <= loop["learner_idle_share"] <= 1
+    assert s0["curves"] == s1["curves"]  # random actions for the first 1,000 curves: the same data
+    assert 0 <= s1["updates"] < s0["updates"]  # the overlapped loop's last round is still owed
+    assert res["rope_alone_curves_per_s"] > 0 and res["overlap_speedup"] > 0
+    assert "overlapped / sequential" in r.output
+    assert CliRunner().invoke(knot.cli, ["bench", "train", "--steps", "5"]).exit_code == 2
+
+
 def test_bench_topology_figures():
     out = bench.bench_topology(0.1)
     assert set(out) == {"pdata_per_s", "pdata_mean_crossings", "graph4_seconds", "graph4_reference_seconds",

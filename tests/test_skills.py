@@ -442,14 +442,16 @@ def test_cli_archive_and_errors(tmp_path):
 
 
 @pytest.mark.slow
-def test_kill_and_resume_continues_the_step_counter(tmp_path):
+@pytest.mark.parametrize("staleness", ["0", "1"])
+def test_kill_and_resume_continues_the_step_counter(tmp_path, staleness):
     """kill -9 of `knot train --checkpoint-every 40`, then --resume: the step counter continues and
-    metrics.jsonl never goes back in steps (the killed segment's lines after the checkpoint go)."""
+    metrics.jsonl never goes back in steps (the killed segment's lines after the checkpoint go);
+    with either loop (the overlapped one keeps its pending updates in the checkpoint)."""
     out = tmp_path / "run"
     args = [sys.executable, "-m", "knot", "train", "--out", str(out), "--n-envs", "4", "--random-steps", "40",
             "--eval-every", "0", "--eval-episodes", "4", "--checkpoint-every", "40", "--log-seconds", "0",
             "--level0-variants", "4", "--buffer-capacity", "5000", "--M", "4", "--hidden", "32,32",
-            "--learning-starts", "32", "--batch-size", "32", "--quiet"]
+            "--learning-starts", "32", "--batch-size", "32", "--quiet", "--staleness", staleness]
     p = subprocess.Popen(args + ["--steps", "100000"], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     ck = out / "level0" / "checkpoint.pt"
     t0 = time.time()
