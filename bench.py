@@ -578,6 +578,11 @@ def bench_train(steps: int = 1500, workers: int = 2, seed: int = 0, out=None, lo
             res[f"staleness_{staleness}"] = {
                 "curves_per_s": loop["curves"] / loop["seconds"], "updates_per_s": loop["updates"] / loop["seconds"],
                 "learner_idle_share": loop["wait_seconds"] / loop["seconds"], **loop}
+    say("SAC updates alone, the recipe's network and batch, on random data")
+    res["ms_per_update_alone"] = _update_ms(recipe.sac, seed)
+    for s in (0, 1):
+        r = res[f"staleness_{s}"]  # the learner's own time a curve, and an update's share of it
+        r["learner_ms_per_curve"] = 1e3 * (r["seconds"] - r["wait_seconds"]) / max(r["curves"], 1)
     say(f"the rope alone: random curves on {workers} workers")
     sim = RopeSim(PhysicsConfig())
     jobs = [(s, c) for s, c, _, _ in _walk_jobs(sim, 16 * workers, np.random.default_rng(seed), 10)]
@@ -593,13 +598,32 @@ def bench_train(steps: int = 1500, workers: int = 2, seed: int = 0, out=None, lo
     return res
 
 
+def _update_ms(sac_cfg, seed: int, n: int = 200) -> float:
+    """ms a SAC gradient step of `sac_cfg`'s network and batch, on a buffer of random rope-sized data."""
+    import mdp
+    import sac
+
+    act = mdp.act_dim("curve")
+    agent = sac.SAC(mdp.OBS_DIM, act, copy.deepcopy(sac_cfg), seed=seed)
+    buf = sac.ReplayBuffer(mdp.OBS_DIM, act, 5000, seed=seed)
+    rng = np.random.default_rng(seed)
+    buf.add(rng.normal(size=(5000, mdp.OBS_DIM)).astype(np.float32), rng.uniform(-1, 1, (5000, act)).astype(np.float32),
+            rng.normal(size=5000).astype(np.float32), rng.normal(size=(5000, mdp.OBS_DIM)).astype(np.float32),
+            np.zeros(5000, np.float32))
+    agent.update(buf, env_steps=10)  # as the loop calls it (bf16 matmuls where the CPU has AMX)
+    before, t0 = agent.n_updates, time.perf_counter()
+    agent.update(buf, env_steps=n)
+    return 1e3 * (time.perf_counter() - t0) / max(agent.n_updates - before, 1)
+
+
 def train_report(res: dict) -> list:
     out = [f"{res['steps']} curves a loop, {res['workers']} rope workers, seed {res['seed']}, UTD {res['utd']:g} "
            f"(load average {res['loadavg_start']} at the start)"]
     for s, name in ((0, "sequential"), (1, "overlapped")):
         r = res[f"staleness_{s}"]
         out.append(f"{name} (staleness {s}): {r['curves_per_s']:.1f} curves/s, {r['updates_per_s']:.1f} updates/s, "
-                   f"learner idle {100 * r['learner_idle_share']:.0f} %")
+                   f"learner idle {100 * r['learner_idle_share']:.0f} %, learner busy {r['learner_ms_per_curve']:.1f} ms a curve")
+    out.append(f"a SAC update alone: {res['ms_per_update_alone']:.1f} ms")
     out.append(f"the rope alone: {res['rope_alone_curves_per_s']:.1f} curves/s")
     out.append(f"overlapped / sequential: {res['overlap_speedup']:.2f}x; overlapped / rope alone: "
                f"{100 * res['overlap_share_of_rope_alone']:.0f} %")
