@@ -311,5 +311,8 @@ def load_inverse(path):
     except (KeyError, TypeError, RuntimeError, AttributeError) as e:
         msg = " ".join(str(e).split())[:200]
         raise ValueError(f"{path}: damaged {INVERSE_FORMAT} checkpoint ({type(e).__name__}: {msg})") from None
+    bad = [k for k, v in net.state_dict().items() if not torch.isfinite(v).all()]
+    if bad:
+        raise ValueError(f"{path}: damaged {INVERSE_FORMAT} checkpoint (NaN or infinite weights in {bad[0]})")
     net.eval()
     return net, ckpt

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 
 import click
@@ -23,8 +24,12 @@ def emit_json(obj) -> None:
 
 
 def fail(msg: str, code: int = 2):
-    """Bad input: a one-line error and a non-zero exit, never a traceback."""
-    click.echo(f"error: {' '.join(str(msg).split())}", err=True)
+    """Bad input: a one-line error and a non-zero exit, never a traceback (the code stands even when
+    stderr cannot take the line, e.g. on a full disk)."""
+    try:
+        click.echo(f"error: {' '.join(str(msg).split())}", err=True)
+    except OSError:
+        pass
     sys.exit(code)
 
 
@@ -149,7 +154,8 @@ def targets_cmd(as_json):
     report.print(tab)
 
 
-MAX_SHOW_CROSSINGS = 1000  # a diagram with more is refused by `knot show` (its picture alone would take minutes)
+MAX_SHOW_CROSSINGS = 1000  # a diagram with more is refused by `knot show`
+MAX_DRAWN_CROSSINGS = 40  # ... and the schematic picture of one with more (its layout would take minutes)
 
 
 @cli.command("show")
@@ -174,6 +180,10 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
         fail("give exactly one of --pdata or --points")
     if png_out:
         _checked(util.check_out_file, png_out, "--png")
+        if util.is_stdout(png_out) and as_json:
+            fail("--png - and --json both write to stdout: give --png a file name, or leave out --json")
+        if points_file is not None and util.same_file(png_out, points_file):
+            fail(f"--png {png_out}: is the --points file itself; give another name")
     params = None
     if points_file is not None:
         try:
@@ -189,6 +199,9 @@ def show_cmd(pdata_text, points_file, png_out, as_json):
             fail(f"--pdata {shown!r}: {one_line(e)}")
     if p.n > MAX_SHOW_CROSSINGS:
         fail(f"{points_file or '--pdata'}: {p.n:,} crossings, more than the {MAX_SHOW_CROSSINGS:,} knot show reads")
+    if png_out and points_file is None and p.n > MAX_DRAWN_CROSSINGS:
+        fail(f"--pdata: {p.n:,} crossings, more than the {MAX_DRAWN_CROSSINGS} whose schematic picture knot draws; "
+             "leave out --png")
     d = topology.Diagram(p)
     k = knots.knot_type(p)
     out = _topo_state_dict(p, d, k)
@@ -318,12 +331,9 @@ def bench_sac(steps, seeds, lr, hidden, threads, rope_obs, update_rounds, no_sb3
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object as the last line")
 def bench_train_cmd(steps, workers, seed, as_json):
-    """Training's SAC loop: curves/s, updates/s and the learner's idle share of the sequential loop
-    and the overlapped one (--staleness 0 and 1), one after the other in one run with the same seed
-    and the shipped G0 recipe's settings (no prior data, no evaluations), and the rope alone on the
-    same workers. Reports figures only; its runs go to a temporary folder that is removed.
-    Example: knot bench train --json
-    """
+    """Training's loop, sequential and overlapped (--staleness 0, 1), in one run: curves/s, updates/s,
+    the learner's idle share; and the rope alone (the G0 recipe, no prior data; a temporary folder).
+    Example: knot bench train --json"""
     import bench as bench_mod
 
     res = bench_mod.bench_train(steps, workers, seed, log=display.log)
@@ -464,6 +474,10 @@ def export_policies_cmd(src, dst, which, force, as_json):
     import skill_eval
 
     _checked(util.check_out_dir, dst, "DST")
+    s, t = os.path.realpath(src), os.path.realpath(dst)
+    if s == t or (os.path.commonpath([s, t]) == s and os.path.relpath(t, s).startswith("level")):
+        fail(f"DST {dst}: is SRC {src} or one of its level folders, which the export would overwrite; "
+             "export into another folder")
     try:
         m = skill_eval.export_policies(src, dst, which, force=force)
     except (ValueError, KeyError, FileNotFoundError) as e:
@@ -615,6 +629,8 @@ def replay_cmd(traj, points_out, as_json):
         _checked(util.check_out_file, points_out, "--points-out")
         if as_json and util.is_stdout(points_out):
             fail(f"--points-out {points_out} is stdout, where --json writes too: give one of them")
+        if util.same_file(points_out, traj):
+            fail(f"--points-out {points_out}: is the trajectory itself; give another name")
     try:
         t = trajectory.load_trajectory(traj)
         r = trajectory.replay(t)
@@ -790,11 +806,21 @@ RESUME = {"train": "rerun the same command with --resume to continue from the la
 
 
 def main():
+    """`_main`; a kill (SIGTERM) or a closed terminal (SIGHUP) ends the work as Ctrl-C does."""
+    with util.as_ctrl_c(signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        _main()
+
+
+def _main():
     """The entry point: bad usage is one line and exit 2, Ctrl-C is exit 130 with a line on
     resuming, the machine's state (a full disk, a closed stdout) exit 4, and anything unexpected
     one line and exit 1 (KNOT_TRACEBACK=1: the traceback)."""
     try:
         util.check_stdout()  # `knot ... >&-`: the results would be lost, and a later file would be fd 1
+        try:
+            os.getcwd()
+        except FileNotFoundError:
+            raise util.BadInput("the working folder was deleted: cd into an existing folder and rerun") from None
         code = cli.main(prog_name="knot", standalone_mode=False)
         sys.stdout.flush()  # a stdout on a full disk or /dev/full fails here, not silently at exit
     except click.ClickException as e:  # a usage error: exit 2

@@ -259,7 +259,20 @@ _TARGETS: dict | None = None
 
 
 def _cache_dir() -> str:
-    return os.environ.get("KNOT_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "knot"))
+    return os.environ.get("KNOT_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "knot")
+
+
+def _checked_targets(res: dict) -> bool:
+    """Every cached diagram is what its name says (crossings, knot type, chirality): a damaged or
+    planted cache file is recomputed, never believed."""
+    want = {"overhand-left": (3, "3_1", "left"), "overhand-right": (3, "3_1", "right"), "figure8": (4, "4_1", None)}
+    for name, (n, kname, chir) in want.items():
+        for p in res[name]:
+            k = knot_type(p)
+            if p.n != n or k.ambiguous or k.name != kname or (chir and k.chirality != chir):
+                return False
+    both = sorted(res["overhand-left"] + res["overhand-right"], key=str)
+    return res["unknot"] == [UNKNOT] and res["overhand"] == both and all(res[k] for k in want)
 
 
 def _source_hash() -> str:
@@ -309,11 +322,12 @@ def named_targets(use_cache: bool = True) -> dict[str, list[PData]]:
         try:
             raw = util.read_json(path, "targets cache", 2**20)
             res = {k: [parse_pdata(s) for s in raw[k]] for k in TARGET_NAMES}
+            res = res if _checked_targets(res) else None
         except Exception:
             res = None
     if res is None:
         res = _compute_targets()
-        if use_cache:
+        if use_cache and not os.path.islink(path):  # the cache is never written through a link
             try:
                 util.write_text(path, json.dumps({k: [str(p) for p in v] for k, v in res.items()}))
             except (OSError, ValueError, util.MachineState):  # a cache that cannot be written is skipped

@@ -195,8 +195,9 @@ def _draw(poly, par, p: PData, title: str, out: str, subtitle: str = "") -> str:
     ax.set_aspect("equal")
     ax.margins(0.12)
     ax.set_title(title, fontsize=11)
-    if subtitle:
-        ax.text(0.5, -0.06, subtitle, transform=ax.transAxes, ha="center", va="top", fontsize=8)
+    if subtitle:  # one line that fits the figure (a long P-data string is cut)
+        shown = subtitle if len(subtitle) <= 100 else subtitle[:99] + "\u2026"
+        ax.text(0.5, -0.06, shown, transform=ax.transAxes, ha="center", va="top", fontsize=8)
     ax.set_xticks([])
     ax.set_yticks([])
     fig.tight_layout()

@@ -104,6 +104,8 @@ class SACConfig:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
+        if not 1 <= len(self.hidden) <= 16 or any(int(h) > 4096 for h in self.hidden):
+            raise ValueError(f"hidden must be 1 to 16 widths of at most 4096, got {list(self.hidden)}")
         for name, lo, hi in (("batch_size", 1, 2**20), ("n_critics", 1, 64), ("learning_starts", 0, 10**12)):
             if not lo <= getattr(self, name) <= hi:
                 raise ValueError(f"{name} must be in [{lo}, {hi:,}], got {getattr(self, name)}")
@@ -111,6 +113,9 @@ class SACConfig:
             raise ValueError(f"log_std_min ({self.log_std_min}) must be below log_std_max ({self.log_std_max})")
         self.hidden = tuple(int(h) for h in self.hidden)
         return self
+
+
+MAX_CREDIT = 1000.0  # gradient steps a loaded agent may owe: a damaged checkpoint never stalls a run
 
 
 # ----------------------------------------------------------------------------------------------
@@ -186,8 +191,10 @@ class ReplayBuffer:
         if (sd["obs_dim"], sd["act_dim"], sd["capacity"]) != (self.obs_dim, self.act_dim, self.capacity):
             raise ValueError(f"buffer shape mismatch: checkpoint has obs {sd['obs_dim']}, act {sd['act_dim']}, "
                              f"capacity {sd['capacity']}; this buffer {self.obs_dim}, {self.act_dim}, {self.capacity}")
-        n = self.size = int(sd["size"])
-        self.ptr = int(sd["ptr"])
+        n, ptr = int(sd["size"]), int(sd["ptr"])
+        if not (0 <= n <= self.capacity and 0 <= ptr < self.capacity):
+            raise ValueError(f"buffer size {n} or position {ptr} outside its capacity {self.capacity}")
+        self.size, self.ptr = n, ptr
         for name in ("obs", "next_obs", "act", "rew", "terminal"):
             getattr(self, name)[:n] = sd[name].numpy()
         self.rng.bit_generator.state = json.loads(sd["rng"])
@@ -508,6 +515,9 @@ class SAC:
         self.cfg = dataclasses.replace(self.cfg, sequential_update=bool(sd["config"].get("sequential_update", True)))
         self.n_updates, self.n_actor_updates = int(sd["n_updates"]), int(sd["n_actor_updates"])
         self.utd_credit = float(sd["utd_credit"])
+        if not (0 <= self.utd_credit <= MAX_CREDIT and 0 <= self.n_actor_updates <= self.n_updates <= 10**12):
+            raise ValueError(f"its update counts are out of range (utd_credit {sd['utd_credit']!r}, n_updates "
+                             f"{sd['n_updates']!r}, n_actor_updates {sd['n_actor_updates']!r})")
         self.gen.set_state(sd["torch_rng"])
         self.np_rng.bit_generator.state = json.loads(sd["np_rng"])
 

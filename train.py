@@ -609,29 +609,27 @@ def train(
     resumed = resume and (tr.dir / "checkpoint.pt").exists()
     tr._precheck(Path(out), resumed)
     tr.dir.mkdir(parents=True, exist_ok=True)
-    old_term = _sigterm_as_ctrl_c()
     own_pool = pool is None
     pool = rope_sim.Pool(workers) if own_pool else pool
     interrupted = False
     t0 = time.time()
-    try:
-        tr._resume() if resumed else tr._start(pool, Path(out))
-        if tr.cfg.torch_threads > 0:
-            torch.set_num_threads(tr.cfg.torch_threads)
-        eval_set = eval_goals(tr.archive_start, partition, level, tr.cfg.eval_episodes)
-        for src, m in goal_space(tr.archive_start, partition, level):
-            tr.agent(agent_key(partition, src, m))
-        if tr.cfg.prior_curves > 0:
-            _jsonl(tr.dir / "metrics.jsonl", {"kind": "prior", **tr._use_prior(pool, fresh=not resumed)})
-        tr._run_loop(pool, steps, eval_set, tr.cfg.rewards, tr.dir / "metrics.jsonl", t0, max_seconds)
-    except KeyboardInterrupt:
-        interrupted = True
-    except BaseException:
-        if own_pool:
-            pool.terminate()
-        raise
-    finally:
-        _restore_sigterm(old_term)
+    with util.as_ctrl_c(signal.SIGTERM):  # SIGTERM saves and stops as Ctrl-C does
+        try:
+            tr._resume() if resumed else tr._start(pool, Path(out))
+            if tr.cfg.torch_threads > 0:
+                torch.set_num_threads(tr.cfg.torch_threads)
+            eval_set = eval_goals(tr.archive_start, partition, level, tr.cfg.eval_episodes)
+            for src, m in goal_space(tr.archive_start, partition, level):
+                tr.agent(agent_key(partition, src, m))
+            if tr.cfg.prior_curves > 0:
+                _jsonl(tr.dir / "metrics.jsonl", {"kind": "prior", **tr._use_prior(pool, fresh=not resumed)})
+            tr._run_loop(pool, steps, eval_set, tr.cfg.rewards, tr.dir / "metrics.jsonl", t0, max_seconds)
+        except KeyboardInterrupt:
+            interrupted = True
+        except BaseException:
+            if own_pool:
+                pool.terminate()
+            raise
     wall = tr.elapsed + (time.time() - t0)
     try:
         if hasattr(tr, "archive"):
@@ -655,9 +653,9 @@ def _check_config(cfg: TrainConfig) -> None:
         if not lo <= getattr(cfg, name) <= util.MAX_DURATION_S:
             raise ValueError(f"{name}={getattr(cfg, name)} must be {'> 0' if lo else '>= 0'} and at most "
                              f"{util.MAX_DURATION_S:,} s")
-    for name, lo, hi in (("M", 1, 100), ("n_envs", 1, 4096), ("buffer_capacity", 1, 10**8), ("eval_episodes", 1, 10**5),
+    for name, lo, hi in (("M", 1, 100), ("n_envs", 1, 4096), ("buffer_capacity", 1, 5 * 10**6), ("eval_episodes", 1, 10**5),
                          ("archive_cap", 1, 10**6), ("checkpoint_every", 1, 10**12), ("rolling", 1, 10**6), ("torch_threads", 0, 1024),
-                         ("random_steps", 0, util.MAX_COUNT), ("eval_every", 0, util.MAX_COUNT), ("level0_variants", 1, 10**6),
+                         ("random_steps", 0, util.MAX_COUNT), ("eval_every", 0, util.MAX_COUNT), ("level0_variants", 0, 10**6),
                          ("archive_max_crossings", 0, 50), ("prior_curves", 0, 10**8), ("bc_steps", 0, 10**8),
                          ("staleness", 0, 1)):
         if not lo <= getattr(cfg, name) <= hi:
@@ -671,22 +669,6 @@ def check_args(partition, level, steps, workers, cfg: TrainConfig) -> None:
         raise ValueError(f"steps={steps} must be >= 1")
     if workers < 1:
         raise ValueError(f"workers={workers} must be >= 1")
-
-
-def _sigterm_as_ctrl_c():
-    """SIGTERM behaves like Ctrl-C (save and exit cleanly); returns the old handler."""
-    try:
-        return signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
-    except ValueError:  # not the main thread
-        return None
-
-
-def _restore_sigterm(old) -> None:
-    if old is not None:
-        try:
-            signal.signal(signal.SIGTERM, old)
-        except ValueError:
-            pass
 
 
 # settings earlier versions had, at the value that means "off": a run that had it off resumes

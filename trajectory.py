@@ -82,7 +82,7 @@ def _physics_value(name: str, default, v):
 
 
 def _physics_from_json(d: dict | None) -> PhysicsConfig:
-    if not d:
+    if d is None or d == {}:
         return PhysicsConfig()
     if not isinstance(d, dict):
         raise ValueError(f"physics: expected a mapping, got {type(d).__name__}")

@@ -212,7 +212,7 @@ def atomic_write(path, mode: str = "wb"):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:200]}.", suffix=".tmp")
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a written file gets the usual mode
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)  # Ctrl-C or SIGTERM lands after the write
+    _WRITING.append(path)  # a signal of `as_ctrl_c` waits for the file to be whole
     try:
         with os.fdopen(fd, mode) as f:
             yield f
@@ -227,10 +227,14 @@ def atomic_write(path, mode: str = "wb"):
             raise state from None
         raise
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        _WRITING.pop()
+        if _PENDING and not _WRITING:
+            _PENDING.clear()
+            raise KeyboardInterrupt()
 
 
-_HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+_WRITING: list = []  # the files being written now
+_PENDING: list = []  # a signal that came meanwhile
 
 
 def append_line(path, line: str) -> None:
@@ -383,7 +387,7 @@ def load_npz(path, what: str, max_bytes: int = 2 * 2**30, max_unpacked: int = MA
         try:
             with zipfile.ZipFile(f) as zf:
                 infos = zf.infolist()
-                total = sum(i.file_size for i in infos)
+                total = max(sum(i.file_size for i in infos), sum(_npy_nbytes(zf, i) for i in infos))
                 if total > max_unpacked:
                     raise BadInput(f"{path}: its arrays unpack to {total:,} bytes, more than the "
                                    f"{max_unpacked:,} a {what} may have")
@@ -392,8 +396,24 @@ def load_npz(path, what: str, max_bytes: int = 2 * 2**30, max_unpacked: int = MA
                     return {k: z[k] for k in z.files}
         except BadInput:
             raise
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError) as e:
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError,
+                RuntimeError, MemoryError) as e:
             raise BadInput(f"{path}: not a readable {what} ({one_line(e, 200)})") from None
+
+
+def _npy_nbytes(zf, info) -> int:
+    """The bytes the .npy member `info` declares in its header (ValueError for a member that is
+    encrypted, repeated or not a plain .npy), read before anything is unpacked."""
+    import numpy as np
+
+    names = [i.filename for i in zf.infolist()]
+    if info.flag_bits & 0x1 or not info.filename.endswith(".npy") or names.count(info.filename) > 1:
+        raise ValueError(f"member {info.filename[:60]!r} is encrypted, repeated or not an .npy array")
+    with zf.open(info) as m:
+        version = np.lib.format.read_magic(m)
+        shape, _, dtype = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)(m)
+    return int(np.prod(shape, dtype=object)) * dtype.itemsize
 
 
 def torch_load(path, what: str, max_bytes: int = 4 * 2**30):
@@ -467,6 +487,40 @@ def check_name(name, what: str) -> str:
     return name
 
 
+def _raise_ctrl_c(*_):
+    if _WRITING:  # within an atomic write: after it
+        _PENDING.append(True)
+        return
+    raise KeyboardInterrupt()
+
+
+@contextmanager
+def as_ctrl_c(*signals):
+    """Within: each of `signals` (SIGINT, SIGTERM, SIGHUP) raises KeyboardInterrupt, as Ctrl-C does,
+    so that the work ends the same way (saved, a line on resuming), but never inside an atomic write
+    (it waits for the file to be whole); the old handlers come back after. Off the main thread,
+    where no handler can be set, nothing changes."""
+    old = {}
+    try:
+        for sig in signals:
+            old[sig] = signal.signal(sig, _raise_ctrl_c)
+    except ValueError:  # not the main thread
+        pass
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def same_file(a, b) -> bool:
+    """`a` and `b` name one existing file (so writing `a` would destroy input `b`)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def inside(base, path, what: str = "--out") -> Path:
     """`path`, after checking that it resolves (links followed) to a place inside folder `base`."""
     b, p = os.path.realpath(base), os.path.realpath(path)
@@ -517,6 +571,8 @@ def check_out_dir(path, what: str = "--out", confined: bool = True) -> Path:
         raise BadInput(f"{label}: is a file, not a folder")
     probe = p.absolute()
     while not probe.exists() and probe.parent != probe:
+        if probe.is_symlink():  # a link to nothing, or a loop of links: mkdir would fail after the work
+            raise BadInput(f"{label}: {probe} is a broken symbolic link (or a loop of links)")
         probe = probe.parent
     if not probe.is_dir():
         raise BadInput(f"{label}: cannot create it, {probe} is a file")

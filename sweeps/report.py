@@ -68,16 +68,43 @@ def curve_path(results: Path, key: str) -> Path:
     return Path(results) / "trials" / f"{key}.curve.json"
 
 
-def read_record(results: Path, key: str) -> dict | None:
-    """A finished trial's record, or None (missing, damaged, or not a finished trial)."""
-    p = trial_path(results, key)
-    if not p.is_file():
+METRIC_COLUMNS = ("train_steps", "train_success_rate", "skill_eval_success_rate", "eval_success_rate", "eval_solved",
+                  "eval_runs", "archive_states", "curves_per_s", "seconds")
+
+
+def _number_or_none(x) -> bool:
+    return x is None or (isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x))
+
+
+def valid_result(res, key: str | None = None) -> bool:
+    """A finished trial's result or record, whole: status ok, its key and params, and every number
+    the tables read finite (a damaged file means the trial runs again, never a crash)."""
+    if not (isinstance(res, dict) and res.get("status") == "ok" and isinstance(res.get("key"), str)
+            and (key is None or res["key"] == key) and isinstance(res.get("params"), dict)
+            and isinstance(res.get("metrics"), dict)):
+        return False
+    m = res["metrics"]
+    by_set = m.get("eval_by_set")
+    return (all(_number_or_none(m.get(k)) for k in METRIC_COLUMNS)
+            and (by_set is None or (isinstance(by_set, dict) and all(
+                isinstance(v, dict) and _number_or_none(v.get("success_rate")) for v in by_set.values()))))
+
+
+def read_result(path, what: str = "trial result") -> dict | None:
+    """A finished trial's result.json (or record), or None: missing, damaged or not finished."""
+    if not Path(path).is_file():
         return None
     try:
-        rec = util.read_json(p, "trial record")
+        res = util.read_json(path, what)
     except (OSError, ValueError):
         return None
-    return rec if isinstance(rec, dict) and rec.get("status") == "ok" and rec.get("key") == key else None
+    return res if valid_result(res) else None
+
+
+def read_record(results: Path, key: str) -> dict | None:
+    """A finished trial's record, or None (missing, damaged, or not a finished trial)."""
+    rec = read_result(trial_path(results, key), "trial record")
+    return rec if rec is not None and rec["key"] == key else None
 
 
 def _level_lines(train_dir: Path):
@@ -86,11 +113,14 @@ def _level_lines(train_dir: Path):
     for d in dirs:
         lines = []
         p = d / "metrics.jsonl"
-        for ln in (p.read_text().splitlines() if p.is_file() else []):
+        text = util.read_bytes(p, "metrics log", 256 * 2**20).decode("utf-8", "replace") if p.is_file() else ""
+        for ln in text.splitlines():
             try:
-                lines.append(json.loads(ln))
+                rec = json.loads(ln)
             except ValueError:
                 continue
+            if isinstance(rec, dict):  # a damaged line is skipped
+                lines.append(rec)
         yield int(d.name[5:]), lines
 
 
@@ -100,13 +130,15 @@ def learning_curve(train_dir) -> list:
     for level, lines in _level_lines(Path(train_dir)):
         by_step = {}
         for rec in lines:
-            if rec.get("kind") == "eval" and "step" in rec:
-                by_step[int(rec["step"])] = rec  # a resumed level may repeat one: keep the last
+            if rec.get("kind") == "eval" and isinstance(rec.get("step"), int) and _number_or_none(rec.get("seconds")) \
+                    and _number_or_none(rec.get("success_rate")):
+                by_step[rec["step"]] = rec  # a resumed level may repeat one: keep the last
         for step, rec in sorted(by_step.items()):
             points.append({"level": level, "step": step, "curves": base_curves + step,
-                           "seconds": base_seconds + float(rec.get("seconds", 0.0)),
-                           "success_rate": float(rec.get("success_rate", 0.0)), "episodes": rec.get("episodes")})
-        ends = [r for r in lines if r.get("kind") == "end"]
+                           "seconds": base_seconds + float(rec.get("seconds") or 0.0),
+                           "success_rate": float(rec.get("success_rate") or 0.0), "episodes": rec.get("episodes")})
+        ends = [r for r in lines if r.get("kind") == "end" and isinstance(r.get("steps"), int)
+                and _number_or_none(r.get("seconds"))]
         base_curves += int(ends[-1]["steps"]) if ends else max(by_step, default=0)
         base_seconds += float(ends[-1].get("seconds", 0.0)) if ends else 0.0
     return points
@@ -120,7 +152,7 @@ def publish(results: Path, trial_dir: Path) -> dict | None:
         res = util.read_json(trial_dir / "result.json", "trial result")  # a regular file, or none
     except (OSError, ValueError):
         return None
-    if res.get("status") != "ok":
+    if not valid_result(res):
         return None
     util.write_json(curve_path(results, res["key"]), learning_curve(trial_dir / "train"))
     rec = {"key": res["key"], "status": "ok", "params": res["params"], "metrics": res["metrics"],

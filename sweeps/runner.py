@@ -99,6 +99,7 @@ from pathlib import Path
 from typing import Callable
 
 import util
+from sweeps.report import METRIC_COLUMNS, read_result  # the table's columns; a whole trial result or None
 
 # ---------------------------------------------------------------------------------------------
 # schema
@@ -536,11 +537,6 @@ MAX_SWEEP_NESTING = 16  # the schema nests 3 levels
 # ---------------------------------------------------------------------------------------------
 # the sweep
 # ---------------------------------------------------------------------------------------------
-
-METRIC_COLUMNS = ("train_steps", "train_success_rate", "skill_eval_success_rate", "eval_success_rate", "eval_solved",
-                  "eval_runs", "archive_states", "curves_per_s", "seconds")
-
-
 def _dirname(trial) -> str:
     return trial.config["trial"]["key"]
 
@@ -592,7 +588,7 @@ def _progress_callback(log: Callable[[str], None], on_done: Callable[[str], None
 
         def on_trial_error(self, iteration, trials, trial, **info):
             err = Path(trial.config["trial"]["dir"]) / "error.json"
-            msg = json.loads(err.read_text())["error"] if err.is_file() else "the trial's worker died"
+            msg = _error_of(err.parent).get("error", "the trial's worker died")
             self.log(f"{_dirname(trial)}: FAILED: {msg}")
 
     return Progress(log, on_done)
@@ -683,19 +679,28 @@ def _row(trial: Trial, root: Path, record: dict | None, resumed: bool) -> dict:
     d = root / "trials" / trial.key
     sets = (trial.eval or {}).get("sets", [])
     row = {"trial": trial.key, **trial.params}
-    res = json.loads((d / "result.json").read_text()) if (d / "result.json").is_file() else record
+    res = read_result(d / "result.json") or record
     if res is not None:
         row.update(status="ok", error="")
         row.update({k: res["metrics"].get(k) for k in METRIC_COLUMNS})
         by_set = res["metrics"].get("eval_by_set") or {}
         row.update({f"eval_success_rate_{s}": (by_set.get(s) or {}).get("success_rate") for s in sets})
     else:
-        err = json.loads((d / "error.json").read_text()) if (d / "error.json").is_file() else {}
+        err = _error_of(d)
         row.update(status=err.get("status", "interrupted"),
                    error=err.get("error", "interrupted: rerun the sweep to resume it"))
         row.update({k: None for k in METRIC_COLUMNS}, **{f"eval_success_rate_{s}": None for s in sets})
     row.update(resumed=resumed, dir=str(d))
     return row
+
+
+def _error_of(trial_dir: Path) -> dict:
+    """A failed trial's error.json ({} when there is none, or it is damaged)."""
+    try:
+        err = util.read_json(trial_dir / "error.json", "trial error") if (trial_dir / "error.json").is_file() else {}
+    except (OSError, ValueError):
+        return {}
+    return {k: str(v) for k, v in err.items() if k in ("status", "error")} if isinstance(err, dict) else {}
 
 
 def _sort_key(row: dict):
@@ -724,7 +729,7 @@ class _Results:
         """The keys of the finished trials; those finished in the run folder are published first."""
         done = set()
         for t in self.trials:
-            in_runs = (self.root / "trials" / t.key / "result.json").is_file()
+            in_runs = read_result(self.root / "trials" / t.key / "result.json") is not None
             if in_runs and self.dir is not None and self.record(t.key) is None:
                 self.report.publish(self.dir, self.root / "trials" / t.key)
             if in_runs or self.record(t.key) is not None:

@@ -849,7 +849,7 @@ for kind, argv, rel, base in [
              {**base, rel: link_to(target)})
 
 # -- numbers that had no range check: refused as the option that sets them --
-for opt, v, why in [("--level0-variants", "0", "level0_variants"), ("--level0-variants", "-3", "level0_variants"),
+for opt, v, why in [("--level0-variants", "-1", "level0_variants"), ("--level0-variants", "-3", "level0_variants"),
                     ("--archive-max-crossings", "-1", "archive_max_crossings"), ("--eval-every", "-1", "eval_every"),
                     ("--log-seconds", "-1", "log_seconds"), ("--log-seconds", "1e9", "log_seconds"),
                     ("--random-steps", "-1", "random_steps"), ("--prior-curves", "-1", "prior_curves"),
@@ -886,6 +886,79 @@ case("sweep-address-refused", ["sweep", "{d}/s.yaml", "--address", "127.0.0.1:1"
      {"s.yaml": sweep()})
 case("eval-anytime-is-a-folder", EVAL, ("{d}/out/anytime_overhand.png", "folder"), {"out/anytime_overhand.png/x": "x"})
 case("eval-table-md-is-a-folder", EVAL, ("{d}/out/table.md", "folder"), {"out/table.md/x": "x"})
+
+# -- the third held-out pass: --out under a broken link or a loop, careless outputs that would
+#    destroy their input, unbounded sizes, damaged npz members, NaN weights --
+for kind, make in [("broken", link_to("{d}/nowhere")), ("loop", lambda p, d: os.symlink(p, p))]:
+    for cmd, argv in [("tie", TIE), ("train", TRAIN), ("train-inverse", INVERSE), ("eval", EVAL)]:
+        case(f"{cmd}-out-under-{kind}-link", [a.replace("{d}/out", "{d}/l/sub") for a in argv],
+             ("{d}/l", "broken symbolic link"), {"l": make})
+    case(f"export-dst-under-{kind}-link", ["export-policies", "{d}/run", "{d}/l/sub"], ("{d}/l", "broken symbolic link"),
+         {**RUN, "l": make})
+case("train-buffer-capacity-too-big", TRAIN + ["--buffer-capacity", "100000000"], "buffer_capacity")
+case("train-recipe-hidden-too-wide", TRAIN + ["--config", "{d}/r.yaml"], ("{d}/r.yaml", "hidden"),
+     {"r.yaml": "sac:\n  hidden: [100000, 100000]\n"})
+case("train-recipe-hidden-too-deep", TRAIN + ["--config", "{d}/r.yaml"], ("{d}/r.yaml", "hidden"),
+     {"r.yaml": "sac:\n  hidden: [" + ", ".join(["8"] * 17) + "]\n"})
+MANY = "_".join(f"{2 * i + 1}U{2 * i + 2}-_{2 * i + 2}O{2 * i + 1}-" for i in range(25))  # 50 passages: 25 crossings
+case("show-png-50-crossings", ["show", "--pdata", MANY.replace("-", "+") + "_" + "_".join(
+    f"{2 * i + 51}U{2 * i + 52}-_{2 * i + 52}O{2 * i + 51}-" for i in range(25)), "--png", "{d}/x.png"], ("50 crossings", "--png"))
+case("show-png-stdout-and-json", ["show", "--pdata", "1U2-_2O1-", "--png", "-", "--json"], ("--png -", "--json"))
+case("show-png-is-the-points-file", ["show", "--points", "{d}/p.npy", "--png", "{d}/p.npy"], ("{d}/p.npy", "--points"),
+     {"p.npy": npy(np.zeros((22, 3)))})
+case("replay-points-out-is-the-trajectory", ["replay", "{d}/t.json", "--points-out", "{d}/t.json"],
+     ("{d}/t.json", "trajectory itself"), {"t.json": trajectory()})
+for kind, dst in [("same", "{d}/run"), ("inside", "{d}/run/level0/best"), ("level", "{d}/run/level0")]:
+    case(f"export-dst-{kind}-src", ["export-policies", "{d}/run", dst, "--force"], ("DST", "SRC"), RUN)
+case("replay-physics-empty-list", ["replay", "{d}/t.json"], ("{d}/t.json", "physics"), {"t.json": trajectory(physics=[])})
+case("replay-physics-text", ["replay", "{d}/t.json"], ("{d}/t.json", "physics"), {"t.json": trajectory(physics="x")})
+
+
+def inverse_nan(path, d):
+    import torch
+
+    import inverse
+
+    net = inverse._inverse_net(8, 1)
+    sd = {k: torch.full_like(v, float("nan")) for k, v in net.state_dict().items()}
+    torch.save({"format": "knot-inverse/1", "hidden": 8, "layers": 1, "enc_max_crossings": inverse.ENC_MAX_CROSSINGS,
+                "state_dict": sd}, path)
+
+
+case("tie-inverse-nan-weights", TIE[:3] + ["--executor", "inverse", "--policies", "{d}/inv.pt", "--out", "{d}/o"],
+     ("{d}/inv.pt", "NaN"), {"inv.pt": inverse_nan})
+
+
+def npz_member(name: str, data: bytes, encrypted: bool = False):
+    """A zip holding one member as given (its encryption flag set on request)."""
+    import zipfile
+
+    def make(path, d):
+        with zipfile.ZipFile(path, "w") as z:
+            z.writestr(name, data)
+        raw = bytearray(path.read_bytes())
+        if encrypted:  # the flag bit in the local header (offset 6) and the central directory's (offset 8)
+            raw[6] |= 1
+            at = raw.rfind(b"PK\x01\x02")
+            raw[at + 8] |= 1
+        path.write_bytes(bytes(raw))
+    return make
+
+
+def npy_bytes(shape, dtype="<f8") -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False, "shape": shape})
+    return buf.getvalue()
+
+
+for kind, make, why in [("member-not-npy", npz_member("cap.txt", b"2"), "not an .npy"),
+                        ("member-encrypted", npz_member("cap.npy", npy_bytes(()) + b"\0" * 8, encrypted=True), "encrypted"),
+                        ("member-huge-header", npz_member("snapshots.npy", npy_bytes((10**10, 93))), "unpack to"),
+                        ("member-bad-header", npz_member("cap.npy", b"\x93NUMPY\x01\x00zz"), "not a readable")]:
+    case(f"archive-{kind}", ["archive", "{d}/a.npz"], ("{d}/a.npz", why), {"a.npz": make})
+    case(f"train-archive-{kind}", TRAIN + ["--archive", "{d}/a.npz"], ("{d}/a.npz",), {"a.npz": make})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1188,17 +1261,15 @@ def test_a_broken_pipe_and_a_file_size_limit_exit_4(tmp_path):
 
 
 def test_a_signal_during_an_atomic_write_lands_after_it(tmp_path):
-    """SIGTERM (as train maps it, to KeyboardInterrupt) arriving inside a write: the file is whole."""
-    old = signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            with util.atomic_write(tmp_path / "x.bin") as f:
-                f.write(b"a" * 1000)
-                os.kill(os.getpid(), signal.SIGTERM)
-                f.write(b"b" * 1000)
-        assert (tmp_path / "x.bin").read_bytes() == b"a" * 1000 + b"b" * 1000
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    """SIGTERM (as knot and train map it, to KeyboardInterrupt) arriving inside a write: the file is
+    whole, and the interrupt comes right after it."""
+    with util.as_ctrl_c(signal.SIGTERM), pytest.raises(KeyboardInterrupt):
+        with util.atomic_write(tmp_path / "x.bin") as f:
+            f.write(b"a" * 1000)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.2)  # the handler has run by now
+            f.write(b"b" * 1000)
+    assert (tmp_path / "x.bin").read_bytes() == b"a" * 1000 + b"b" * 1000
     assert [p.name for p in tmp_path.iterdir()] == ["x.bin"]
 
 
@@ -1237,6 +1308,68 @@ def test_a_full_disk_leaves_no_half_line_in_a_log(tmp_path, monkeypatch):
         util.append_line(log, '{"step": 2, "padding": "' + "x" * 100 + '"}')
     monkeypatch.undo()
     assert log.read_text() == '{"step": 1}\n'
+
+
+def test_a_kill_or_a_closed_terminal_ends_a_tie_as_ctrl_c_does(tmp_path):
+    p = subprocess.Popen([sys.executable, "-m", "knot", "tie", "--target", "overhand", "--executor", "random",
+                          "--workers", "2", "--budget", "60s", "--out", "o", "--quiet"], cwd=tmp_path,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    time.sleep(8)
+    p.send_signal(signal.SIGTERM)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 130 and "Traceback" not in err, err
+    assert [ln for ln in err.splitlines() if ln.startswith("interrupted")], err
+
+
+def test_stderr_on_a_full_disk_keeps_the_exit_code_and_a_deleted_working_folder_is_bad_input(tmp_path):
+    r = _knot(None, tmp_path, shell="{knot} show --pdata 1X2- 2>/dev/full")
+    assert r.returncode == 2
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    r = _knot(None, gone, shell="rmdir ../gone && {knot} show --pdata 1U2-_2O1- --png x.png")
+    assert "working folder was deleted" in _one_error_line(r, 2)
+
+
+def test_the_targets_cache_is_never_written_through_a_link_nor_believed_when_wrong(tmp_path, monkeypatch):
+    import knots
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setenv("KNOT_CACHE", str(cache))
+    monkeypatch.setattr(knots, "_TARGETS", None)
+    path = cache / f"targets-{knots._source_hash()}.json"
+    path.symlink_to(victim)
+    truth = knots.named_targets(use_cache=False)
+    monkeypatch.setattr(knots, "_TARGETS", None)
+    assert knots.named_targets() == truth and victim.read_text() == "keep me" and path.is_symlink()
+    path.unlink()
+    path.write_text(json.dumps({k: [""] if k == "overhand" else [str(p) for p in v] for k, v in truth.items()}))
+    monkeypatch.setattr(knots, "_TARGETS", None)
+    assert knots.named_targets()["overhand"] == truth["overhand"]  # a planted unknot is not believed
+    monkeypatch.setenv("KNOT_CACHE", "")  # empty: the default cache, never the working folder
+    monkeypatch.chdir(tmp_path)
+    assert knots._cache_dir() != "" and not list(tmp_path.glob("targets-*.json"))
+
+
+def test_a_damaged_sweep_trial_runs_again_and_never_crashes_the_table(tmp_path):
+    from sweeps import report
+
+    good = {"key": "k", "status": "ok", "params": {"seed": 0},
+            "metrics": {"train_steps": 10, "eval_by_set": {"3-easy": {"success_rate": 0.5}}}}
+    assert report.valid_result(good, "k")
+    for bad in ({}, [], {**good, "params": None}, {**good, "metrics": [1]}, {**good, "key": 3},
+                {**good, "metrics": {"train_steps": "abc"}}, {**good, "metrics": {"curves_per_s": float("nan")}},
+                {**good, "metrics": {"eval_by_set": {"x": {"success_rate": "abc"}}}}):
+        assert not report.valid_result(bad), bad
+    (tmp_path / "result.json").write_text("{")
+    assert report.read_result(tmp_path / "result.json") is None
+    lv = tmp_path / "train" / "level0"
+    lv.mkdir(parents=True)
+    (lv / "metrics.jsonl").write_bytes(b'{"kind": "eval", "step": "abc"}\n[1]\n{"kind": "end"}\ncaf\xe9\n'
+                                       b'{"kind": "eval", "step": 5, "seconds": 1.0, "success_rate": 0.25}\n')
+    assert [p["step"] for p in report.learning_curve(tmp_path / "train")] == [5]
 
 
 def test_a_record_with_a_bad_number_is_run_again_not_a_crash(tmp_path):

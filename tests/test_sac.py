@@ -408,3 +408,15 @@ def test_bench_sac_bad_input():
 
     res = CliRunner().invoke(cli, ["bench", "sac", "--seeds", "0,x"])
     assert res.exit_code == 2 and "--seeds" in res.output and "'x'" in res.output
+
+
+def test_a_damaged_agent_state_is_refused_not_a_stalled_run():
+    cfg = SACConfig(hidden=(8,), learning_starts=1).validate()
+    sd = SAC(5, 2, cfg, seed=0).state_dict()
+    for k, v in (("utd_credit", 1e9), ("utd_credit", float("nan")), ("utd_credit", -1.0), ("n_actor_updates", 5)):
+        agent = SAC(5, 2, cfg, seed=0)
+        with pytest.raises(ValueError, match="out of range"):
+            agent.load_state_dict({**sd, k: v})
+    buf = ReplayBuffer(5, 2, 10)
+    with pytest.raises(ValueError, match="capacity"):
+        buf.load_state_dict({**buf.state_dict(), "size": 11})
