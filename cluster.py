@@ -90,7 +90,7 @@ def short_temp_dir() -> str:
 
 def _check_reachable(address: str) -> None:
     """Fail fast on a HOST:PORT nobody listens on (`ray.init` would retry for minutes); `auto` is
-    the address in RAY_ADDRESS or the file `ray start` leaves (/tmp/ray/ray_current_cluster)."""
+    the address in RAY_ADDRESS or in the file `ray start` leaves in the temp folder (ray/ray_current_cluster)."""
     if address == "auto":
         found = os.environ.get("RAY_ADDRESS", "").strip()
         current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
