@@ -88,7 +88,7 @@ WRITTEN_OUT = ["--partition", "C", "--level", 0, "--reward-stay", -0.05, "--rewa
                "--prior-curves", 30000, "--bc-steps", 3000]
 SMALL = ["--prior-curves", 120, "--bc-steps", 20, "--eval-episodes", 4, "--level0-variants", 4, "--random-steps", 40,
          "--hidden", "32,32", "--learning-starts", 32, "--batch-size", 32, "--log-seconds", 1000]
-CLOCK = {"time", "seconds", "curves_per_s", "updates_per_s", "collect_seconds", "out", "dir"}
+CLOCK = {"time", "seconds", "curves_per_s", "updates_per_s", "collect_seconds", "wait_seconds", "out", "dir"}
 
 
 def _unclocked(x):

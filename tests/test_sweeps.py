@@ -766,10 +766,11 @@ def test_sigterm_stops_a_sweep_cleanly(tmp_path):
 
 @pytest.mark.slow
 def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
-    """`knot train --address` and `knot tie --address` run their rope workers as Ray actors."""
+    """`knot train --address` and `knot tie --address` run their rope workers as Ray actors (train's
+    overlapped loop starts each step's curves on them before it learns)."""
     env = _env()
     env["RAY_AUTH_TOKEN"] = ray_head["token"]
-    r = subprocess.run([PY, "-m", "knot", "train", "--level", "0", "--steps", "40", "--workers", "2",
+    r = subprocess.run([PY, "-m", "knot", "train", "--level", "0", "--steps", "40", "--workers", "2", "--staleness", "1",
                         "--address", ray_head["address"], "--n-envs", "4", "--random-steps", "20",
                         "--eval-every", "0", "--eval-episodes", "4", "--hidden", "32,32", "--batch-size", "16",
                         "--quiet", "--out", str(tmp_path / "skills"), "--json"],
