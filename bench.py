@@ -577,12 +577,10 @@ def bench_train(steps: int = 1500, workers: int = 2, seed: int = 0, out=None, lo
             loop = r["loop"]
             res[f"staleness_{staleness}"] = {
                 "curves_per_s": loop["curves"] / loop["seconds"], "updates_per_s": loop["updates"] / loop["seconds"],
-                "learner_idle_share": loop["wait_seconds"] / loop["seconds"], **loop}
+                "learner_idle_share": loop["wait_seconds"] / loop["seconds"],
+                "learner_ms_per_curve": 1e3 * (loop["seconds"] - loop["wait_seconds"]) / max(loop["curves"], 1), **loop}
     say("SAC updates alone, the recipe's network and batch, on random data")
     res["ms_per_update_alone"] = _update_ms(recipe.sac, seed)
-    for s in (0, 1):
-        r = res[f"staleness_{s}"]  # the learner's own time a curve, and an update's share of it
-        r["learner_ms_per_curve"] = 1e3 * (r["seconds"] - r["wait_seconds"]) / max(r["curves"], 1)
     say(f"the rope alone: random curves on {workers} workers")
     sim = RopeSim(PhysicsConfig())
     jobs = [(s, c) for s, c, _, _ in _walk_jobs(sim, 16 * workers, np.random.default_rng(seed), 10)]
@@ -617,14 +615,16 @@ def _update_ms(sac_cfg, seed: int, n: int = 200) -> float:
 
 
 def train_report(res: dict) -> list:
-    out = [f"{res['steps']} curves a loop, {res['workers']} rope workers, seed {res['seed']}, UTD {res['utd']:g} "
-           f"(load average {res['loadavg_start']} at the start)"]
+    """The figures as lines of at most 80 columns."""
+    load = ", ".join(f"{x:g}" for x in res["loadavg_start"])
+    out = [f"{res['steps']} curves a loop, {res['workers']} rope workers, seed {res['seed']}, UTD {res['utd']:g}",
+           f"load average at the start: {load}"]
     for s, name in ((0, "sequential"), (1, "overlapped")):
         r = res[f"staleness_{s}"]
-        out.append(f"{name} (staleness {s}): {r['curves_per_s']:.1f} curves/s, {r['updates_per_s']:.1f} updates/s, "
-                   f"learner idle {100 * r['learner_idle_share']:.0f} %, learner busy {r['learner_ms_per_curve']:.1f} ms a curve")
-    out.append(f"a SAC update alone: {res['ms_per_update_alone']:.1f} ms")
-    out.append(f"the rope alone: {res['rope_alone_curves_per_s']:.1f} curves/s")
+        out.append(f"{name}: {r['curves_per_s']:.1f} curves/s, {r['updates_per_s']:.1f} updates/s, learner idle "
+                   f"{100 * r['learner_idle_share']:.0f} %, busy {r['learner_ms_per_curve']:.1f} ms/curve")
+    out.append(f"a SAC update alone: {res['ms_per_update_alone']:.1f} ms; the rope alone: "
+               f"{res['rope_alone_curves_per_s']:.1f} curves/s")
     out.append(f"overlapped / sequential: {res['overlap_speedup']:.2f}x; overlapped / rope alone: "
                f"{100 * res['overlap_share_of_rope_alone']:.0f} %")
     return out

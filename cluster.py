@@ -234,13 +234,17 @@ class RayPool:
             raise RuntimeError("RayPool is closed")
         return jobs
 
+    def _chunks(self, jobs) -> list:
+        """The jobs in chunks of about 1/8 of each actor's share (fewer round trips, still balanced)."""
+        size = max(1, len(jobs) // (self.workers * 8))
+        return [jobs[i:i + size] for i in range(0, len(jobs), size)]
+
     def run(self, jobs) -> list:
         jobs = self._checked(jobs)
         if not jobs:
             return []
         ray = self._ray
-        size = max(1, len(jobs) // (self.workers * 8))
-        chunks = [jobs[i:i + size] for i in range(0, len(jobs), size)]
+        chunks = self._chunks(jobs)
         out: list = [None] * len(chunks)
         todo = iter(range(len(chunks)))
         pending = {}
@@ -263,10 +267,8 @@ class RayPool:
     def submit(self, jobs):
         """Start the curves, the chunks dealt to the actors in turn, and return a function that waits
         for their results (in order): the driver works meanwhile (train's overlapped loop)."""
-        jobs = self._checked(jobs)
-        size = max(1, len(jobs) // (self.workers * 8))
-        refs = [self._actors[k % len(self._actors)].run.remote(jobs[i:i + size])
-                for k, i in enumerate(range(0, len(jobs), size))]
+        refs = [self._actors[k % len(self._actors)].run.remote(chunk)
+                for k, chunk in enumerate(self._chunks(self._checked(jobs)))]
         return lambda: [r for chunk in self._ray.get(refs) for r in chunk]
 
     def close(self) -> None:

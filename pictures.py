@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import math
+import textwrap
 
 import numpy as np
 
@@ -195,8 +196,9 @@ def _draw(poly, par, p: PData, title: str, out: str, subtitle: str = "") -> str:
     ax.set_aspect("equal")
     ax.margins(0.12)
     ax.set_title(title, fontsize=11)
-    if subtitle:  # one line that fits the figure (a long P-data string is cut)
-        shown = subtitle if len(subtitle) <= 100 else subtitle[:99] + "\u2026"
+    if subtitle:  # at most two lines that fit the figure (a long P-data string is cut)
+        lines = textwrap.wrap(subtitle, 76, break_on_hyphens=False)
+        shown = "\n".join(lines[:2]) + ("\u2026" if len(lines) > 2 else "")
         ax.text(0.5, -0.06, shown, transform=ax.transAxes, ha="center", va="top", fontsize=8)
     ax.set_xticks([])
     ax.set_yticks([])

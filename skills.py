@@ -219,7 +219,7 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
 def _jsonl_records(path) -> list:
     """The JSON objects of a metrics.jsonl (damaged lines skipped)."""
     try:
-        lines = util.read_bytes(path, "metrics log", 256 * 2**20).decode(errors="replace").splitlines()
+        lines = util.read_bytes(path, "metrics log", util.MAX_METRICS_BYTES).decode(errors="replace").splitlines()
     except (OSError, ValueError):
         return []
     out = []

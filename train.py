@@ -218,9 +218,6 @@ def check_run_dir(out, level: int, resume: bool, force: bool) -> Path:
     return d if resume else util.check_fresh_dir(d, force, "--out level folder")
 
 
-MAX_METRICS_BYTES = 256 * 2**20  # one line per evaluation and per stage: a long run writes a few MB
-
-
 class Trainer:
     """The training state of one (partition, level) run; `train()` drives it."""
 
@@ -350,7 +347,7 @@ class Trainer:
         self.archive_start = Archive.load(d / "archive_start.npz", seed=self.seed)
         self.archive = Archive.load(d / "archive.npz", seed=self.seed + self.step)
         metrics = d / "metrics.jsonl"
-        lines = util.read_text(metrics, "metrics log", MAX_METRICS_BYTES).splitlines() if os.path.lexists(metrics) else []
+        lines = util.read_text(metrics, "metrics log", util.MAX_METRICS_BYTES).splitlines() if os.path.lexists(metrics) else []
         kept = [ln for ln in lines if _line_step(ln) <= self.step]
         util.write_text(metrics, "".join(ln + "\n" for ln in kept))
 
@@ -430,7 +427,7 @@ class Trainer:
                 break
             if cfg.staleness == 0:
                 for key, n in self._collect(_Rope(self, pool), rewards).items():
-                    self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=n)
+                    self._learn(key, n)
             else:  # the last round's updates, a slice while each step's curves run, then what is left
                 new = self._collect(_Rope(self, pool, lambda: self._pay(1)), rewards)
                 self._pay(cfg.M)
@@ -471,7 +468,11 @@ class Trainer:
         for key, n in self.owed.items():
             part = n * self.slices // M - n * done // M
             if part > 0:
-                self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=part)
+                self._learn(key, part)
+
+    def _learn(self, key, curves: int) -> None:
+        """The updates `curves` real curves earn agent `key`, from its buffer (or its prior mix)."""
+        self.agents[key].update(self.learn_from.get(key, self.buffers[key]), env_steps=curves)
 
     def _shown(self, steps: int, rates, roll: dict) -> dict:
         """What a progress display shows of a training run."""

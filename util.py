@@ -178,14 +178,19 @@ def confine(folder, what: str = "--out") -> None:
         _OUT_ROOTS.append(entry)
 
 
+def _within(folder: str, path: str) -> bool:
+    """`path` is `folder` or lies below it (both absolute, compared as given)."""
+    return os.path.commonpath([folder, path]) == folder
+
+
 def check_confined(path) -> None:
     """BadInput when `path` lies under an output folder given to `confine` but resolves, through a
     symbolic link on the way, to a place outside it."""
     a = os.path.abspath(path)
     for root, real, what in _OUT_ROOTS:
-        if a != root and os.path.commonpath([root, a]) == root:
+        if a != root and _within(root, a):
             p = os.path.realpath(a)
-            if os.path.commonpath([real, p]) != real:
+            if not _within(real, p):
                 raise BadInput(f"{path}: a symbolic link on the way leads to {p}, outside {what} {root}; knot "
                                "writes only inside its output folder")
 
@@ -312,6 +317,7 @@ def parse_duration(text, need_unit: bool = False) -> float:
 # ---- reading input files, checking output folders: every failure is one BadInput line naming the path ----
 MAX_JSON_BYTES = 64 * 2**20  # a trajectory of 10,000 curves is about 15 MB; configs are a few kB
 MAX_NESTING = 64  # containers inside containers, for JSON and YAML documents
+MAX_METRICS_BYTES = 256 * 2**20  # a run's metrics.jsonl: one line per evaluation and per stage, a few MB
 MAX_INT_DIGITS = 18  # an integer in a JSON file fits int64
 
 
@@ -387,6 +393,8 @@ def load_npz(path, what: str, max_bytes: int = 2 * 2**30, max_unpacked: int = MA
         try:
             with zipfile.ZipFile(f) as zf:
                 infos = zf.infolist()
+                if len({i.filename for i in infos}) < len(infos):
+                    raise ValueError("a member name is repeated")
                 total = max(sum(i.file_size for i in infos), sum(_npy_nbytes(zf, i) for i in infos))
                 if total > max_unpacked:
                     raise BadInput(f"{path}: its arrays unpack to {total:,} bytes, more than the "
@@ -403,12 +411,11 @@ def load_npz(path, what: str, max_bytes: int = 2 * 2**30, max_unpacked: int = MA
 
 def _npy_nbytes(zf, info) -> int:
     """The bytes the .npy member `info` declares in its header (ValueError for a member that is
-    encrypted, repeated or not a plain .npy), read before anything is unpacked."""
+    encrypted or not a plain .npy), read before anything is unpacked."""
     import numpy as np
 
-    names = [i.filename for i in zf.infolist()]
-    if info.flag_bits & 0x1 or not info.filename.endswith(".npy") or names.count(info.filename) > 1:
-        raise ValueError(f"member {info.filename[:60]!r} is encrypted, repeated or not an .npy array")
+    if info.flag_bits & 0x1 or not info.filename.endswith(".npy"):
+        raise ValueError(f"member {info.filename[:60]!r} is encrypted or not an .npy array")
     with zf.open(info) as m:
         version = np.lib.format.read_magic(m)
         shape, _, dtype = (np.lib.format.read_array_header_1_0 if version == (1, 0)
@@ -524,7 +531,7 @@ def same_file(a, b) -> bool:
 def inside(base, path, what: str = "--out") -> Path:
     """`path`, after checking that it resolves (links followed) to a place inside folder `base`."""
     b, p = os.path.realpath(base), os.path.realpath(path)
-    if os.path.commonpath([b, p]) != b:
+    if not _within(b, p):
         raise BadInput(f"{path}: resolves to {p}, outside {what} {base}")
     return Path(path)
 
@@ -595,7 +602,7 @@ def no_escaping_links(folder, what: str = "--out") -> None:
         for name in dirs + files:
             seen += 1
             p = os.path.join(root, name)
-            if os.path.islink(p) and os.path.commonpath([real, os.path.realpath(p)]) != real:
+            if os.path.islink(p) and not _within(real, os.path.realpath(p)):
                 raise BadInput(f"{p}: a symbolic link that leads to {os.path.realpath(p)}, outside {what} {folder}; "
                                "knot writes only inside its output folder, so remove the link")
         if seen > MAX_SCANNED:

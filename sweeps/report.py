@@ -113,7 +113,7 @@ def _level_lines(train_dir: Path):
     for d in dirs:
         lines = []
         p = d / "metrics.jsonl"
-        text = util.read_bytes(p, "metrics log", 256 * 2**20).decode("utf-8", "replace") if p.is_file() else ""
+        text = util.read_bytes(p, "metrics log", util.MAX_METRICS_BYTES).decode("utf-8", "replace") if p.is_file() else ""
         for ln in text.splitlines():
             try:
                 rec = json.loads(ln)
@@ -147,12 +147,8 @@ def learning_curve(train_dir) -> list:
 def publish(results: Path, trial_dir: Path) -> dict | None:
     """Copy a finished trial (its result.json in the run folder) into the results folder: the
     curve first, then the record, whose presence marks the trial as done. None if not finished."""
-    trial_dir = Path(trial_dir)
-    try:
-        res = util.read_json(trial_dir / "result.json", "trial result")  # a regular file, or none
-    except (OSError, ValueError):
-        return None
-    if not valid_result(res):
+    res = read_result(Path(trial_dir) / "result.json")
+    if res is None:
         return None
     util.write_json(curve_path(results, res["key"]), learning_curve(trial_dir / "train"))
     rec = {"key": res["key"], "status": "ok", "params": res["params"], "metrics": res["metrics"],

@@ -929,13 +929,16 @@ case("tie-inverse-nan-weights", TIE[:3] + ["--executor", "inverse", "--policies"
      ("{d}/inv.pt", "NaN"), {"inv.pt": inverse_nan})
 
 
-def npz_member(name: str, data: bytes, encrypted: bool = False):
-    """A zip holding one member as given (its encryption flag set on request)."""
+def npz_member(name: str, data: bytes, encrypted: bool = False, repeated: bool = False):
+    """A zip holding one member as given (its encryption flag set, or the member twice, on request)."""
+    import warnings
     import zipfile
 
     def make(path, d):
-        with zipfile.ZipFile(path, "w") as z:
-            z.writestr(name, data)
+        with zipfile.ZipFile(path, "w") as z, warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # zipfile warns of the duplicate name
+            for _ in range(2 if repeated else 1):
+                z.writestr(name, data)
         raw = bytearray(path.read_bytes())
         if encrypted:  # the flag bit in the local header (offset 6) and the central directory's (offset 8)
             raw[6] |= 1
@@ -956,7 +959,8 @@ def npy_bytes(shape, dtype="<f8") -> bytes:
 for kind, make, why in [("member-not-npy", npz_member("cap.txt", b"2"), "not an .npy"),
                         ("member-encrypted", npz_member("cap.npy", npy_bytes(()) + b"\0" * 8, encrypted=True), "encrypted"),
                         ("member-huge-header", npz_member("snapshots.npy", npy_bytes((10**10, 93))), "unpack to"),
-                        ("member-bad-header", npz_member("cap.npy", b"\x93NUMPY\x01\x00zz"), "not a readable")]:
+                        ("member-bad-header", npz_member("cap.npy", b"\x93NUMPY\x01\x00zz"), "not a readable"),
+                        ("member-repeated", npz_member("cap.npy", npy_bytes(()) + b"\0" * 8, repeated=True), "repeated")]:
     case(f"archive-{kind}", ["archive", "{d}/a.npz"], ("{d}/a.npz", why), {"a.npz": make})
     case(f"train-archive-{kind}", TRAIN + ["--archive", "{d}/a.npz"], ("{d}/a.npz",), {"a.npz": make})
 
