@@ -546,7 +546,7 @@ def check_folder(out, set_name: str | None = None) -> None:
     sets = {p.parent.name for p in out.glob("runs/*/*")} | ({set_name} if set_name else set())
     for name in ["table.md", "table.json", *(f"anytime_{s}.png" for s in sorted(sets))]:
         if os.path.lexists(out / name):
-            util.check_out_file(out / name, "report file")
+            util.check_out_file(out / name, "report file", regular=True)
     collect(out)
 
 

@@ -222,11 +222,14 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
     """`skills.export_policies`, plus each level's fixed goal set (levelK/goals.npz, the same
     GOAL_SET_SIZE goals `skill_eval` draws from the run's start archive), so that the exported
     folder can be checked with `knot skill-eval --policies DST`."""
-    manifest = skills.export_policies(src, dst, which, force=force)
+    goal_sets = {}  # drawn before anything is written: a damaged archive leaves DST as it was
     for d in level_dirs(src):
         conf = read_config(d)
-        if (d / "archive_start.npz").is_file() and (Path(dst) / d.name).is_dir():
-            goals = eval_goals(Archive.load(d / "archive_start.npz"), conf["partition"], int(conf["level"]),
-                                     GOAL_SET_SIZE)
-            save_goals(Path(dst) / d.name / GOALS_FILE, goals)
+        if (d / "archive_start.npz").is_file():
+            goal_sets[d.name] = eval_goals(Archive.load(d / "archive_start.npz"), conf["partition"],
+                                           int(conf["level"]), GOAL_SET_SIZE)
+    manifest = skills.export_policies(src, dst, which, force=force)
+    for name, goals in goal_sets.items():
+        if (Path(dst) / name).is_dir():
+            save_goals(Path(dst) / name / GOALS_FILE, goals)
     return manifest

@@ -203,8 +203,14 @@ def export_policies(src, dst, which: str = "best", force: bool = False) -> dict:
         levels[d.name] = {"recipe": conf.get("recipe"), "end": ends[-1] if ends else None, "source": str(d)}
     for name in exports:  # --force writes over DST's files: never through a link
         best = dst / name / "best"
-        util.no_links(dst, best, *(best / f"{k}.pt" for k in exports[name][1]), *best.glob("*"),
-                      dst / name / "config.json", dst / "MANIFEST.json", what="policies folder")
+        files = [*(best / f"{k}.pt" for k in exports[name][1]), dst / name / "config.json", dst / "MANIFEST.json"]
+        util.no_links(dst, best, *files, *best.glob("*"), what="policies folder")
+        for p in (dst / name, best):  # every level is checked before the first is written
+            if p.exists() and not p.is_dir():
+                raise ValueError(f"policies folder {p}: is a file, not a folder; remove it")
+        for p in files:
+            if p.is_dir():
+                raise ValueError(f"policies folder {p}: is a folder, not a file; remove it")
     for name, (conf, actors) in exports.items():
         out = dst / name
         util.write_json(out / "config.json", conf)

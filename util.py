@@ -609,17 +609,20 @@ def no_escaping_links(folder, what: str = "--out") -> None:
             return
 
 
-def check_out_file(path, what: str) -> Path:
-    """An output file, checked before any work: not a folder, in a folder knot can write in or create."""
+def check_out_file(path, what: str, regular: bool = False) -> Path:
+    """An output file, checked before any work: not a folder, in a folder knot can write in or create.
+    `regular`: a file knot keeps inside a run's folder, so a FIFO or a device there is refused too."""
     p = Path(path)
-    if is_stdout(p):
+    if is_stdout(p) and not regular:
         return p
     if p.is_dir():
         raise BadInput(f"{what} {path}: is a folder, not a file")
     try:
-        _special_target(p)  # a block device or a socket is refused; a FIFO or a char device is written through
+        special = _special_target(p)  # a block device or a socket is refused; a FIFO or a char device is written through
     except BadInput as e:
         raise BadInput(f"{what} {e}") from None
+    if special is not None and regular:
+        raise BadInput(f"{what} {path}: is {_kind(os.stat(p).st_mode)}, not a regular file; remove it")
     check_out_dir(p.parent if str(p.parent) else ".", f"{what} {path}: its folder", confined=False)
     return p
 

@@ -669,6 +669,7 @@ case("testsets-env-dev-zero", EVAL, ("/dev/zero", "test-set file"), env={"KNOT_T
 for kind, make, why in [("socket", socket_file, "socket"), ("fifo-no-reader", fifo, "no reader")]:
     case(f"replay-points-out-{kind}", ["replay", "{d}/t.json", "--points-out", "{d}/p.npy"], ("{d}/p.npy", why),
          {"t.json": trajectory(), "p.npy": make})
+case("eval-report-fifo", EVAL, ("{d}/out/table.md", "FIFO"), {"out/table.md": fifo})
 case("show-png-socket", ["show", "--pdata", "1U2-_2O1-", "--png", "{d}/x.png"], ("{d}/x.png", "socket"),
      {"x.png": socket_file})
 case("show-png-fifo-no-reader", ["show", "--pdata", "1U2-_2O1-", "--png", "{d}/x.png"], ("{d}/x.png", "no reader"),
@@ -1175,6 +1176,30 @@ def test_points_out_to_stdout_is_the_npy_alone_and_devices_stay_devices(tmp_path
         assert r.returncode == 0, r.stderr[-2000:]
         assert stat.S_ISCHR(os.stat(node).st_mode), f"{argv}: the device node was replaced"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["null", "out.npy", "t.json"]  # no temporary file left
+
+
+@pytest.mark.parametrize("report", ["table.md", "table.json", "anytime_overhand.png"])
+def test_a_fifo_among_evals_reports_is_refused_before_any_run(report, tmp_path, monkeypatch, capsys):
+    c = Case("eval-report-fifo", EVAL + ["--seeds", "0", "--max-curves", "6", "--workers", "1", "--quiet"], (),
+             {f"out/{report}": fifo})
+    build(c, tmp_path)
+    code, out, err = run_in_process(c, tmp_path, monkeypatch, capsys)
+    assert code == 2 and f"out/{report}" in err and "FIFO" in err, err[-2000:]
+    assert not (tmp_path / "out" / "runs").exists(), "a run went ahead before the reports were checked"
+
+
+@pytest.mark.parametrize("damage", ["archive", "level-a-file", "best-a-file", "config-a-folder"])
+def test_export_checks_every_level_before_writing_the_first(damage, tmp_path, monkeypatch, capsys):
+    files = {**RUN, "run/level1/config.json": config(level=1), "run/level1/best/G1.pt": SHIPPED_AGENT.read_bytes(),
+             "run/level0/archive_start.npz": archive(), "dst/keep.txt": "keep"}
+    files.update({"archive": {"run/level1/archive_start.npz": b"PK\x03\x04junk"},
+                  "level-a-file": {"dst/level1": "x"}, "best-a-file": {"dst/level1/best": "x"},
+                  "config-a-folder": {"dst/level1/config.json/x": "x"}}[damage])
+    c = Case("export-damaged-level1", ["export-policies", "{d}/run", "{d}/dst", "--force"], (), files)
+    build(c, tmp_path)
+    code, out, err = run_in_process(c, tmp_path, monkeypatch, capsys)
+    assert code == 2 and "level1" in err and "Traceback" not in err, err[-2000:]
+    assert not (tmp_path / "dst" / "level0").exists(), "level 0 was written before level 1 failed its checks"
 
 
 def test_an_output_link_is_followed_and_a_fifo_written_through(tmp_path):
