@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
@@ -50,6 +52,25 @@ def test_learning_curves_draw_from_the_committed_metrics(tmp_path):
     out = tmp_path / "curves.png"
     _run("-m", "experiments.learning_curves", "--out", str(out))
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_cluster_scale_trains_through_a_two_node_cluster_and_locally(tmp_path):
+    """Two 1-CPU Ray nodes, 2 rope workers: one run on the cluster, one local, with SAC updates."""
+    out = tmp_path / "cluster.json"
+    _run("-m", "experiments.cluster_scale", str(out), "--steps", "150", "--random-steps", "30", "--workers", "2",
+         "--nodes", "2", timeout=600)
+    d = json.loads(out.read_text())
+    assert d["nodes"] == 2 and [r["cluster"] for r in d["rows"]] == [False, True]
+    for r in d["rows"]:
+        assert r["workers"] == 2 and r["curves"] >= 150 and r["updates_per_s"] > 0
+
+
+def test_cluster_scale_refuses_random_steps_beyond_the_run(tmp_path):
+    r = subprocess.run([PY, "-m", "experiments.cluster_scale", str(tmp_path / "x.json"), "--steps", "50",
+                        "--random-steps", "50"], cwd=ROOT, capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 2 and "--random-steps" in r.stderr and not (tmp_path / "x.json").exists()
 
 
 def _fisher():

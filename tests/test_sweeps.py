@@ -622,12 +622,13 @@ def test_a_killed_sweep_resumes_and_reruns_only_the_missing_trials(tmp_path):
 
 
 @pytest.fixture
-def ray_head(tmp_path):
-    """A one-node Ray cluster with its own token (tests/ray_head.py)."""
+def ray_head(tmp_path, request):
+    """A local Ray cluster with its own token (tests/ray_head.py): one node, or with indirect
+    parametrisation that many further nodes of 1 CPU each."""
     env = _env()
     env.pop("PYTHONPATH")  # the cluster must get the code from the driver (working_dir), not from here
     env.update(RAY_AUTH_TOKEN=secrets.token_hex(32), RAY_USAGE_STATS_ENABLED="0")
-    with ray_head_cluster(tmp_path, env) as head:
+    with ray_head_cluster(tmp_path, env, workers=getattr(request, "param", 0)) as head:
         yield head
 
 
@@ -765,12 +766,14 @@ def test_sigterm_stops_a_sweep_cleanly(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("ray_head", [1], indirect=True)
 def test_train_and_tie_cli_on_a_cluster(ray_head, tmp_path):
-    """`knot train --address` and `knot tie --address` run their rope workers as Ray actors (train's
-    overlapped loop starts each step's curves on them before it learns)."""
+    """`knot train --address` and `knot tie --address` run their rope workers as Ray actors on a
+    two-node cluster (train's 3 workers, one CPU each, do not fit the head's 2 CPUs; its overlapped
+    loop starts each step's curves on them before it learns)."""
     env = _env()
     env["RAY_AUTH_TOKEN"] = ray_head["token"]
-    r = subprocess.run([PY, "-m", "knot", "train", "--level", "0", "--steps", "40", "--workers", "2", "--staleness", "1",
+    r = subprocess.run([PY, "-m", "knot", "train", "--level", "0", "--steps", "40", "--workers", "3", "--staleness", "1",
                         "--address", ray_head["address"], "--n-envs", "4", "--random-steps", "20",
                         "--eval-every", "0", "--eval-episodes", "4", "--hidden", "32,32", "--batch-size", "16",
                         "--quiet", "--out", str(tmp_path / "skills"), "--json"],
