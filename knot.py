@@ -395,7 +395,7 @@ def train_cmd(partition, level, steps, workers, seed, recipe, out, resume, force
     _local_workers(workers, _address(address))
     out = f"runs/skills-{partition}" if out is None else out
     _checked(util.check_out_dir, out)
-    run_dir = _checked(train.check_run_dir, out, level, resume, force)
+    run_dir = _checked(train.check_run_dir, out, level, resume, force, {"--archive": archive, "--config": recipe})
     try:
         cfg, sac_cfg = build_config(tcls, settings), build_config(scls, settings).validate()
         train.check_args(partition, level, steps, workers, cfg)
@@ -587,7 +587,8 @@ def tie_cmd(target, policies, executor, budget_s, seed, out, force, gif, workers
     except ValueError as e:
         fail(one_line(e))
     default = Path("runs") / "tie" / f"{label.replace('/', '_')}_{executor}_s{seed}"
-    _checked(*((util.check_fresh_dir, out, force) if out is not None else (util.check_out_dir, default.parent)))
+    _checked(*((util.check_fresh_dir, out, force, "--out", None, {"--policies": policies}) if out is not None
+               else (util.check_out_dir, default.parent)))
     ex = _planner_executor(executor, policies)
     pool = _make_pool(workers, address)
     try:

@@ -204,9 +204,10 @@ def level_dir(out, level: int) -> Path:
     return Path(out) / f"level{int(level)}"
 
 
-def check_run_dir(out, level: int, resume: bool, force: bool) -> Path:
+def check_run_dir(out, level: int, resume: bool, force: bool, keep: dict | None = None) -> Path:
     """`knot train`'s level folder OUT/levelK, checked before any work (util.BadInput otherwise): with
-    `resume` it holds a checkpoint; without, it is new or empty, or `force` (the caller clears it)."""
+    `resume` it holds a checkpoint; without, it is new or empty, or `force` (the caller clears it; not
+    through a link from OUT down, nor over one of the run's inputs, `keep`)."""
     d = level_dir(out, level)
     held = os.path.lexists(d / "checkpoint.pt")  # a FIFO or a device there is refused when it is read
     if resume and (force or not held):
@@ -215,7 +216,7 @@ def check_run_dir(out, level: int, resume: bool, force: bool) -> Path:
     if not resume and held and not force:
         raise util.BadInput(f"{d} already holds a run: pass --resume to continue it, --force to clear it, or choose "
                             "another --out")
-    return d if resume else util.check_fresh_dir(d, force, "--out level folder")
+    return d if resume else util.check_fresh_dir(d, force, "--out level folder", root=out, keep=keep)
 
 
 class Trainer:

@@ -627,16 +627,24 @@ def check_out_file(path, what: str, regular: bool = False) -> Path:
     return p
 
 
-def check_fresh_dir(path, force: bool = False, what: str = "--out") -> Path:
+def check_fresh_dir(path, force: bool = False, what: str = "--out", root=None, keep: dict | None = None) -> Path:
     """An output folder that must not mix runs: `check_out_dir`, and an existing non-empty folder is
-    refused unless `force` (then `clear_dir` empties it once every other check has passed). A
-    symbolic link is never cleared through. Nothing is changed here."""
+    refused unless `force` (then `clear_dir` empties it once every other check has passed). A folder
+    to clear is never reached through a symbolic link (from `root`, the option's own folder, down to
+    it), and never holds, nor lies inside, one of the run's inputs (`keep`: option name -> path).
+    Nothing is changed here."""
     p = check_out_dir(path, what)
     if p.is_dir() and any(p.iterdir()):
         if not force:
             raise BadInput(f"{what} {path}: not empty; choose another folder, or pass --force to clear it first")
-        if p.is_symlink():
-            raise BadInput(f"{what} {path}: a symbolic link; --force clears only a real folder")
+        no_links(root if root is not None else p, p, what="run folder")
+        real = os.path.realpath(p)
+        for option, given in (keep or {}).items():
+            if given is not None and str(given) != "-":
+                g = os.path.realpath(given)
+                if _within(real, g) or _within(g, real):
+                    raise BadInput(f"{option} {given}: --force would clear {path}, which "
+                                   f"{'holds it' if _within(real, g) else 'lies inside it'}; move one of them")
     return p
 
 

@@ -911,6 +911,21 @@ case("replay-points-out-is-the-trajectory", ["replay", "{d}/t.json", "--points-o
      ("{d}/t.json", "trajectory itself"), {"t.json": trajectory()})
 for kind, dst in [("same", "{d}/run"), ("inside", "{d}/run/level0/best"), ("level", "{d}/run/level0")]:
     case(f"export-dst-{kind}-src", ["export-policies", "{d}/run", dst, "--force"], ("DST", "SRC"), RUN)
+# -- --force clears no input of the run, and no folder reached through a link (every file must survive) --
+LEVEL0 = {"out/level0/junk.txt": "x"}
+case("train-force-archive-inside", TRAIN + ["--force", "--archive", "{d}/out/level0/a.npz"],
+     ("--archive {d}/out/level0/a.npz", "--force would clear"), {**LEVEL0, "out/level0/a.npz": archive()})
+case("train-force-config-inside", TRAIN + ["--force", "--config", "{d}/out/level0/r.yaml"],
+     ("--config {d}/out/level0/r.yaml", "--force would clear"), {**LEVEL0, "out/level0/r.yaml": "partition: C\nlevel: 0\n"})
+case("train-force-out-link", TRAIN + ["--force"], ("{d}/out", "symbolic link"),
+     {"out": link_to("{d}/elsewhere"), "elsewhere/level0/a.txt": "keep"})
+case("train-force-level-link", TRAIN + ["--force"], ("{d}/out/level0", "symbolic link"),
+     {"out/level0": link_to("{d}/elsewhere"), "elsewhere/a.txt": "keep"})
+for kind, policies, files in [("inside", "{d}/out/run", {f"out/{k}": v for k, v in RUN.items()}),
+                              ("is-out", "{d}/out", {f"out/{k[4:]}": v for k, v in RUN.items()}),
+                              ("holds-out", "{d}", {**RUN, "out/x.txt": "x"})]:
+    case(f"tie-force-policies-{kind}", TIE + ["--force", "--policies", policies], (f"--policies {policies}", "--force"),
+         files)
 case("replay-physics-empty-list", ["replay", "{d}/t.json"], ("{d}/t.json", "physics"), {"t.json": trajectory(physics=[])})
 case("replay-physics-text", ["replay", "{d}/t.json"], ("{d}/t.json", "physics"), {"t.json": trajectory(physics="x")})
 
