@@ -751,8 +751,13 @@ class Pool:
             return lambda: [run_curve(sim, s, c) for s, c in jobs]
         if self._pool is None:
             raise RuntimeError("Pool is closed")
+        from concurrent.futures.process import BrokenProcessPool
+
         chunk = max(1, len(jobs) // (self.workers * 8))
-        futures = [self._pool.submit(_worker_run_many, jobs[i:i + chunk]) for i in range(0, len(jobs), chunk)]
+        try:  # a worker found dead before these curves start breaks the pool here, not in _results
+            futures = [self._pool.submit(_worker_run_many, jobs[i:i + chunk]) for i in range(0, len(jobs), chunk)]
+        except BrokenProcessPool as e:
+            self._restart(e)
         return lambda: self._results(futures)
 
     def _results(self, futures) -> list[CurveResult]:
@@ -761,10 +766,13 @@ class Pool:
         try:
             return [r for f in futures for r in f.result()]
         except BrokenProcessPool as e:
-            # a worker died (killed, out of memory, crashed): start fresh workers and tell the caller
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._start()
-            raise RuntimeError("a rope worker process died during Pool.run; the pool was restarted") from e
+            self._restart(e)
+
+    def _restart(self, e: BaseException):
+        """A worker died (killed, out of memory, crashed): start fresh workers and tell the caller."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._start()
+        raise RuntimeError("a rope worker process died during Pool.run; the pool was restarted") from e
 
     def close(self) -> None:
         if self._pool is not None:

@@ -304,9 +304,12 @@ def test_pool_equals_serial(sim):
             assert (a.steps, a.stable, a.settled) == (r.steps, r.stable, r.settled)
 
 
-def test_pool_survives_a_dead_worker_and_terminates():
+@pytest.mark.parametrize("noticed", [False, True], ids=["at-once", "after-the-pool-noticed"])
+def test_pool_survives_a_dead_worker_and_terminates(noticed):
+    """A killed worker, whether the next run's results or its submission finds it dead."""
     import os
     import signal
+    import time
 
     snap = RopeSim().reset()
     jobs = [(snap, Curve(i, 0.05, 0.05, 0.01)) for i in (3, 17)]
@@ -314,6 +317,9 @@ def test_pool_survives_a_dead_worker_and_terminates():
     try:
         first = pool.run(jobs)
         os.kill(next(iter(pool._pool._processes)), signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while noticed and not pool._pool._broken and time.monotonic() < deadline:
+            time.sleep(0.05)
         with pytest.raises(RuntimeError, match="worker process died"):
             pool.run(jobs * 4)
         again = pool.run(jobs)  # restarted
