@@ -475,7 +475,7 @@ def export_policies_cmd(src, dst, which, force, as_json):
 
     _checked(util.check_out_dir, dst, "DST")
     s, t = os.path.realpath(src), os.path.realpath(dst)
-    if s == t or (os.path.commonpath([s, t]) == s and os.path.relpath(t, s).startswith("level")):
+    if s == t or (util.within(s, t) and os.path.relpath(t, s).startswith("level")):
         fail(f"DST {dst}: is SRC {src} or one of its level folders, which the export would overwrite; "
              "export into another folder")
     try:

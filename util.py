@@ -178,7 +178,7 @@ def confine(folder, what: str = "--out") -> None:
         _OUT_ROOTS.append(entry)
 
 
-def _within(folder: str, path: str) -> bool:
+def within(folder: str, path: str) -> bool:
     """`path` is `folder` or lies below it (both absolute, compared as given)."""
     return os.path.commonpath([folder, path]) == folder
 
@@ -188,9 +188,9 @@ def check_confined(path) -> None:
     symbolic link on the way, to a place outside it."""
     a = os.path.abspath(path)
     for root, real, what in _OUT_ROOTS:
-        if a != root and _within(root, a):
+        if a != root and within(root, a):
             p = os.path.realpath(a)
-            if not _within(real, p):
+            if not within(real, p):
                 raise BadInput(f"{path}: a symbolic link on the way leads to {p}, outside {what} {root}; knot "
                                "writes only inside its output folder")
 
@@ -531,7 +531,7 @@ def same_file(a, b) -> bool:
 def inside(base, path, what: str = "--out") -> Path:
     """`path`, after checking that it resolves (links followed) to a place inside folder `base`."""
     b, p = os.path.realpath(base), os.path.realpath(path)
-    if not _within(b, p):
+    if not within(b, p):
         raise BadInput(f"{path}: resolves to {p}, outside {what} {base}")
     return Path(path)
 
@@ -602,7 +602,7 @@ def no_escaping_links(folder, what: str = "--out") -> None:
         for name in dirs + files:
             seen += 1
             p = os.path.join(root, name)
-            if os.path.islink(p) and not _within(real, os.path.realpath(p)):
+            if os.path.islink(p) and not within(real, os.path.realpath(p)):
                 raise BadInput(f"{p}: a symbolic link that leads to {os.path.realpath(p)}, outside {what} {folder}; "
                                "knot writes only inside its output folder, so remove the link")
         if seen > MAX_SCANNED:
@@ -642,9 +642,10 @@ def check_fresh_dir(path, force: bool = False, what: str = "--out", root=None, k
         for option, given in (keep or {}).items():
             if given is not None and str(given) != "-":
                 g = os.path.realpath(given)
-                if _within(real, g) or _within(g, real):
+                holds = within(real, g)
+                if holds or within(g, real):
                     raise BadInput(f"{option} {given}: --force would clear {path}, which "
-                                   f"{'holds it' if _within(real, g) else 'lies inside it'}; move one of them")
+                                   f"{'holds it' if holds else 'lies inside it'}; move one of them")
     return p
 
 

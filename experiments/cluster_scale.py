@@ -56,7 +56,10 @@ def main(argv=None) -> None:
     ns = [int(x) for x in a.workers.split(",")]
     if a.steps < 1 or a.nodes < 1 or min(ns) < 1 or not 0 <= a.random_steps < a.steps:
         ap.error("--steps, --nodes and --workers must be positive, and --random-steps below --steps")
-    util.check_out_file(a.out, "OUT")
+    try:
+        util.check_out_file(a.out, "OUT")
+    except ValueError as e:  # util.BadInput: one line, exit 2
+        ap.error(util.one_line(e))
     from ray.cluster_utils import Cluster
 
     token = secrets.token_hex(32)

@@ -66,11 +66,14 @@ def test_cluster_scale_trains_through_a_two_node_cluster_and_locally(tmp_path):
         assert r["workers"] == 2 and r["curves"] >= 150 and r["updates_per_s"] > 0
 
 
-def test_cluster_scale_refuses_random_steps_beyond_the_run(tmp_path):
+def test_cluster_scale_refuses_random_steps_beyond_the_run_and_a_folder_as_out(tmp_path):
     r = subprocess.run([PY, "-m", "experiments.cluster_scale", str(tmp_path / "x.json"), "--steps", "50",
                         "--random-steps", "50"], cwd=ROOT, capture_output=True, text=True,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert r.returncode == 2 and "--random-steps" in r.stderr and not (tmp_path / "x.json").exists()
+    r = subprocess.run([PY, "-m", "experiments.cluster_scale", str(tmp_path)], cwd=ROOT, capture_output=True,
+                       text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 2 and "is a folder" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def _fisher():
