@@ -10,6 +10,8 @@ A *skill* is a policy pi(eta(q), rho(A)) -> curve that performs one Reidemeister
   * `action_to_curve(a)`: the action space, 4 numbers in [-1, 1] -> `rope_sim.Curve`; or, for
     "two-hand", 5 numbers: the curve and the link a second hand holds (`two_hand_action_to_curve`);
     `to_curve` / `to_action` decode and encode in any of ACTION_SPACES.
+  * `aimed_curve(points, *move_segments(start, move), a)`: 4 numbers read in the frame of the
+    requested move's segments (the `aimed` executor's curves and the landscape probes').
   * `step_outcome(...)`: the reward and termination rule (goal / stay / other change; a time-out
     at M curves is truncation, not termination). The reward values live in `train.TrainConfig`.
   * `agent_key(partition, src, move)`: the partition mapping (G, A, C, AC) of a transition to an agent.
@@ -428,6 +430,48 @@ def two_hand_action_to_curve(a: np.ndarray) -> Curve:
         raise ValueError(f"a two-hand action is {TWO_HAND_ACT_DIM} finite numbers, got {a!r}")
     c = action_to_curve(a[:ACT_DIM])
     return Curve(c.link, c.dx, c.dy, c.z_max, held_link(a[4], c.link))
+
+
+# Aimed curves: 4 numbers in [-1, 1] read in the frame of a requested move's segments instead of the
+# table's. a0 picks the grasped link along the over segment (R1: its one segment); a1 the aim link
+# along the under segment (R1: that segment's links at least 3 from the grasped one); a2 where past
+# the aim link it lands, along the aim link's normal (-1: AIM_REACH on the grasped link's side, +1 on
+# the far side); a3 z_max over rope_sim.Z_RANGE; an optional a4 the held link, as `held_link` reads it.
+AIM_REACH = 0.15  # metres past the aim link, either side, that a2 reaches
+
+
+def move_segments(start: "Start", move) -> tuple[np.ndarray, np.ndarray]:
+    """Links of the over and the under segment of `move` (its masks in rho, from the start's passages)."""
+    rho = encode_move(move, start.params)
+    o = len(MOVE_TYPES)
+    over_m, under_m = rho[o:o + N_LINKS], rho[o + N_LINKS:o + 2 * N_LINKS]
+    over, under = np.flatnonzero(over_m > 0.5), np.flatnonzero(under_m > 0.5)
+    return (over if len(over) else np.flatnonzero(over_m > 0)), (under if len(under) else np.flatnonzero(under_m > 0))
+
+
+def _along(links: np.ndarray, a: float) -> int:
+    """a in [-1, 1] -> one of `links` (in rope order), -1 the first, +1 the last."""
+    return int(links[int(round((np.clip(a, -1, 1) + 1) / 2 * (len(links) - 1)))])
+
+
+def aimed_curve(points, over: np.ndarray, under: np.ndarray, a) -> Curve:
+    """An aimed action (4 numbers, or 5 with the held link) -> Curve, for the segments `move_segments` gives."""
+    p = np.asarray(points)[:, :2]
+    centre = 0.5 * (p[:-1] + p[1:])
+    i = _along(over, a[0])
+    aim = under
+    if i in set(under.tolist()):  # R1: another link of the same segment
+        far = under[np.abs(under - i) >= 3]
+        aim = far if len(far) else under
+    j = _along(aim, a[1])
+    t = p[j + 1] - p[j]
+    normal = np.array([-t[1], t[0]]) / max(float(np.hypot(*t)), 1e-9)
+    if float(normal @ (centre[i] - centre[j])) > 0:
+        normal = -normal  # +normal points away from the grasped link
+    d = np.clip(centre[j] - centre[i] + normal * float(a[2]) * AIM_REACH, *rope_sim.D_RANGE)
+    z = rope_sim.Z_RANGE[0] + (float(a[3]) + 1) / 2 * (rope_sim.Z_RANGE[1] - rope_sim.Z_RANGE[0])
+    held = held_link(a[4], i) if len(a) > 4 else None
+    return Curve(i, float(d[0]), float(d[1]), float(np.clip(z, *rope_sim.Z_RANGE)), held)
 
 
 def curve_to_two_hand_action(c: Curve) -> np.ndarray:

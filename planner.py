@@ -22,7 +22,7 @@ How one run goes (`tie`):
   * The run stops when a goal diagram is in T or the wall-clock budget is spent. The budget is
     checked before every batch, and batches are short, so a run overshoots by at most one batch.
 
-Executors: `random` (random curves), `inverse` (TWISTED's single-step inverse model of inverse.py,
+Executors: `random` (random curves), `aimed` (uniform curves in the planned move's frame), `inverse` (TWISTED's single-step inverse model of inverse.py,
 trained on random transitions that add one crossing), `skills` (the trained agents of skills.py).
 """
 from __future__ import annotations
@@ -300,6 +300,24 @@ class RandomExecutor(Executor):
         return single_curve_episodes(pool, node.snapshot, [random_curve(rng) for _ in range(self.batch)])
 
 
+class AimedExecutor(Executor):
+    """Uniform curves aimed at the planned move: each reads 4 uniform numbers in the frame of one
+    of the edge's moves (drawn uniformly), grasping a link of its over segment and landing past a
+    link of its under segment (mdp.aimed_curve). No learning: the baseline of what the move's frame
+    alone gives."""
+
+    name = "aimed"
+
+    def __init__(self, batch: int = Executor.DEFAULT_BATCH):
+        self.batch = int(batch)
+
+    def episodes(self, node, dst, moves, rng, pool, deadline):
+        start = mdp.Start(node.snapshot, node.points, node.pdata)
+        segs = [mdp.move_segments(start, moves[int(rng.integers(len(moves)))]) for _ in range(self.batch)]
+        curves = [mdp.aimed_curve(node.points, *s, rng.uniform(-1.0, 1.0, 4)) for s in segs]
+        return single_curve_episodes(pool, node.snapshot, curves)
+
+
 class SkillsExecutor(Executor):
     """The trained skills of one partition (skills.py): a batch of episodes of up to M curves for
     the planned move, run in lockstep on the pool, with the agent the partition maps the
@@ -380,14 +398,16 @@ class InverseExecutor(Executor):
 
 
 def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) -> Executor:
-    """`random`, `inverse` or `skills` -> an Executor. ValueError for an unknown name or missing policies."""
+    """`random`, `aimed`, `inverse` or `skills` -> an Executor. ValueError for an unknown name or missing policies."""
     if name == "random":
         return RandomExecutor(**kw)
+    if name == "aimed":
+        return AimedExecutor(**kw)
     if name == "inverse":
         return InverseExecutor.load(policies, **kw)
     if name == "skills":
         return SkillsExecutor.load(policies, **kw)
-    raise ValueError(f"unknown executor {name!r}: use random, inverse or skills")
+    raise ValueError(f"unknown executor {name!r}: use random, aimed, inverse or skills")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,8 +8,8 @@ configurations that Table I's searches reached, `--last-move`), N curves are dra
     a0 -> the grasped link, by its place along the over segment (for R1, its one segment);
     a1 -> the aim link, along the under segment (for R1, that segment's links at least 3 from the
           grasped one);
-    a2 -> where past the aim link it lands, along the aim link's normal: -1 is REACH on the
-          grasped link's side, +1 REACH on the far side;
+    a2 -> where past the aim link it lands, along the aim link's normal: -1 is mdp.AIM_REACH on
+          the grasped link's side, +1 on the far side;
     a3 -> z_max, over rope_sim.Z_RANGE;
 
 and the two-hand family adds a4, the held link, read as `mdp.held_link` reads it (21 equal shares
@@ -34,44 +34,8 @@ import numpy as np
 import mdp
 import rope_sim
 import util
-from rope_sim import D_RANGE, N_LINKS, Z_RANGE, Curve
 
-REACH = 0.15  # metres past the aim link, either side, that a2 reaches
 FAMILIES = ("one-hand", "two-hand")
-
-
-def segment_links(src, move):
-    """Links of the over and the under segment of `move` (its masks in rho, from the start's passages)."""
-    rho = mdp.encode_move(move, src.params)
-    o = len(mdp.MOVE_TYPES)
-    over_m, under_m = rho[o:o + N_LINKS], rho[o + N_LINKS:o + 2 * N_LINKS]
-    over, under = np.flatnonzero(over_m > 0.5), np.flatnonzero(under_m > 0.5)
-    return (over if len(over) else np.flatnonzero(over_m > 0)), (under if len(under) else np.flatnonzero(under_m > 0))
-
-
-def _pick(links, a):
-    """a in [-1, 1] -> one of `links` (in rope order), -1 the first, +1 the last."""
-    return int(links[int(round((np.clip(a, -1, 1) + 1) / 2 * (len(links) - 1)))])
-
-
-def decode(points, over, under, a) -> Curve:
-    """A structured action (4 numbers, or 5 with the held link) -> Curve (see the module docstring)."""
-    p = np.asarray(points)[:, :2]
-    centre = 0.5 * (p[:-1] + p[1:])
-    i = _pick(over, a[0])
-    aim = under
-    if i in set(under.tolist()):  # R1: another link of the same segment
-        far = under[np.abs(under - i) >= 3]
-        aim = far if len(far) else under
-    j = _pick(aim, a[1])
-    t = p[j + 1] - p[j]
-    normal = np.array([-t[1], t[0]]) / max(float(np.hypot(*t)), 1e-9)
-    if float(normal @ (centre[i] - centre[j])) > 0:
-        normal = -normal  # +normal points away from the grasped link
-    d = np.clip(centre[j] - centre[i] + normal * float(a[2]) * REACH, *D_RANGE)
-    z = Z_RANGE[0] + (float(a[3]) + 1) / 2 * (Z_RANGE[1] - Z_RANGE[0])
-    held = mdp.held_link(a[4], i) if len(a) > 4 else None
-    return Curve(i, float(d[0]), float(d[1]), float(np.clip(z, *Z_RANGE)), held)
 
 
 def probe(pool, starts, n: int, seed_key: int, log=None) -> list[dict]:
@@ -81,9 +45,9 @@ def probe(pool, starts, n: int, seed_key: int, log=None) -> list[dict]:
     for k, (s, moves, target, label) in enumerate(starts):
         acts = np.random.default_rng([seed_key, 78, k]).uniform(-1, 1, (n, 4))
         a4 = np.random.default_rng([seed_key, 79, k]).uniform(-1, 1, n)
-        segs = [segment_links(s, m) for m in moves]
-        one = [decode(s.points, *segs[j % len(segs)], a) for j, a in enumerate(acts)]
-        two = [decode(s.points, *segs[j % len(segs)], np.append(a, a4[j])) for j, a in enumerate(acts)]
+        segs = [mdp.move_segments(s, m) for m in moves]
+        one = [mdp.aimed_curve(s.points, *segs[j % len(segs)], a) for j, a in enumerate(acts)]
+        two = [mdp.aimed_curve(s.points, *segs[j % len(segs)], np.append(a, a4[j])) for j, a in enumerate(acts)]
         res = pool.run([(s.snapshot, c) for c in one + two])
         row = {"start": k, "label": label, "move_type": mdp.move_type(moves[0]), "crossings": int(s.pdata.n)}
         for f, curves, rs in (("one-hand", one, res[:n]), ("two-hand", two, res[n:])):
@@ -145,7 +109,7 @@ def last_move_starts(sets, per_goal: int, records: str = "results/eval-paper*") 
                 last = None
                 sim.reset()
                 for st in util.read_json(path, "trajectory file")["steps"]:
-                    r = sim.execute(Curve.from_list(st["curve"]))
+                    r = sim.execute(rope_sim.Curve.from_list(st["curve"]))
                     if not r.stable:
                         break
                     p = pdata_from_points(r.points)

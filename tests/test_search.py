@@ -127,3 +127,37 @@ def test_evidence_search_reproduces_its_committed_records(pool):
     assert rec["search"] == "evidence" and r.success and r.curves == rec["curves"]
     assert [s["curve"] for s in r.trajectory["steps"]] == [s["curve"] for s in traj["steps"]]
     assert r.stats["edges"] == rec["edges"] and r.stats["breakdown"] == rec["breakdown"]
+
+
+def test_aimed_curves_grasp_the_moves_over_segment_and_tie_deterministically(pool):
+    """The aimed executor reads uniform numbers in the planned move's frame: every curve grasps a link
+    of the over segment of one of the edge's moves; a seeded run repeats curve for curve."""
+    import mdp
+
+    goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
+    runs = [planner.tie(goals, "aimed", budget_s=600, seed=4, pool=pool, max_curves=300) for _ in range(2)]
+    a, b = runs
+    assert a.curves == b.curves and a.trajectory["steps"] == b.trajectory["steps"]
+    assert a.success and a.stats["edges"] == b.stats["edges"]
+    # not blind: a batch counts for the planned next state only
+    assert a.stats["edges"]["unknot>1O2+_2U1+"][0] != a.stats["edges"]["unknot>1U2+_2O1+"][0]
+
+    # from a one-crossing configuration, every curve grasps a link of the planned moves' over segments
+    import rope_sim
+
+    sim = rope_sim.RopeSim(pool.cfg)
+    sim.reset()
+    for step in a.trajectory["steps"]:  # replay the run to its first one-crossing configuration
+        r = sim.execute(rope_sim.Curve.from_list(step["curve"]))
+        start = mdp.Start(r.snapshot, r.points)
+        if start.pdata.n == 1:
+            break
+    plans = planner.Plans([TWO])
+    dsts = plans.succ.get(start.pdata, [])
+    assert start.pdata.n == 1 and dsts
+    for dst in dsts:
+        moves = plans.moves(start.pdata, dst)
+        overs = set().union(*(set(mdp.move_segments(start, m)[0].tolist()) for m in moves))
+        node = planner.Tree(r.snapshot, r.points).nodes[0]
+        eps = planner.AimedExecutor().episodes(node, dst, moves, np.random.default_rng(0), pool, float("inf"))
+        assert len(eps) == 6 and {e.curves[0].link for e in eps if e.curves} <= overs

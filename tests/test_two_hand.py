@@ -238,9 +238,9 @@ def test_landscape_probe_smoke(tmp_path):
     assert 0 < res["summary"]["two-hand"]["held_share"] <= 1
     starts = landscape.level_starts(1, 1)
     s, moves, target, _ = starts[0]
-    over, under = landscape.segment_links(s, moves[0])
+    over, under = mdp.move_segments(s, moves[0])
     a = np.random.default_rng([1, 78, 0]).uniform(-1, 1, (4, 4))
-    one = landscape.decode(s.points, over, under, a[0])
-    two = landscape.decode(s.points, over, under, np.append(a[0], 0.9))
+    one = mdp.aimed_curve(s.points, over, under, a[0])
+    two = mdp.aimed_curve(s.points, over, under, np.append(a[0], 0.9))
     assert one.held is None and (two.link, two.dx, two.dy, two.z_max) == (one.link, one.dx, one.dy, one.z_max)
     assert landscape.main(["--curves", "4", "--out", str(out)]) == 2
