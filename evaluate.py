@@ -654,8 +654,10 @@ def breakdown_summary(collected: dict) -> dict:
                 for r in recs:
                     left.update({int(k): v for k, v in r["breakdown"]["by_moves_left"].items()})
                 sim = sum(r.get("sim_s", 0.0) for r in recs)
+                last = np.sum([last_move_counts(r) for r in recs], axis=0)
                 out.setdefault(budget, {}).setdefault(s, {})[c] = {
                     "runs": len(recs), "curves": total,
+                    "last_move_batches": int(last[0]), "last_move_hits": int(last[1]),
                     "exploring": sum(r["breakdown"]["exploring"] for r in recs) / total,
                     "last_move": sum(r["breakdown"]["last_move"] for r in recs) / total,
                     "by_moves_left": {str(k): v / total for k, v in sorted(left.items())},
@@ -664,21 +666,31 @@ def breakdown_summary(collected: dict) -> dict:
     return out
 
 
+def last_move_counts(rec: dict) -> tuple[int, int]:
+    """(batches, hits) of a record's last-move attempts: its edges into a goal diagram (a blind
+    executor's batch counts for every next state of its source)."""
+    goals = {topology.parse_pdata(g).compact() for g in rec.get("goals", [])}
+    tried = [(b, h) for e, (b, h, _) in (rec.get("edges") or {}).items() if e.split(">", 1)[-1] in goals]
+    return sum(b for b, _ in tried), sum(h for _, h in tried)
+
+
 def _breakdown_markdown(bd: dict) -> list[str]:
     if not bd:
         return []
     lines = ["", "Where the curves went (runs whose records hold a breakdown): shares of their curves; moves "
-             "left counts from the source of each batch; search time is the search's own choices against "
-             "the simulator's time.", "",
-             "| budget | set | column | runs | exploring | last move | 1 / 2 / 3+ moves left | states reached | search / sim time |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "left counts from the source of each batch; the last-move batches are those from a state one move "
+             "from a goal diagram, and the hits those that reached it; search time is the search's own choices "
+             "against the simulator's time.", "",
+             "| budget | set | column | runs | exploring | last move | last-move batches that hit | 1 / 2 / 3+ moves left | states reached | search / sim time |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     pct = (lambda x: f"{100 * x:.0f} %")  # noqa: E731
     for b, sets in bd.items():
         for s in sorted(sets):
             for c, x in sorted(sets[s].items()):
                 ml = x["by_moves_left"]
                 three = sum(v for k, v in ml.items() if int(k) >= 3)
-                lines.append(f"| {b} | {s} | {c} | {x['runs']} | {pct(x['exploring'])} | {pct(x['last_move'])} | "
+                hits = (f"{x['last_move_hits']} of {x['last_move_batches']:,}" if "last_move_hits" in x else "–")
+                lines.append(f"| {b} | {s} | {c} | {x['runs']} | {pct(x['exploring'])} | {pct(x['last_move'])} | {hits} | "
                              f"{pct(ml.get('1', 0))} / {pct(ml.get('2', 0))} / {pct(three)} | {x['states']:.1f} | "
                              + ("–" if x["search_share"] is None else f"{100 * x['search_share']:.2f} %") + " |")
     return lines

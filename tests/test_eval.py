@@ -470,3 +470,22 @@ def test_a_killed_parallel_eval_resumes_with_the_missing_runs_only(tmp_path):
                              text=True, timeout=400)
         assert seq.returncode == 0, seq.stderr[-3000:]
     _same_runs(tmp_path / "seq", out)
+
+
+def test_the_breakdown_counts_last_move_batches_and_hits_from_the_edges():
+    """Where the curves went: the last-move batches and hits are the record's edges into a goal
+    diagram, summed over the runs by hand."""
+    goal = "1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +"
+    g = "1O4+_2U3+_3O2+_4U1+"
+
+    def rec(edges, curves):
+        return {"goals": [goal], "curves": curves, "sim_s": 10.0, "search_s": 0.1, "edges": edges,
+                "breakdown": {"by_moves_left": {"1": curves}, "exploring": 0, "last_move": curves, "configs": {"unknot": 1}}}
+
+    a = rec({"unknot>1O2+_2U1+": [4, 1, 24], f"1O2+_2U1+>{g}": [10, 1, 60]}, 84)
+    b = rec({f"1O2+_2U1+>{g}": [7, 0, 42], f"1U2+_2O1+>{g}": [3, 0, 18], "unknot>1U2+_2O1+": [2, 2, 12]}, 72)
+    assert evaluate.last_move_counts(a) == (10, 1) and evaluate.last_move_counts(b) == (10, 0)
+    assert evaluate.last_move_counts({"goals": [goal]}) == (0, 0)  # a record from before the edges
+    bd = evaluate.breakdown_summary({"c8000": {"3-x": {"col": {"records": [a, b]}}}})["c8000"]["3-x"]["col"]
+    assert (bd["last_move_batches"], bd["last_move_hits"], bd["runs"]) == (20, 1, 2)
+    assert "| 1 of 20 |" in "\n".join(evaluate._breakdown_markdown({"c8000": {"3-x": {"col": bd}}}))
