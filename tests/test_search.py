@@ -161,3 +161,17 @@ def test_aimed_curves_grasp_the_moves_over_segment_and_tie_deterministically(poo
         node = planner.Tree(r.snapshot, r.points).nodes[0]
         eps = planner.AimedExecutor().episodes(node, dst, moves, np.random.default_rng(0), pool, float("inf"))
         assert len(eps) == 6 and {e.curves[0].link for e in eps if e.curves} <= overs
+
+
+def test_tie_and_eval_take_the_aimed_executor_on_the_command_line(tmp_path):
+    """`--executor aimed` reaches the planner from both commands; eval's record names its column."""
+    r = subprocess.run([sys.executable, "-m", "knot", "tie", "--target", "overhand", "--executor", "aimed", "--max-curves",
+                        "24", "--quiet", "--out", str(tmp_path / "t")], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode in (0, 3), r.stderr[-1500:]  # 3: not solved within the budget
+    assert json.loads((tmp_path / "t" / "trajectory.json").read_text())["executor"] == "aimed"
+    r = subprocess.run([sys.executable, "-m", "knot", "eval", "--set", "3-easy", "--executor", "aimed", "--seeds", "0",
+                        "--max-curves", "12", "--workers", "1", "--quiet", "--out", str(tmp_path / "e")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr[-1500:]
+    recs = [json.loads(p.read_text()) for p in (tmp_path / "e" / "runs" / "3-easy" / "aimed+evidence").glob("*/g*_s0.json")]
+    assert len(recs) == 10 and all(x["column"] == "aimed+evidence" and x["curves"] <= 12 for x in recs)
