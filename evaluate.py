@@ -736,17 +736,18 @@ def _curve_end(entry) -> int:
 
 
 def anytime_plot(entries: dict, set_name: str, path) -> None:
-    """Cumulative success (solved / total) against wall time and against curves simulated, one
-    step curve per {label: entry}; each ends at its budget (the reference budgets dotted)."""
+    """Cumulative success (solved / recorded runs) against wall time and against curves simulated,
+    one step curve per {label: entry}; each ends at its budget (the reference budgets dotted)."""
     plt = pictures._pyplot()
     fig, (ax_t, ax_c) = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for label, e in sorted(entries.items()):
-        total = len(e["manifest"]["goals"]) * len(e["manifest"]["seeds"])
+        planned = len(e["manifest"]["goals"]) * len(e["manifest"]["seeds"])
+        total = len(e["records"]) or planned  # a column still running counts over its recorded runs
         solved = _solved(e)
         ys = [0.0] + [(k + 1) / total for k in range(len(solved))] + [len(solved) / total]
         times = sorted(r["seconds"] for r in solved)
         line, = ax_t.step([0.0] + [t / 60 for t in times] + [e["cap_s"] / 60], ys, where="post",
-                          label=f"{label} ({len(solved)}/{total})")
+                          label=f"{label} ({len(solved)}/{total}" + (f"; {total} of {planned} run)" if total < planned else ")"))
         curves = sorted(int(r["curves"]) for r in solved)
         ax_c.step([0] + curves + [max(curves + [_curve_end(e)])], ys, where="post", color=line.get_color())
     for n in REPORT_CURVES:
