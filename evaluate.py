@@ -689,8 +689,8 @@ def _breakdown_markdown(bd: dict) -> list[str]:
             for c, x in sorted(sets[s].items()):
                 ml = x["by_moves_left"]
                 three = sum(v for k, v in ml.items() if int(k) >= 3)
-                hits = (f"{x['last_move_hits']} of {x['last_move_batches']:,}" if "last_move_hits" in x else "–")
-                lines.append(f"| {b} | {s} | {c} | {x['runs']} | {pct(x['exploring'])} | {pct(x['last_move'])} | {hits} | "
+                lines.append(f"| {b} | {s} | {c} | {x['runs']} | {pct(x['exploring'])} | {pct(x['last_move'])} | "
+                             f"{x['last_move_hits']} of {x['last_move_batches']:,} | "
                              f"{pct(ml.get('1', 0))} / {pct(ml.get('2', 0))} / {pct(three)} | {x['states']:.1f} | "
                              + ("–" if x["search_share"] is None else f"{100 * x['search_share']:.2f} %") + " |")
     return lines

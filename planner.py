@@ -313,7 +313,8 @@ class AimedExecutor(Executor):
 
     def episodes(self, node, dst, moves, rng, pool, deadline):
         start = mdp.Start(node.snapshot, node.points, node.pdata)
-        segs = [mdp.move_segments(start, moves[int(rng.integers(len(moves)))]) for _ in range(self.batch)]
+        per_move = [mdp.move_segments(start, m) for m in moves]
+        segs = [per_move[int(rng.integers(len(moves)))] for _ in range(self.batch)]
         curves = [mdp.aimed_curve(node.points, *s, rng.uniform(-1.0, 1.0, 4)) for s in segs]
         return single_curve_episodes(pool, node.snapshot, curves)
 

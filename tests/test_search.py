@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import evidence
+import mdp
 import planner
+import rope_sim
 import topology
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,8 +134,6 @@ def test_evidence_search_reproduces_its_committed_records(pool):
 def test_aimed_curves_grasp_the_moves_over_segment_and_tie_deterministically(pool):
     """The aimed executor reads uniform numbers in the planned move's frame: every curve grasps a link
     of the over segment of one of the edge's moves; a seeded run repeats curve for curve."""
-    import mdp
-
     goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
     runs = [planner.tie(goals, "aimed", budget_s=600, seed=4, pool=pool, max_curves=300) for _ in range(2)]
     a, b = runs
@@ -143,8 +143,6 @@ def test_aimed_curves_grasp_the_moves_over_segment_and_tie_deterministically(poo
     assert a.stats["edges"]["unknot>1O2+_2U1+"][0] != a.stats["edges"]["unknot>1U2+_2O1+"][0]
 
     # from a one-crossing configuration, every curve grasps a link of the planned moves' over segments
-    import rope_sim
-
     sim = rope_sim.RopeSim(pool.cfg)
     sim.reset()
     for step in a.trajectory["steps"]:  # replay the run to its first one-crossing configuration
