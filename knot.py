@@ -539,14 +539,18 @@ def _max_curves(text):
 
 
 CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
-SEARCH = click.option("--search", type=click.Choice(["evidence", "reference"]), default="evidence", show_default=True,
+# planner's EXECUTORS and SEARCHES, spelled here so that start-up does not load planner (and torch);
+# test_search checks that the two agree
+EXECUTORS = ("skills", "random", "aimed", "inverse")
+SEARCHES = ("evidence", "reference")
+SEARCH = click.option("--search", type=click.Choice(SEARCHES), default="evidence", show_default=True,
                       help="evidence: choose start, plan and configuration from the run's hit counts; reference: the paper's loop")
 
 
 @cli.command("tie")
 @click.option("--target", required=True, help="a named target (see `knot targets`) or a P-data string")
 @click.option("--policies", default="shipped", show_default=True, help="trained policies: a folder, or `shipped`")
-@click.option("--executor", type=click.Choice(["skills", "random", "aimed", "inverse"]), default="skills", show_default=True,
+@click.option("--executor", type=click.Choice(EXECUTORS), default="skills", show_default=True,
               help="aimed: uniform curves in the planned move's frame (no learning)")
 @click.option("--budget", "budget_s", default="30m", show_default=True, type=DURATION,
               help="hard wall-clock limit, e.g. 90s, 10m, 1h")
@@ -657,7 +661,7 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--set", "set_name", required=True, help="3-easy, 3-medium, 3-medium-1h, 3-hard, 3-eval, 4-eval, knots, overhand, figure8, ...")
 @click.option("--seeds", default="0,7,42,101,324", show_default=True, type=SEEDS)
 @click.option("--cap", default=None, type=DURATION, help="wall-time cap per run (default: the set's, 30m or 60m)")
-@click.option("--executor", type=click.Choice(["all", "skills", "random", "aimed", "inverse"]), default="all", show_default=True,
+@click.option("--executor", type=click.Choice(("all",) + EXECUTORS), default="all", show_default=True,
               help="all: skills, random and inverse (the paper's three), each (goal, seed) with the three side "
                    "by side; aimed: uniform curves in the planned move's frame")
 @click.option("--policies", default="shipped", show_default=True,

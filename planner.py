@@ -398,6 +398,9 @@ class InverseExecutor(Executor):
         return single_curve_episodes(pool, node.snapshot, curves)
 
 
+EXECUTORS = ("skills", "random", "aimed", "inverse")
+
+
 def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) -> Executor:
     """`random`, `aimed`, `inverse` or `skills` -> an Executor. ValueError for an unknown name or missing policies."""
     if name == "random":
@@ -408,7 +411,7 @@ def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) ->
         return InverseExecutor.load(policies, **kw)
     if name == "skills":
         return SkillsExecutor.load(policies, **kw)
-    raise ValueError(f"unknown executor {name!r}: use random, aimed, inverse or skills")
+    raise ValueError(f"unknown executor {name!r}: use {', '.join(EXECUTORS[:-1])} or {EXECUTORS[-1]}")
 
 
 # ---------------------------------------------------------------------------------------------
