@@ -13,7 +13,8 @@ sampling from them:
     configurations upstream.
   * `ConfigEvidence`: per (configuration, planned next state), the batches tried and the hits.
     Untried configurations go first; one that hit competes with them by its posterior draw, and once
-    all are tried, one that keeps failing gets drawn low.
+    all are tried, one that keeps failing gets drawn low. With a configuration scorer (the `scored`
+    search), an untried configuration is the best-scored of a few uniform draws (a tournament).
 
 Nothing here touches the rope: states and configurations are opaque keys (P-data, node ids).
 """
@@ -102,11 +103,13 @@ class ConfigEvidence:
         n[0] += 1
         n[1] += int(bool(hit))
 
-    def choose(self, src, dst, configs: list, edge_mean: float, rng: np.random.Generator) -> int:
+    def choose(self, src, dst, configs: list, edge_mean: float, rng: np.random.Generator,
+               score=None, draws: int = 1) -> int:
         """A configuration of src to try dst from. Untried configurations go first: the untried pool is
         one arm, drawn from the edge's mean rate, against each tried configuration that has hit; the
-        best draw wins (from the pool: a uniform untried configuration). With none untried, every tried
-        configuration is an arm, so one that keeps failing is drawn low."""
+        best draw wins (from the pool: a uniform untried configuration, or with `score`, the best-scored
+        of `draws` uniform ones). With none untried, every tried configuration is an arm, so one that
+        keeps failing is drawn low."""
         tried = self.tried.get((src, dst), {})
         k, m = self.strength, min(max(edge_mean, 1e-6), 1 - 1e-6)
         members = set(configs) if tried else set()
@@ -115,14 +118,22 @@ class ConfigEvidence:
         if untried:
             known = [i for i in known if tried[i][1] > 0]
         if not known:
-            return _pick_untried(configs, tried, rng)
+            return _pick_untried(configs, tried, rng, score, draws)
         arms = np.array([[m * k + tried[i][1], (1 - m) * k + tried[i][0] - tried[i][1]] for i in known]
                         + ([[m * k, (1 - m) * k]] if untried else []))
         j = int(np.argmax(rng.beta(arms[:, 0], arms[:, 1])))
-        return known[j] if j < len(known) else _pick_untried(configs, tried, rng)
+        return known[j] if j < len(known) else _pick_untried(configs, tried, rng, score, draws)
 
 
-def _pick_untried(configs: list, tried: dict, rng: np.random.Generator) -> int:
+def _pick_untried(configs: list, tried: dict, rng: np.random.Generator, score=None, draws: int = 1) -> int:
+    """An untried configuration: uniform, or with `score` the best-scored of `draws` uniform ones (the
+    first drawn among equals)."""
+    if score is None or draws <= 1:
+        return _one_untried(configs, tried, rng)
+    return max((_one_untried(configs, tried, rng) for _ in range(draws)), key=score)
+
+
+def _one_untried(configs: list, tried: dict, rng: np.random.Generator) -> int:
     """A uniform configuration of `configs` not in `tried` (a few rejection draws, then an exact pick)."""
     for _ in range(8):
         i = configs[int(rng.integers(len(configs)))]

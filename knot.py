@@ -542,9 +542,10 @@ CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
 # planner's EXECUTORS and SEARCHES, spelled here so that start-up does not load planner (and torch);
 # test_search checks that the two agree
 EXECUTORS = ("skills", "random", "aimed", "inverse")
-SEARCHES = ("evidence", "reference")
+SEARCHES = ("evidence", "scored", "reference")
 SEARCH = click.option("--search", type=click.Choice(SEARCHES), default="evidence", show_default=True,
-                      help="evidence: choose start, plan and configuration from the run's hit counts; reference: the paper's loop")
+                      help="evidence: choose start, plan and configuration from the run's hit counts; scored: evidence, "
+                           "fresh configurations ranked by the move's under-segment length; reference: the paper's loop")
 
 
 @cli.command("tie")

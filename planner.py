@@ -417,14 +417,16 @@ def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) ->
 # ---------------------------------------------------------------------------------------------
 # the search
 # ---------------------------------------------------------------------------------------------
-SEARCHES = ("evidence", "reference")
+SEARCHES = ("evidence", "scored", "reference")
 
 
 @dataclass
 class SearchConfig:
     """Knobs of the TWISTED loop. `search` picks the loop: `reference` is the paper's (start state,
     plan and configuration by fixed rules, random exploration), `evidence` chooses all three by
-    Thompson sampling from the hit counts of the run so far (evidence.py) and does not explore apart."""
+    Thompson sampling from the hit counts of the run so far (evidence.py) and does not explore apart,
+    and `scored` is `evidence` with a configuration scorer: a fresh configuration is the one of
+    `scorer_draws` uniform draws whose planned move has the longest under segment (`segment_score`)."""
 
     search: str = "evidence"
     explore_prob: float = 0.05  # chance that an iteration explores with random curves (reference: 0.05)
@@ -434,6 +436,7 @@ class SearchConfig:
     start_weight: str = "crossings+1"  # start state ∝ crossings + 1 (reference); or "uniform"
     edge_prior: tuple = (1.0, 1.0)  # evidence: Beta(a, b) prior of an edge's hit rate per batch
     config_strength: float = 2.0  # evidence: pseudo-batches the edge's rate counts for in a fresh configuration
+    scorer_draws: int = 8  # scored: untried configurations drawn per choice, the best-scored one tried
 
 
 class Search:
@@ -458,6 +461,7 @@ class Search:
         self.first_reached: dict[PData, float] = {self.tree.nodes[0].pdata: 0.0}
         self._configs: dict[PData, list[int]] = {self.tree.nodes[0].pdata: [0]}
         self._start_states: list[PData] = []
+        self._scores: dict = {}  # scored: (node, dst) -> segment_score
         self.last_batch_s: float | None = None  # elapsed seconds when the last batch of curves began
         self.goal_node: int | None = 0 if plans.is_goal(self.tree.nodes[0].pdata) else None
         if self.goal_node is None:
@@ -642,20 +646,41 @@ class EvidenceSearch(Search):
         plan = [s]
         while plan[-1] not in self.plans.goals:
             plan.append(nxt[plan[-1]])
-        node = self.config_evidence.choose(s, plan[1], self._configs[s], self.edges.mean(s, plan[1]), self.rng)
+        score = self._scorer(s, plan[1]) if self.cfg.search == "scored" else None
+        node = self.config_evidence.choose(s, plan[1], self._configs[s], self.edges.mean(s, plan[1]), self.rng,
+                                           score, self.cfg.scorer_draws)
         return plan, node
+
+    def _scorer(self, src: PData, dst: PData):
+        """node -> `segment_score` of its configuration for the move src -> dst (cached per node)."""
+        cache = self._scores
+        moves = self.plans.moves(src, dst)
+
+        def score(i: int) -> int:
+            if (i, dst) not in cache:
+                cache[i, dst] = segment_score(self.tree.nodes[i], moves)
+            return cache[i, dst]
+        return score
+
+
+def segment_score(node: Node, moves: list) -> int:
+    """The configuration scorer: links in the longest under segment of `moves` from this configuration
+    (for R1, the segment that makes the loop). Where the crossings fall along the rope differs between
+    configurations of one state, and a move lands more often across a longer segment."""
+    start = mdp.Start(node.snapshot, node.points, node.pdata)
+    return max(len(mdp.move_segments(start, m)[1]) for m in moves)
 
 
 def make_search(plans: Plans, executor: Executor, pool, seed: int = 0, cfg: SearchConfig | None = None) -> Search:
     """The search `cfg.search` names. ValueError for an unknown name."""
     cfg = cfg or SearchConfig()
     check_search(cfg.search)
-    return (EvidenceSearch if cfg.search == "evidence" else Search)(plans, executor, pool, seed=seed, cfg=cfg)
+    return (Search if cfg.search == "reference" else EvidenceSearch)(plans, executor, pool, seed=seed, cfg=cfg)
 
 
 def check_search(name: str) -> None:
     if name not in SEARCHES:
-        raise ValueError(f"unknown search {name!r}: use {' or '.join(SEARCHES)}")
+        raise ValueError(f"unknown search {name!r}: use {', '.join(SEARCHES[:-1])} or {SEARCHES[-1]}")
 
 
 def progress_info(search: Search) -> dict:
