@@ -74,6 +74,49 @@ def test_configuration_choice_tries_fresh_ones_and_returns_to_one_that_hit():
     assert max(set(picks), key=picks.count) == 3 and picks.count(0) < 20
 
 
+def test_the_configuration_scorer_tries_the_best_scored_of_its_draws():
+    configs = list(range(100))
+    ev = evidence.ConfigEvidence()
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    # one draw, or no score: the evidence search's uniform untried pick, draw for draw
+    assert [ev.choose(ONE, TWO, configs, 0.2, a, score=lambda i: -i, draws=1) for _ in range(20)] == \
+           [ev.choose(ONE, TWO, configs, 0.2, b) for _ in range(20)]
+    a, hand = np.random.default_rng(4), np.random.default_rng(4)
+    for _ in range(20):  # nothing tried: eight uniform draws, the best-scored (the first among equals) wins
+        drawn = [configs[int(hand.integers(100))] for _ in range(8)]
+        assert ev.choose(ONE, TWO, configs, 0.2, a, score=lambda i: i // 10, draws=8) == max(drawn, key=lambda i: i // 10)
+    for c in configs[50:]:
+        ev.record(ONE, TWO, c, False)  # the best-scored half failed: the tournament is among the untried
+    picks = [ev.choose(ONE, TWO, configs, 0.2, a, score=lambda i: i, draws=8) for _ in range(50)]
+    assert max(picks) < 50 and np.mean(picks) > 35
+
+
+def test_segment_score_counts_the_under_segments_links():
+    sim = rope_sim.RopeSim()
+    root = planner.Tree(sim.reset(), sim.points()).nodes[0]
+    plans = planner.Plans([TWO])
+    assert [planner.segment_score(root, plans.moves(UNKNOT, t)) for t in plans.succ[UNKNOT]] == [21, 21]  # one segment
+    rec, traj = _committed("results/eval-paper/runs/3-easy/random/cap1800s_c8000/g06_s7.json")
+    plans, scores = planner.Plans([topology.parse_pdata(g) for g in rec["goals"]]), []
+    for st in traj["steps"]:  # the straight rope replayed along a committed solution
+        r = sim.execute(rope_sim.Curve.from_list(st["curve"]))
+        node = planner.Node(topology.pdata_from_points(r.points), sim.snapshot(), np.asarray(r.points), 0, (), 0.0)
+        for t in plans.succ.get(node.pdata, []) if node.pdata.n else []:  # with crossings: segments split the rope
+            start, moves = mdp.Start(node.snapshot, node.points, node.pdata), plans.moves(node.pdata, t)
+            under = [len(mdp.move_segments(start, m)[1]) for m in moves]
+            assert planner.segment_score(node, moves) == max(under) and 1 <= max(under) < 21
+            scores.append(max(under))
+    assert scores  # the solution passed through states with moves left
+
+
+def test_scored_search_ties_a_goal_deterministically(pool):
+    goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
+    cfg = planner.SearchConfig(search="scored")
+    a, b = [planner.tie(goals, "aimed", budget_s=600, seed=5, pool=pool, max_curves=400, cfg=cfg) for _ in range(2)]
+    assert a.success and a.stats["search"] == "scored" and a.trajectory["search"] == "scored"
+    assert a.curves == b.curves and a.trajectory["steps"] == b.trajectory["steps"] and a.stats["edges"] == b.stats["edges"]
+
+
 def test_evidence_search_ties_a_goal_deterministically_and_logs_where_curves_went(pool):
     goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
     runs = [planner.tie(goals, "random", budget_s=600, seed=5, pool=pool, max_curves=400) for _ in range(2)]
