@@ -95,3 +95,17 @@ def test_fisher_pools_table_one_as_results_md_says():
     pooled = [x for x in r.stdout.splitlines() if x.startswith("pooled:")]
     assert pooled == ["pooled: skills-C 55/120, inverse 56/120, random 45/120; skills-C vs inverse p=1.00, "
                       "skills-C vs random p=0.24, inverse vs random p=0.19"]
+
+
+def test_configurations_replays_a_solved_run_as_committed(tmp_path):
+    """The cheapest solved record of the committed last-move configuration study, replayed curve for
+    curve: the same configurations, features and winner; a missing column is one line and exit 2."""
+    out = tmp_path / "c.json"
+    _run("-m", "experiments.configurations", "--runs", "3-hard/aimed+evidence", "--cheapest", "1", "--out", str(out))
+    (path, rows), = json.loads(out.read_text())["configurations"].items()
+    committed = json.loads((ROOT / "results" / "landscape" / "configurations.json").read_text())["configurations"]
+    assert rows == committed[path] and sum(r["winner"] for r in rows) == 1
+    r = subprocess.run([PY, "-m", "experiments.configurations", "--runs", "3-hard/nobody", "--out", str(tmp_path / "x.json")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "3-hard/nobody" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.json").exists()
