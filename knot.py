@@ -11,8 +11,8 @@ from rich.markup import escape
 
 import display
 import util
-from options import (CLUSTER_WORKERS, DURATION, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand, FiniteRange, Parsed,
-                     apply_recipe, build_config)
+from options import (CLUSTER_WORKERS, DURATION, EXECUTORS, SEARCHES, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand,
+                     FiniteRange, Parsed, apply_recipe, build_config)
 
 console = display.ERR  # logs and progress: stderr
 report = display.OUT  # results and tables: stdout, so that `knot targets | less` shows them
@@ -539,13 +539,9 @@ def _max_curves(text):
 
 
 CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
-# planner's EXECUTORS and SEARCHES, spelled here so that start-up does not load planner (and torch);
-# test_search checks that the two agree
-EXECUTORS = ("skills", "random", "aimed", "inverse")
-SEARCHES = ("evidence", "scored", "reference")
 SEARCH = click.option("--search", type=click.Choice(SEARCHES), default="evidence", show_default=True,
-                      help="evidence: choose start, plan and configuration from the run's hit counts; scored: evidence, "
-                           "fresh configurations ranked by the move's under-segment length; reference: the paper's loop")
+                      help="evidence: start, plan, configuration from the run's hit counts; scored: evidence, fresh "
+                           "configurations by the move's under-segment length; reference: the paper's loop")
 
 
 @cli.command("tie")
@@ -663,8 +659,7 @@ def replay_cmd(traj, points_out, as_json):
 @click.option("--seeds", default="0,7,42,101,324", show_default=True, type=SEEDS)
 @click.option("--cap", default=None, type=DURATION, help="wall-time cap per run (default: the set's, 30m or 60m)")
 @click.option("--executor", type=click.Choice(("all",) + EXECUTORS), default="all", show_default=True,
-              help="all: skills, random and inverse (the paper's three), each (goal, seed) with the three side "
-                   "by side; aimed: uniform curves in the planned move's frame")
+              help="all: skills, random and inverse (the paper's three) side by side; aimed: uniform curves in the move's frame")
 @click.option("--policies", default="shipped", show_default=True,
               help="trained policies for skills and inverse: a folder, or `shipped`")
 @click.option("--out", default="runs/eval", show_default=True, help="records folder: a rerun resumes there")

@@ -163,15 +163,16 @@ def test_an_unknown_search_is_a_one_line_error(tmp_path):
 
 
 def test_the_command_line_offers_exactly_the_planners_executors_and_searches():
-    """knot.py spells the names itself (so that start-up does not load planner); they must agree."""
+    """options.py spells the names itself (so that start-up does not load planner); they must agree."""
     import knot
+    import options
 
     def choices(command, option):
         return next(tuple(p.type.choices) for p in knot.cli.commands[command].params if p.name == option)
 
-    assert choices("tie", "executor") == knot.EXECUTORS == planner.EXECUTORS
+    assert choices("tie", "executor") == options.EXECUTORS == planner.EXECUTORS
     assert choices("eval", "executor") == ("all",) + planner.EXECUTORS
-    assert choices("tie", "search") == choices("eval", "search") == planner.SEARCHES
+    assert choices("tie", "search") == choices("eval", "search") == options.SEARCHES == planner.SEARCHES
     for name in ("random", "aimed"):
         assert planner.make_executor(name).name == name
     with pytest.raises(ValueError, match="use skills, random, aimed or inverse"):
