@@ -411,7 +411,7 @@ def make_executor(name: str, policies: str | os.PathLike | None = None, **kw) ->
         return InverseExecutor.load(policies, **kw)
     if name == "skills":
         return SkillsExecutor.load(policies, **kw)
-    raise ValueError(f"unknown executor {name!r}: use {', '.join(EXECUTORS[:-1])} or {EXECUTORS[-1]}")
+    raise ValueError(f"unknown executor {name!r}: use {_one_of(EXECUTORS)}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,7 +680,12 @@ def make_search(plans: Plans, executor: Executor, pool, seed: int = 0, cfg: Sear
 
 def check_search(name: str) -> None:
     if name not in SEARCHES:
-        raise ValueError(f"unknown search {name!r}: use {', '.join(SEARCHES[:-1])} or {SEARCHES[-1]}")
+        raise ValueError(f"unknown search {name!r}: use {_one_of(SEARCHES)}")
+
+
+def _one_of(names) -> str:
+    """('a', 'b', 'c') -> 'a, b or c', for the errors that list the known names."""
+    return f"{', '.join(names[:-1])} or {names[-1]}"
 
 
 def progress_info(search: Search) -> dict:

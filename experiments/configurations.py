@@ -43,12 +43,10 @@ def features(node: planner.Node, moves: list) -> dict:
             "zmax": float(p[:, 2].max()), "extent": float(np.hypot(*ext)), "end_dist": float(np.linalg.norm(p[0, :2] - p[-1, :2]))}
 
 
-def replay(path: str) -> list[dict]:
-    """The last-move configurations of one solved record's run, replayed."""
-    rec = util.read_json(path, "eval record")
-    column = rec["column"]
-    executor = column.split("+")[0].replace("skills-C", "skills")
-    search = column.split("+")[1] if "+" in column else "reference"
+def replay(path: str, rec: dict) -> list[dict]:
+    """The last-move configurations of one solved record's run (read from `path`), replayed."""
+    executor = rec["column"].split("+")[0].replace("skills-C", "skills")
+    search = rec.get("search", "reference")  # records from before the evidence search name none
     held = {}
     r = planner.tie([parse_pdata(g) for g in rec["goals"]], executor, budget_s=rec["cap_s"], seed=rec["seed"], workers=1,
                     max_curves=rec["max_curves"], cfg=planner.SearchConfig(search=search),
@@ -108,17 +106,18 @@ def main(argv=None) -> int:
     t0 = time.time()
     try:
         out = util.check_out_file(a.out, "--out")
-        paths = []
+        recs = {}
         for sc in a.runs.split(","):
             found = sorted(p for p in glob.glob(f"{RECORDS}/{sc}/{BUDGET}/g*_s{a.seed}.json") if not p.endswith(".traj.json"))
             if not found:
                 raise ValueError(f"--runs {sc}: no records at seed {a.seed} under {RECORDS}")
-            paths += [p for p in found if util.read_json(p, "eval record")["status"] == "solved"]
+            recs.update((p, util.read_json(p, "eval record")) for p in found)
+        paths = [p for p, r in recs.items() if r["status"] == "solved"]
         if a.cheapest is not None:
-            paths = sorted(paths, key=lambda p: util.read_json(p, "eval record")["curves"])[:max(a.cheapest, 0)]
+            paths = sorted(paths, key=lambda p: recs[p]["curves"])[:max(a.cheapest, 0)]
         runs = {}
         for i, p in enumerate(paths):
-            runs[p] = replay(p)
+            runs[p] = replay(p, recs[p])
             print(f"{time.time() - t0:6.0f}s {i + 1}/{len(paths)} {p}: {len(runs[p])} configurations", file=sys.stderr, flush=True)
     except ValueError as e:
         print(f"error: {util.one_line(e)}", file=sys.stderr)
