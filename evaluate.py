@@ -6,10 +6,12 @@ budget add records beside the old ones:
   DIR/runs/<set>/<column>/<budget>/manifest.json      the set's goals, seeds and the budget
   DIR/runs/<set>/<column>/<budget>/g<i>_s<seed>.json   one run: status solved|failed|crash, seconds, curves, ...
   DIR/runs/<set>/<column>/<budget>/g<i>_s<seed>.traj.json   its trajectory (to the goal, or the closest state)
-  DIR/table.md, DIR/table.json       the success tables, one per budget: rows are sets, columns executors
+  DIR/table.md, DIR/table.json       the success tables, one per budget (table.md: a row per set and
+                                     search, a column per executor)
   DIR/anytime_<set>.png              cumulative success vs wall time and vs curves, one curve per column
-A column is what was evaluated: `random`, `inverse`, or `skills-<partition>`; a budget folder is
-`cap<seconds>s` or `cap<seconds>s_c<curves>` (`budget_dir`). Folders of the older layout (records
+A column is what was evaluated: `random`, `inverse`, `aimed` or `skills-<partition>`, then
+`+<search>` unless it is the reference search; a budget folder is `cap<seconds>s` or
+`cap<seconds>s_c<curves>` (`budget_dir`). Folders of the older layout (records
 directly in <column>/, one manifest per column) are still read, each record under its own budget.
 
 Resume: a rerun skips every run whose record settles it under the same budget and the same
@@ -33,7 +35,7 @@ import knots
 import pictures
 import topology
 import util
-from planner import MAX_GOAL_CROSSINGS, REPO, Executor, Plans, SearchConfig, check_search, progress_info, tie
+from planner import MAX_GOAL_CROSSINGS, REPO, SEARCHES, Executor, Plans, SearchConfig, check_search, progress_info, tie
 
 DEFAULT_SEEDS = (0, 7, 42, 101, 324)
 DEFAULT_SEARCH = SearchConfig().search
@@ -696,18 +698,35 @@ def _breakdown_markdown(bd: dict) -> list[str]:
     return lines
 
 
+def split_column(column: str) -> tuple[str, str]:
+    """(executor, search) of a table column: `column_for`'s inverse."""
+    executor, _, search = column.partition("+")
+    return executor, search or "reference"
+
+
+def _column_order(executor: str) -> tuple:
+    """The paper's three first, in Table I's order, then the others by name."""
+    paper = ["skills", "inverse", "random"]
+    first = [i for i, p in enumerate(paper) if executor == p or executor.startswith(p + "-")]
+    return (first[0] if first else len(paper), executor)
+
+
 def table_markdown(tab: dict, speedups: dict | None = None, breakdown: dict | None = None) -> str:
-    """table.md: one table per budget (its heading and each column header name it), then the
-    paired speedups per budget."""
+    """table.md: one table per budget (its heading names it), a row per set and search, a column per
+    executor; then the paired speedups per budget."""
     lines, paper = [], paper_success()
+    searches = ["reference", *(x for x in SEARCHES if x != "reference")]  # the paper's loop first
     for budget, rows in tab.items():
-        cols = sorted({c for row in rows.values() for c in row})
-        lines += [f"### {budget}", "", "| set | " + " | ".join(f"{c} ({budget})" for c in cols)
-                  + " | paper, Table I (30 min): C / TWISTED |", "|---" * (len(cols) + 2) + "|"]
+        cells = {(s, *split_column(c)): x for s, row in rows.items() for c, x in row.items()}
+        exs = sorted({e for _, e, _ in cells}, key=_column_order)
+        lines += [f"### {budget}", "", "| set | search | " + " | ".join(exs)
+                  + " | paper, Table I (30 min): C / TWISTED |", "|---" * (len(exs) + 3) + "|"]
         for s in sorted(rows):
             ref = f"{paper[s]['C']} % / {paper[s]['TWISTED']} %" if {"C", "TWISTED"} <= set(paper.get(s, {})) else "–"
-            lines.append(f"| {s} | " + " | ".join(_cell_text(rows[s][c]) if c in rows[s] else "–" for c in cols)
-                         + f" | {ref} |")
+            found = {se for (s2, _, se) in cells if s2 == s}
+            for se in sorted(found, key=lambda x: (searches.index(x) if x in searches else len(searches), x)):
+                lines.append(f"| {s} | {se} | " + " | ".join(_cell_text(cells[s, e, se]) if (s, e, se) in cells else "–"
+                                                            for e in exs) + f" | {ref} |")
         lines.append("")
     lines.append("Success = solved within the budget / (goals × seeds); crashes and runs past the budget are failures; "
                  "medians are over the solved runs (wall time, and curves simulated by the whole search). "

@@ -177,7 +177,7 @@ def test_reruns_under_other_budgets_add_records_beside_the_old_ones(tmp_path, po
     assert list(tab) == ["cap 2s", "cap 3s", "cap 1m, 20 curves"]
     assert all(set(t) == {"mine"} and set(t["mine"]) == {"random"} for t in tab.values())
     md = (tmp_path / "table.md").read_text()
-    assert "### cap 1m, 20 curves" in md and "| set | random (cap 1m, 20 curves) |" in md and "0.0333" not in md
+    assert "### cap 1m, 20 curves" in md and "| set | search | random |" in md and "0.0333" not in md
     assert set(json.loads((tmp_path / "table.json").read_text())["table"]) == set(tab)
     # and the same budget again is resumed, not rerun
     again = run_eval("mine", Boom(), tmp_path, seeds=[0], cap_s=2.0, goals=goals, pool=pool)
@@ -223,7 +223,7 @@ def test_success_at_the_reference_curve_budgets_comes_from_the_same_runs():
     assert evaluate._cell(curves)["at_curves"] == {"2500": {"solved": 1, "success_rate": 1 / 3, "lower_bound": False}}
     paper = _entry([("solved", 5.0, 100), ("failed", 30.0, 8000)], cap=3600.0, max_curves=evaluate.PAPER_CURVES)
     md = evaluate.table_markdown({"cap 1h, 8,000 curves (paper)": {"s": {"random": evaluate._cell(paper)}}})
-    assert "50% at 2,500 curves, 50% at 8,000 curves" in md and "random (cap 1h, 8,000 curves (paper))" in md
+    assert "50% at 2,500 curves, 50% at 8,000 curves" in md and "### cap 1h, 8,000 curves (paper)" in md and "| s | reference | 50% (1/2)" in md
 
 
 def test_paired_speedups_use_only_runs_both_columns_solved():
@@ -251,6 +251,23 @@ def test_paired_speedups_use_only_runs_both_columns_solved():
                                               "s": {"random": evaluate._cell(cols["random"])}}})
     assert "| paper, Table I (30 min): C / TWISTED |" in md and md.count(" | 46 % / 0 % |") == 1
     assert evaluate.paper_success()["3-medium"] == {"G": 28, "A": 28, "C": 44, "AC": 26, "TWISTED": 0}
+
+
+def test_table_md_has_a_row_per_set_and_search_and_a_column_per_executor():
+    """Table I's layout: the reference search's columns (no suffix) and each other search's share
+    the executor columns, one row per search (the reference search first, then the planner's order), `–` where a search has no run."""
+    def cell(solved):
+        return {"success_rate": solved / 2, "solved": solved, "done": 2, "total": 2, "median_seconds_solved": None,
+                "median_curves_solved": None, "seeds": [0]}
+    md = evaluate.table_markdown({"cap 1m": {"s": {"random": cell(0), "skills-C+scored": cell(1),
+                                                   "random+evidence": cell(2), "aimed+scored": cell(1)}}})
+    lines = [x for x in md.splitlines() if x.startswith("| s |") or x.startswith("| set |")]
+    assert lines == ["| set | search | skills-C | random | aimed | paper, Table I (30 min): C / TWISTED |",
+                     "| s | reference | – | 0% (0/2); seeds 0 | – | – |",
+                     "| s | evidence | – | 100% (2/2); seeds 0 | – | – |",
+                     "| s | scored | 50% (1/2); seeds 0 | – | 50% (1/2); seeds 0 | – |"]
+    assert evaluate.split_column("skills-C+scored") == ("skills-C", "scored")
+    assert evaluate.split_column("inverse") == ("inverse", "reference")
 
 
 def test_budget_names():
@@ -287,7 +304,8 @@ def test_eval_and_tie_cli_with_a_curve_budget_in_process(tmp_path):
     res = json.loads(r.output.strip().splitlines()[-1])
     assert res["budget"] == "cap 1m, 30 curves" and [x["curves"] for x in res["runs"]] == [30]
     assert (out / "runs" / "overhand" / "random+evidence" / "cap60s_c30" / "g00_s0.json").is_file()
-    assert "random+evidence (cap 1m, 30 curves)" in (out / "table.md").read_text()
+    assert "| overhand | evidence | 0% (0/1)" in (out / "table.md").read_text()
+    assert "| set | search | random |" in (out / "table.md").read_text()
     assert had_ray or "ray" not in sys.modules
     r = CliRunner().invoke(knot.cli, ["tie", "--target", "overhand", "--executor", "random", "--budget", "1s",
                                       "--max-curves", "paper", "--workers", "1", "--out", str(tmp_path / "tie"),
@@ -317,7 +335,8 @@ def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     table_md = (out / "table.md").read_text()
     for column in columns:
         assert (out / "runs" / "overhand" / column / "cap60s_c20" / "g00_s0.json").is_file()
-        assert f"{column} (cap 1m, 20 curves)" in table_md
+    header = "| set | search | skills-C | inverse | random |"
+    assert header in table_md and table_md.count("| overhand | evidence |") == 1
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--executor", "inverse", "--out", str(alone)])
     assert r.exit_code == 0, r.output[-2000:]
     one = json.loads(r.output.strip().splitlines()[-1])

@@ -105,15 +105,18 @@ def test_table_one_resumes_from_the_committed_records(tmp_path):
 
 
 def _row(table_md: Path, set_name: str) -> dict:
-    """{column header: cell} of a set's row in the first table of a table.md that has it (columns
-    the committed table has beyond a copy's, such as another search's, are not compared)."""
-    header = None
+    """{(search, executor header): cell} of a set's rows in the first table of a table.md that has
+    them (columns the committed table has beyond a copy's, such as another search's, are not compared)."""
+    header, cells = None, {}
     for line in table_md.read_text().splitlines():
         if line.startswith("| set |"):
+            if cells:
+                break
             header = [c.strip() for c in line.strip("|").split("|")]
         elif line.startswith(f"| {set_name} |") and header:
-            return dict(zip(header, (c.strip() for c in line.strip("|").split("|"))))
-    return {}
+            row = [c.strip() for c in line.strip("|").split("|")]
+            cells.update({(row[1], h): c for h, c in zip(header[2:], row[2:])})
+    return cells
 
 
 def _scripts() -> list[str]:
