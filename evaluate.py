@@ -754,21 +754,39 @@ def _curve_end(entry) -> int:
     return max([int(r.get("curves", 0)) for r in entry["records"]] + [1])
 
 
+SEARCH_LINES = {"reference": ":", "evidence": "--"}  # any other search: solid
+
+
+def anytime_styles(labels, palette) -> dict:
+    """{"column, budget": {"color", "ls", "name"}}: a colour per executor, a line style per search
+    (reference dotted, evidence dashed, others solid), the legend's name (the budget only when the
+    labels have more than one), in the order the legend lists them (the executors in Table I's)."""
+    budgets = {label.split(", ", 1)[-1] for label in labels}
+    parts = {label: (*split_column(label.split(", ", 1)[0]), label.split(", ", 1)[-1]) for label in labels}
+    executors = sorted({e for e, _, _ in parts.values()}, key=_column_order)
+    return {label: {"color": palette[executors.index(e) % len(palette)], "ls": SEARCH_LINES.get(se, "-"),
+                    "name": f"{e}, {se} search" + ("" if len(budgets) == 1 else f", {b}")}
+            for label, (e, se, b) in sorted(parts.items(), key=lambda kv: (_column_order(kv[1][0]), kv[0]))}
+
+
 def anytime_plot(entries: dict, set_name: str, path) -> None:
     """Cumulative success (solved / recorded runs) against wall time and against curves simulated,
-    one step curve per {label: entry}; each ends at its budget (the reference budgets dotted)."""
+    one step curve per {"column, budget": entry} (`anytime_styles`); each ends at its budget (the
+    reference budgets in grey). The legend sits below the panels, where it hides no curve."""
     plt = pictures._pyplot()
-    fig, (ax_t, ax_c) = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
-    for label, e in sorted(entries.items()):
+    fig, (ax_t, ax_c) = plt.subplots(1, 2, figsize=(10, 4.6), sharey=True)
+    styles = anytime_styles(list(entries), plt.rcParams["axes.prop_cycle"].by_key()["color"])
+    for label, st in styles.items():
+        e = entries[label]
         planned = len(e["manifest"]["goals"]) * len(e["manifest"]["seeds"])
         total = len(e["records"]) or planned  # a column still running counts over its recorded runs
         solved = _solved(e)
         ys = [0.0] + [(k + 1) / total for k in range(len(solved))] + [len(solved) / total]
         times = sorted(r["seconds"] for r in solved)
-        line, = ax_t.step([0.0] + [t / 60 for t in times] + [e["cap_s"] / 60], ys, where="post",
-                          label=f"{label} ({len(solved)}/{total}" + (f"; {total} of {planned} run)" if total < planned else ")"))
+        ax_t.step([0.0] + [t / 60 for t in times] + [e["cap_s"] / 60], ys, where="post", color=st["color"], ls=st["ls"],
+                  label=f"{st['name']} ({len(solved)}/{total}" + (f"; {total} of {planned} run)" if total < planned else ")"))
         curves = sorted(int(r["curves"]) for r in solved)
-        ax_c.step([0] + curves + [max(curves + [_curve_end(e)])], ys, where="post", color=line.get_color())
+        ax_c.step([0] + curves + [max(curves + [_curve_end(e)])], ys, where="post", color=st["color"], ls=st["ls"])
     for n in REPORT_CURVES:
         ax_c.axvline(n, color="grey", ls=":", lw=0.8)
     ax_t.set_xlabel("wall time (min)")
@@ -777,12 +795,15 @@ def anytime_plot(entries: dict, set_name: str, path) -> None:
     ax_t.set_ylim(0, 1.02)
     ax_t.set_xlim(left=0)
     ax_c.set_xlim(left=0)
-    fig.suptitle(f"{set_name}: cumulative success vs wall time and vs curves (dotted: {ONE_PROCESS_CURVES:,} "
-                 f"and {PAPER_CURVES:,} curves)", fontsize=10)
+    budgets = {label.split(", ", 1)[-1] for label in entries}
+    within = f"; {next(iter(budgets))}" if len(budgets) == 1 else ""
+    fig.suptitle(f"{set_name}: cumulative success vs wall time and vs curves (grey: {ONE_PROCESS_CURVES:,} "
+                 f"and {PAPER_CURVES:,} curves{within})", fontsize=10)
     for ax in (ax_t, ax_c):
         ax.grid(alpha=0.3)
-    ax_t.legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
+    rows = -(-len(entries) // 3)
+    fig.legend(loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.035 * rows + 0.02, 1, 1))
     try:
         pictures.save_fig(fig, path)
     finally:

@@ -270,6 +270,17 @@ def test_table_md_has_a_row_per_set_and_search_and_a_column_per_executor():
     assert evaluate.split_column("inverse") == ("inverse", "reference")
 
 
+def test_anytime_curves_take_a_colour_per_executor_and_a_line_style_per_search():
+    st = evaluate.anytime_styles(["aimed+scored, cap 1m", "inverse, cap 1m", "inverse+evidence, cap 1m",
+                                  "inverse+scored, cap 1m", "skills-C, cap 1m"], ["c0", "c1", "c2"])
+    assert list(st) == ["skills-C, cap 1m", "inverse+evidence, cap 1m", "inverse+scored, cap 1m", "inverse, cap 1m",
+                        "aimed+scored, cap 1m"]
+    assert [(x["color"], x["ls"]) for x in st.values()] == [("c0", ":"), ("c1", "--"), ("c1", "-"), ("c1", ":"), ("c2", "-")]
+    assert st["inverse, cap 1m"]["name"] == "inverse, reference search"  # one budget: the title names it
+    two = evaluate.anytime_styles(["random, cap 1m", "random, cap 2m"], ["c0"])
+    assert [x["name"] for x in two.values()] == ["random, reference search, cap 1m", "random, reference search, cap 2m"]
+
+
 def test_budget_names():
     assert evaluate.budget_dir(120.0) == "cap120s" and evaluate.budget_dir(3600, 8000) == "cap3600s_c8000"
     assert evaluate.budget_dir(0.5) == "cap0.5s"
