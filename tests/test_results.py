@@ -88,19 +88,24 @@ def test_an_eval_record_names_its_trajectory_relative_to_its_folder(tmp_path):
     assert json.loads((folder / rec["trajectory"]).read_text())["steps"] is not None
 
 
-def test_table_one_resumes_from_the_committed_records(tmp_path):
-    """A copy of Table I's 3-easy records: its reproduce script, limited to 3-easy, skips every
-    run (records with relative trajectories are settled) and writes the same 3-easy row."""
+@pytest.mark.parametrize("env,column", [({"SETS": "3-easy"}, ""),
+                                        ({"SETS": "3-hard", "SEARCH": "scored", "EXECUTOR": "aimed"}, "aimed+scored")],
+                         ids=["reference", "scored-aimed"])
+def test_table_one_resumes_from_the_committed_records(tmp_path, env, column):
+    """A copy of one set's Table I records (of one column, where the script is asked for one search
+    and executor: any other would have to run): its reproduce script, limited to that set, skips
+    every run (records with relative trajectories are settled) and writes the same rows."""
+    s = env["SETS"]
     out = tmp_path / "eval-paper"
-    shutil.copytree(ROOT / "results" / "eval-paper" / "runs" / "3-easy", out / "runs" / "3-easy")
+    shutil.copytree(ROOT / "results" / "eval-paper" / "runs" / s / column, out / "runs" / s / column)
     before = {p: p.read_bytes() for p in (out / "runs").rglob("*.json")}
-    env = dict(os.environ, OUT=str(out), SETS="3-easy", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, OUT=str(out), PYTHONPATH=str(ROOT), **env)
     r = subprocess.run(["bash", str(ROOT / "results" / "eval-paper" / "run.sh")], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert {p: p.read_bytes() for p in (out / "runs").rglob("*.json")} == before  # nothing run again
-    row = _row(out / "table.md", "3-easy")
-    committed = _row(ROOT / "results" / "eval-paper" / "table.md", "3-easy")
+    row = _row(out / "table.md", s)
+    committed = _row(ROOT / "results" / "eval-paper" / "table.md", s)
     assert row and all(committed.get(col) == cell for col, cell in row.items())
 
 
