@@ -25,6 +25,11 @@ def fisher_p(a: int, n1: int, b: int, n2: int) -> float:
     return min(1.0, sum(q for q in prob if q <= seen * (1 + 1e-9)))
 
 
+def _p(p: float) -> str:
+    """Two decimals, or two significant figures below 0.01 (a p that small is not "0.00")."""
+    return f"{p:.2f}" if p >= 0.01 else f"{p:.1e}"
+
+
 def records(set_name: str, column: str, seeds: list[int]) -> dict:
     """{(goal, seed): solved} of one column's records at these seeds."""
     out = {}
@@ -46,7 +51,7 @@ def solved(set_name: str, column: str, seeds: list[int], runs=None) -> tuple[int
 def line(counts: dict) -> str:
     """Each column's runs solved, then p for each pair of columns."""
     cols = ", ".join(f"{c} {k}/{n}" for c, (k, n) in counts.items())
-    pairs = ", ".join(f"{a} vs {b} p={fisher_p(*counts[a], *counts[b]):.2f}" for a, b in combinations(counts, 2))
+    pairs = ", ".join(f"{a} vs {b} p={_p(fisher_p(*counts[a], *counts[b]))}" for a, b in combinations(counts, 2))
     return f"{cols}; {pairs}"
 
 
