@@ -11,8 +11,8 @@ from rich.markup import escape
 
 import display
 import util
-from options import (CLUSTER_WORKERS, DURATION, EXECUTORS, SEARCHES, SEED, SEEDS, WIDTHS, WORKERS, ConfigCommand,
-                     FiniteRange, Parsed, apply_recipe, build_config)
+from options import (CLUSTER_WORKERS, DEFAULT_SEARCH, DURATION, EXECUTORS, SEARCHES, SEED, SEEDS, WIDTHS, WORKERS,
+                     ConfigCommand, FiniteRange, Parsed, apply_recipe, build_config)
 
 console = display.ERR  # logs and progress: stderr
 report = display.OUT  # results and tables: stdout, so that `knot targets | less` shows them
@@ -539,7 +539,7 @@ def _max_curves(text):
 
 
 CURVES = Parsed("curves", _max_curves)  # --max-curves: N or `paper`
-SEARCH = click.option("--search", type=click.Choice(SEARCHES), default="evidence", show_default=True,
+SEARCH = click.option("--search", type=click.Choice(SEARCHES), default=DEFAULT_SEARCH, show_default=True,
                       help="evidence: start, plan, configuration from the run's hit counts; scored: evidence, fresh "
                            "configurations by the move's under-segment length; reference: the paper's loop")
 

@@ -38,10 +38,11 @@ WIDTHS = Parsed("ints", util.parse_widths)
 # (it then checks the local bound itself, `_local_workers`)
 WORKERS = Parsed("integer", util.parse_workers)
 CLUSTER_WORKERS = Parsed("integer", util.parse_workers, cluster=True)
-# planner's EXECUTORS and SEARCHES, spelled here so that start-up does not load planner (and torch);
-# test_search checks that the two agree
+# planner's EXECUTORS, SEARCHES and default search, spelled here so that start-up does not load
+# planner (and torch); test_search checks that they agree
 EXECUTORS = ("skills", "random", "aimed", "inverse")
 SEARCHES = ("evidence", "scored", "reference")
+DEFAULT_SEARCH = "scored"
 
 
 class FiniteRange(click.FloatRange):

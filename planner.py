@@ -428,7 +428,7 @@ class SearchConfig:
     and `scored` is `evidence` with a configuration scorer: a fresh configuration is the one of
     `scorer_draws` uniform draws whose planned move has the longest under segment (`segment_score`)."""
 
-    search: str = "evidence"
+    search: str = "scored"
     explore_prob: float = 0.05  # chance that an iteration explores with random curves (reference: 0.05)
     explore_curves: int = 100  # random curves per exploration at most (reference: 100)
     explore_batch: int = 6  # random curves per exploration batch

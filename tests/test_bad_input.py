@@ -837,7 +837,7 @@ for kind, arr in [("1e300", np.full((22, 3), 1e300)), ("1e7", np.full((22, 3), 1
 for kind, argv, rel, base in [
         ("eval-table-md", EVAL, "out/table.md", {}), ("eval-table-json", EVAL, "out/table.json", {}),
         ("eval-anytime", EVAL, "out/anytime_overhand.png", {}),
-        ("eval-record", EVAL, "out/runs/overhand/random+evidence/cap600s/g00_s0.json", {}),
+        ("eval-record", EVAL, "out/runs/overhand/random+scored/cap600s/g00_s0.json", {}),
         ("train-resume-metrics", ["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],
          "run/level0/metrics.jsonl", {**RUN, "run/level0/checkpoint.pt": b"x"}),
         ("train-resume-checkpoint", ["train", "--out", "{d}/run", "--resume", "--steps", "10", "--quiet"],

@@ -314,8 +314,8 @@ def test_eval_and_tie_cli_with_a_curve_budget_in_process(tmp_path):
     assert r.exit_code == 0, r.output[-2000:]
     res = json.loads(r.output.strip().splitlines()[-1])
     assert res["budget"] == "cap 1m, 30 curves" and [x["curves"] for x in res["runs"]] == [30]
-    assert (out / "runs" / "overhand" / "random+evidence" / "cap60s_c30" / "g00_s0.json").is_file()
-    assert "| overhand | evidence | 0% (0/1)" in (out / "table.md").read_text()
+    assert (out / "runs" / "overhand" / "random+scored" / "cap60s_c30" / "g00_s0.json").is_file()
+    assert "| overhand | scored | 0% (0/1)" in (out / "table.md").read_text()
     assert "| set | search | random |" in (out / "table.md").read_text()
     assert had_ray or "ray" not in sys.modules
     r = CliRunner().invoke(knot.cli, ["tie", "--target", "overhand", "--executor", "random", "--budget", "1s",
@@ -338,7 +338,7 @@ def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])
     assert r.exit_code == 0, r.output[-2000:]
     res = json.loads(r.output.strip().splitlines()[-1])
-    columns = ["skills-C+evidence", "random+evidence", "inverse+evidence"]
+    columns = ["skills-C+scored", "random+scored", "inverse+scored"]
     assert res["set"] == "overhand" and [x["column"] for x in res["executors"]] == columns
     assert {k: res[k] for k in ("column", "success_rate", "runs")} == {k: res["executors"][0][k]
                                                                        for k in ("column", "success_rate", "runs")}
@@ -347,12 +347,12 @@ def test_eval_cli_runs_all_three_executors_by_default(tmp_path):
     for column in columns:
         assert (out / "runs" / "overhand" / column / "cap60s_c20" / "g00_s0.json").is_file()
     header = "| set | search | skills-C | inverse | random |"
-    assert header in table_md and table_md.count("| overhand | evidence |") == 1
+    assert header in table_md and table_md.count("| overhand | scored |") == 1
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--executor", "inverse", "--out", str(alone)])
     assert r.exit_code == 0, r.output[-2000:]
     one = json.loads(r.output.strip().splitlines()[-1])
-    assert one["column"] == "inverse+evidence" and "executors" not in one
-    traj = [json.loads((d / "runs" / "overhand" / "inverse+evidence" / "cap60s_c20" / "g00_s0.traj.json").read_text())["steps"]
+    assert one["column"] == "inverse+scored" and "executors" not in one
+    traj = [json.loads((d / "runs" / "overhand" / "inverse+scored" / "cap60s_c20" / "g00_s0.traj.json").read_text())["steps"]
             for d in (out, alone)]
     assert traj[0] == traj[1]
     r = CliRunner().invoke(knot.cli, ["eval", *common, "--out", str(out)])  # everything recorded: all skipped
@@ -492,7 +492,7 @@ def test_a_killed_parallel_eval_resumes_with_the_missing_runs_only(tmp_path):
     after = _all_records(out)
     assert len(after) == 12 and all(after[k] == v for k, v in kept.items())
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    assert [x["column"] for x in res["executors"]] == ["skills-C+evidence", "random+evidence", "inverse+evidence"]
+    assert [x["column"] for x in res["executors"]] == ["skills-C+scored", "random+scored", "inverse+scored"]
     assert sum(x.get("skipped", False) for e in res["executors"] for x in e["runs"]) == len(kept)
     for x in ("skills", "random", "inverse"):
         seq = subprocess.run([PY, *eval_all, "--executor", x, "--seeds", "0,7,42,101", "--max-curves", "60",

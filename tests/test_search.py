@@ -119,7 +119,8 @@ def test_scored_search_ties_a_goal_deterministically(pool):
 
 def test_evidence_search_ties_a_goal_deterministically_and_logs_where_curves_went(pool):
     goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
-    runs = [planner.tie(goals, "random", budget_s=600, seed=5, pool=pool, max_curves=400) for _ in range(2)]
+    cfg = planner.SearchConfig(search="evidence")
+    runs = [planner.tie(goals, "random", budget_s=600, seed=5, pool=pool, max_curves=400, cfg=cfg) for _ in range(2)]
     a, b = runs
     assert a.stats["search"] == "evidence" and a.trajectory["search"] == "evidence"
     assert a.curves == b.curves and a.trajectory["steps"] == b.trajectory["steps"]
@@ -173,6 +174,8 @@ def test_the_command_line_offers_exactly_the_planners_executors_and_searches():
     assert choices("tie", "executor") == options.EXECUTORS == planner.EXECUTORS
     assert choices("eval", "executor") == ("all",) + planner.EXECUTORS
     assert choices("tie", "search") == choices("eval", "search") == options.SEARCHES == planner.SEARCHES
+    defaults = {p.default for c in ("tie", "eval") for p in knot.cli.commands[c].params if p.name == "search"}
+    assert defaults == {options.DEFAULT_SEARCH} == {planner.SearchConfig().search}
     for name in ("random", "aimed"):
         assert planner.make_executor(name).name == name
     with pytest.raises(ValueError, match="use skills, random, aimed or inverse"):
@@ -180,12 +183,13 @@ def test_the_command_line_offers_exactly_the_planners_executors_and_searches():
 
 
 def test_evidence_search_reproduces_its_committed_records(pool):
-    """The default search's Table I records (results/eval-paper, +evidence columns) stay valid: a
+    """The evidence search's Table I records (results/eval-paper, +evidence columns) stay valid: a
     rerun gives the same run, curve for curve."""
     rel = "results/eval-paper/runs/3-medium/skills-C+evidence/cap1800s_c8000/g02_s0.json"
     rec, traj = _committed(rel)
     goals = [topology.parse_pdata(g) for g in rec["goals"]]
-    r = planner.tie(goals, "skills", budget_s=rec["cap_s"], seed=rec["seed"], pool=pool, max_curves=rec["max_curves"])
+    r = planner.tie(goals, "skills", budget_s=rec["cap_s"], seed=rec["seed"], pool=pool, max_curves=rec["max_curves"],
+                    cfg=planner.SearchConfig(search="evidence"))
     assert rec["search"] == "evidence" and r.success and r.curves == rec["curves"]
     assert [s["curve"] for s in r.trajectory["steps"]] == [s["curve"] for s in traj["steps"]]
     assert r.stats["edges"] == rec["edges"] and r.stats["breakdown"] == rec["breakdown"]
@@ -195,7 +199,8 @@ def test_aimed_curves_grasp_the_moves_over_segment_and_tie_deterministically(poo
     """The aimed executor reads uniform numbers in the planned move's frame: every curve grasps a link
     of the over segment of one of the edge's moves; a seeded run repeats curve for curve."""
     goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
-    runs = [planner.tie(goals, "aimed", budget_s=600, seed=4, pool=pool, max_curves=300) for _ in range(2)]
+    cfg = planner.SearchConfig(search="evidence")
+    runs = [planner.tie(goals, "aimed", budget_s=600, seed=4, pool=pool, max_curves=300, cfg=cfg) for _ in range(2)]
     a, b = runs
     assert a.curves == b.curves and a.trajectory["steps"] == b.trajectory["steps"]
     assert a.success and a.stats["edges"] == b.stats["edges"]
@@ -231,5 +236,5 @@ def test_tie_and_eval_take_the_aimed_executor_on_the_command_line(tmp_path):
                         "--max-curves", "12", "--workers", "1", "--quiet", "--out", str(tmp_path / "e")],
                        capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-1500:]
-    recs = [json.loads(p.read_text()) for p in (tmp_path / "e" / "runs" / "3-easy" / "aimed+evidence").glob("*/g*_s0.json")]
-    assert len(recs) == 10 and all(x["column"] == "aimed+evidence" and x["curves"] <= 12 for x in recs)
+    recs = [json.loads(p.read_text()) for p in (tmp_path / "e" / "runs" / "3-easy" / "aimed+scored").glob("*/g*_s0.json")]
+    assert len(recs) == 10 and all(x["column"] == "aimed+scored" and x["curves"] <= 12 for x in recs)
