@@ -11,8 +11,8 @@ budget add records beside the old ones:
   DIR/anytime_<set>.png              cumulative success vs wall time and vs curves, one curve per column
 A column is what was evaluated: `random`, `inverse`, `aimed` or `skills-<partition>`, then
 `+<search>` unless it is the reference search; a budget folder is `cap<seconds>s` or
-`cap<seconds>s_c<curves>` (`budget_dir`). Folders of the older layout (records
-directly in <column>/, one manifest per column) are still read, each record under its own budget.
+`cap<seconds>s_c<curves>` (`budget_dir`). Folders of the older layout (records directly in
+<column>/, one manifest per column) are still read, each record under its own budget.
 
 Resume: a rerun skips every run whose record settles it under the same budget and the same
 --policies (solved within the cap, or failed). Crashed runs are run again (a crash is a failure in
@@ -761,8 +761,8 @@ def anytime_styles(labels, palette) -> dict:
     """{"column, budget": {"color", "ls", "name"}}: a colour per executor, a line style per search
     (reference dotted, evidence dashed, others solid), the legend's name (the budget only when the
     labels have more than one), in the order the legend lists them (the executors in Table I's)."""
-    budgets = {label.split(", ", 1)[-1] for label in labels}
-    parts = {label: (*split_column(label.split(", ", 1)[0]), label.split(", ", 1)[-1]) for label in labels}
+    parts = {label: (*split_column(column), budget) for label in labels for column, budget in [label.split(", ", 1)]}
+    budgets = {b for _, _, b in parts.values()}
     executors = sorted({e for e, _, _ in parts.values()}, key=_column_order)
     return {label: {"color": palette[executors.index(e) % len(palette)], "ls": SEARCH_LINES.get(se, "-"),
                     "name": f"{e}, {se} search" + ("" if len(budgets) == 1 else f", {b}")}
