@@ -97,6 +97,14 @@ def test_fisher_pools_table_one_as_results_md_says():
                       "skills-C vs random p=0.24, inverse vs random p=0.19"]
 
 
+def test_fisher_pools_the_paper_three_by_search_as_results_md_says():
+    r = _run("results/eval-paper/fisher.py", "--seeds", "7", "--sets", "3-medium,3-hard", "--searches",
+             "reference,evidence,scored")
+    pooled = [x for x in r.stdout.splitlines() if x.startswith("pooled:")]
+    assert pooled == ["pooled: reference 26/60, evidence 34/60, scored 41/60; reference vs evidence p=0.20, "
+                      "reference vs scored p=9.8e-03, evidence vs scored p=0.26"]
+
+
 def test_configurations_replays_a_solved_run_as_committed(tmp_path):
     """The cheapest solved record of the committed last-move configuration study, replayed curve for
     curve: the same configurations, features and winner; a missing column is one line and exit 2."""

@@ -5,7 +5,9 @@ the same odds, of a split at least as uneven as the one recorded. Pure standard 
 With --columns, any columns of the records (say random,random+evidence: one executor under the two
 searches), counted over the (goal, seed) runs that all of them have recorded, so that a column still
 running is compared on the same runs.
-Run from the repository root: python results/eval-paper/fisher.py [--seeds 0] [--columns A,B]"""
+With --searches (say reference,scored), each search is one arm: the paper's three executors'
+columns under it, pooled over the (executor, goal, seed) runs that every search has recorded.
+Run from the repository root: python results/eval-paper/fisher.py [--seeds 0] [--columns A,B | --searches A,B]"""
 import argparse
 import json
 from itertools import combinations
@@ -55,14 +57,48 @@ def line(counts: dict) -> str:
     return f"{cols}; {pairs}"
 
 
+def column(executor: str, search: str) -> str:
+    """A record folder's name: the executor alone under the reference search, else executor+search."""
+    return executor if search == "reference" else f"{executor}+{search}"
+
+
+def searches_solved(set_name: str, searches: tuple, seeds: list[int]) -> dict:
+    """{search: (runs solved, runs)}, the paper's three pooled, over the runs every search has."""
+    recs = {(e, s): records(set_name, column(e, s), seeds) for e in COLUMNS for s in searches}
+    counts = {s: [0, 0] for s in searches}
+    for e in COLUMNS:
+        for run in set.intersection(*(set(recs[e, s]) for s in searches)):
+            for s in searches:
+                counts[s][0] += recs[e, s][run]
+                counts[s][1] += 1
+    return {s: tuple(kn) for s, kn in counts.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="0", help="comma-separated seeds to pool (default 0)")
     ap.add_argument("--sets", default="3-easy,3-medium,3-hard,3-eval,4-eval")
     ap.add_argument("--columns", default=None, help="comma-separated columns, compared on the runs all of them have "
                     f"(default: {','.join(COLUMNS)}, each set only when complete)")
+    ap.add_argument("--searches", default=None, help="comma-separated searches (reference, evidence, scored), "
+                    f"each pooling {','.join(COLUMNS)} over the runs all of them have")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
+    if args.searches:
+        arms = tuple(args.searches.split(","))
+        pooled = {a: [0, 0] for a in arms}
+        print(f"seeds {seeds}; arms: {','.join(COLUMNS)} pooled; p: two-sided Fisher exact test on runs solved")
+        for s in args.sets.split(","):
+            counts = searches_solved(s, arms, seeds)
+            if not next(iter(counts.values()))[1]:
+                print(f"{s}: no run that every search has, skipped")
+                continue
+            for a, (k, n) in counts.items():
+                pooled[a][0] += k
+                pooled[a][1] += n
+            print(f"{s}: {line(counts)}")
+        print(f"pooled: {line({a: tuple(kn) for a, kn in pooled.items()})}")
+        return
     columns = tuple(args.columns.split(",")) if args.columns else COLUMNS
     pooled = {c: [0, 0] for c in columns}
     print(f"seeds {seeds}; p: two-sided Fisher exact test on runs solved")
