@@ -86,34 +86,28 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     if args.searches:
         arms = tuple(args.searches.split(","))
-        pooled = {a: [0, 0] for a in arms}
         print(f"seeds {seeds}; arms: {','.join(COLUMNS)} pooled; p: two-sided Fisher exact test on runs solved")
-        for s in args.sets.split(","):
-            counts = searches_solved(s, arms, seeds)
-            if not next(iter(counts.values()))[1]:
-                print(f"{s}: no run that every search has, skipped")
-                continue
-            for a, (k, n) in counts.items():
-                pooled[a][0] += k
-                pooled[a][1] += n
-            print(f"{s}: {line(counts)}")
-        print(f"pooled: {line({a: tuple(kn) for a, kn in pooled.items()})}")
-        return
-    columns = tuple(args.columns.split(",")) if args.columns else COLUMNS
-    pooled = {c: [0, 0] for c in columns}
-    print(f"seeds {seeds}; p: two-sided Fisher exact test on runs solved")
+    else:
+        arms = tuple(args.columns.split(",")) if args.columns else COLUMNS
+        print(f"seeds {seeds}; p: two-sided Fisher exact test on runs solved")
+    pooled = {a: [0, 0] for a in arms}
     for s in args.sets.split(","):
-        common = set.intersection(*(set(records(s, c, seeds)) for c in columns)) if args.columns else None
-        counts = {c: solved(s, c, seeds, common) for c in columns}
-        if len({n for _, n in counts.values()}) != 1 or not all(n for _, n in counts.values()):
-            print(f"{s}: columns not complete at these seeds {counts}, skipped")
+        if args.searches:
+            counts = searches_solved(s, arms, seeds)
+            skip = "no run that every search has" if not next(iter(counts.values()))[1] else None
+        else:
+            common = set.intersection(*(set(records(s, c, seeds)) for c in arms)) if args.columns else None
+            counts = {c: solved(s, c, seeds, common) for c in arms}
+            complete = len({n for _, n in counts.values()}) == 1 and all(n for _, n in counts.values())
+            skip = None if complete else f"columns not complete at these seeds {counts}"
+        if skip:
+            print(f"{s}: {skip}, skipped")
             continue
-        for c, (k, n) in counts.items():
-            pooled[c][0] += k
-            pooled[c][1] += n
+        for a, (k, n) in counts.items():
+            pooled[a][0] += k
+            pooled[a][1] += n
         print(f"{s}: {line(counts)}")
-    print(f"pooled: {line({c: tuple(kn) for c, kn in pooled.items()})}")
-
+    print(f"pooled: {line({a: tuple(kn) for a, kn in pooled.items()})}")
 
 if __name__ == "__main__":
     main()
