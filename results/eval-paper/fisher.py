@@ -58,7 +58,8 @@ def line(counts: dict) -> str:
 
 
 def column(executor: str, search: str) -> str:
-    """A record folder's name: the executor alone under the reference search, else executor+search."""
+    """A record folder's name: the executor alone under the reference search, else executor+search
+    (evaluate.column_for's rule, spelled here so that this script needs only the standard library)."""
     return executor if search == "reference" else f"{executor}+{search}"
 
 
@@ -108,6 +109,7 @@ def main() -> None:
             pooled[a][1] += n
         print(f"{s}: {line(counts)}")
     print(f"pooled: {line({a: tuple(kn) for a, kn in pooled.items()})}")
+
 
 if __name__ == "__main__":
     main()
