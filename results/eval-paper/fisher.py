@@ -7,9 +7,13 @@ searches), counted over the (goal, seed) runs that all of them have recorded, so
 running is compared on the same runs.
 With --searches (say reference,scored), each search is one arm: the paper's three executors'
 columns under it, pooled over the (executor, goal, seed) runs that every search has recorded.
-Run from the repository root: python results/eval-paper/fisher.py [--seeds 0] [--columns A,B | --searches A,B]"""
+With --curves N, each arm also gets the median curves of its solved runs and how many it solved within
+N curves, over the same runs.
+Run from the repository root:
+python results/eval-paper/fisher.py [--seeds 0] [--columns A,B | --searches A,B] [--curves 2500]"""
 import argparse
 import json
+import statistics
 from itertools import combinations
 from math import comb
 from pathlib import Path
@@ -33,26 +37,37 @@ def _p(p: float) -> str:
 
 
 def records(set_name: str, column: str, seeds: list[int]) -> dict:
-    """{(goal, seed): solved} of one column's records at these seeds."""
+    """{(goal, seed): curves to the goal, or None if unsolved} of one column's records at these seeds."""
     out = {}
     for s in seeds:
         for f in sorted((RUNS / set_name / column / BUDGET).glob(f"g*_s{s}.json")):
             if not f.name.endswith(".traj.json"):
                 r = json.loads(f.read_text())
-                out[r["goal"], r["seed"]] = r["status"] == "solved"
+                out[r["goal"], r["seed"]] = r["curves"] if r["status"] == "solved" else None
     return out
 
 
-def solved(set_name: str, column: str, seeds: list[int], runs=None) -> tuple[int, int]:
-    """(runs solved, runs) of one column, over `runs` (goal, seed) pairs if given."""
+def solved(set_name: str, column: str, seeds: list[int], runs=None) -> list:
+    """Curves to the goal (None if unsolved) of each of one column's runs, over `runs` (goal, seed)
+    pairs if given."""
     recs = records(set_name, column, seeds)
-    keys = recs if runs is None else [k for k in runs if k in recs]
-    return sum(recs[k] for k in keys), len(keys)
+    return [recs[k] for k in (recs if runs is None else [k for k in runs if k in recs])]
 
 
-def line(counts: dict) -> str:
+def arm(curves: list, within: int | None) -> str:
+    """Runs solved of runs, and with `within` the median curves of the solved ones and how many
+    were solved within that many curves."""
+    ok = [c for c in curves if c is not None]
+    if within is None:
+        return f"{len(ok)}/{len(curves)}"
+    med = f"{statistics.median(ok):,.0f}" if ok else "-"
+    return f"{len(ok)}/{len(curves)} (median {med} curves, {sum(c <= within for c in ok)} within {within:,})"
+
+
+def line(arms: dict, within: int | None = None) -> str:
     """Each column's runs solved, then p for each pair of columns."""
-    cols = ", ".join(f"{c} {k}/{n}" for c, (k, n) in counts.items())
+    counts = {a: (sum(c is not None for c in cs), len(cs)) for a, cs in arms.items()}
+    cols = ", ".join(f"{a} {arm(cs, within)}" for a, cs in arms.items())
     pairs = ", ".join(f"{a} vs {b} p={_p(fisher_p(*counts[a], *counts[b]))}" for a, b in combinations(counts, 2))
     return f"{cols}; {pairs}"
 
@@ -64,15 +79,11 @@ def column(executor: str, search: str) -> str:
 
 
 def searches_solved(set_name: str, searches: tuple, seeds: list[int]) -> dict:
-    """{search: (runs solved, runs)}, the paper's three pooled, over the runs every search has."""
+    """{search: curves of each run (None if unsolved)}, the paper's three pooled, over the runs every
+    search has."""
     recs = {(e, s): records(set_name, column(e, s), seeds) for e in COLUMNS for s in searches}
-    counts = {s: [0, 0] for s in searches}
-    for e in COLUMNS:
-        for run in set.intersection(*(set(recs[e, s]) for s in searches)):
-            for s in searches:
-                counts[s][0] += recs[e, s][run]
-                counts[s][1] += 1
-    return {s: tuple(kn) for s, kn in counts.items()}
+    return {s: [recs[e, s][run] for e in COLUMNS
+                for run in sorted(set.intersection(*(set(recs[e, t]) for t in searches)))] for s in searches}
 
 
 def main() -> None:
@@ -83,6 +94,8 @@ def main() -> None:
                     f"(default: {','.join(COLUMNS)}, each set only when complete)")
     ap.add_argument("--searches", default=None, help="comma-separated searches (reference, evidence, scored), "
                     f"each pooling {','.join(COLUMNS)} over the runs all of them have")
+    ap.add_argument("--curves", type=int, default=None, metavar="N",
+                    help="also each arm's median curves over its solved runs, and its runs solved within N curves")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     if args.searches:
@@ -91,24 +104,24 @@ def main() -> None:
     else:
         arms = tuple(args.columns.split(",")) if args.columns else COLUMNS
         print(f"seeds {seeds}; p: two-sided Fisher exact test on runs solved")
-    pooled = {a: [0, 0] for a in arms}
+    pooled = {a: [] for a in arms}
     for s in args.sets.split(","):
         if args.searches:
-            counts = searches_solved(s, arms, seeds)
-            skip = "no run that every search has" if not next(iter(counts.values()))[1] else None
+            runs = searches_solved(s, arms, seeds)
+            skip = "no run that every search has" if not next(iter(runs.values())) else None
         else:
             common = set.intersection(*(set(records(s, c, seeds)) for c in arms)) if args.columns else None
-            counts = {c: solved(s, c, seeds, common) for c in arms}
-            complete = len({n for _, n in counts.values()}) == 1 and all(n for _, n in counts.values())
-            skip = None if complete else f"columns not complete at these seeds {counts}"
+            runs = {c: solved(s, c, seeds, common) for c in arms}
+            complete = len({len(cs) for cs in runs.values()}) == 1 and all(runs.values())
+            skip = None if complete else ("columns not complete at these seeds "
+                                          f"{ {c: (sum(x is not None for x in cs), len(cs)) for c, cs in runs.items()} }")
         if skip:
             print(f"{s}: {skip}, skipped")
             continue
-        for a, (k, n) in counts.items():
-            pooled[a][0] += k
-            pooled[a][1] += n
-        print(f"{s}: {line(counts)}")
-    print(f"pooled: {line({a: tuple(kn) for a, kn in pooled.items()})}")
+        for a, cs in runs.items():
+            pooled[a] += cs
+        print(f"{s}: {line(runs, args.curves)}")
+    print(f"pooled: {line(pooled, args.curves)}")
 
 
 if __name__ == "__main__":
