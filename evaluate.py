@@ -731,7 +731,8 @@ def table_markdown(tab: dict, speedups: dict | None = None, breakdown: dict | No
     lines.append("Success = solved within the budget / (goals × seeds); crashes and runs past the budget are failures; "
                  "medians are over the solved runs (wall time, and curves simulated by the whole search). "
                  "'at N curves': the same runs, counting those solved within N curves (≥: some run hit its "
-                 "wall cap before N curves).")
+                 "wall cap before N curves). The search reads no budget, so a run given N curves repeats "
+                 "these up to its last batch, which it cuts short and may still solve: a lower bound.")
     pairs = [(b, s, k, v) for b, sets in (speedups or {}).items() for s in sorted(sets) for k, v in sets[s].items()]
     if pairs:
         lines += ["", "Paired: over the (goal, seed) runs both columns solved at one budget, the median of "

@@ -106,7 +106,8 @@ def test_fisher_pools_the_paper_three_by_search_as_results_md_says():
     r = _run("results/eval-paper/fisher.py", "--seeds", "7", "--sets", "3-medium,3-hard", "--searches",
              "reference,scored", "--curves", "2500")
     assert r.stdout.splitlines()[-1] == ("pooled: reference 26/60 (median 4,014 curves, 7 within 2,500), scored 41/60 "
-                                         "(median 1,926 curves, 23 within 2,500); reference vs scored p=9.8e-03")
+                                         "(median 1,926 curves, 23 within 2,500); reference vs scored p=9.8e-03; "
+                                         "within 2,500: reference vs scored p=1.3e-03")
 
 
 def test_configurations_replays_a_solved_run_as_committed(tmp_path):

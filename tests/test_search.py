@@ -110,11 +110,18 @@ def test_segment_score_counts_the_under_segments_links():
 
 
 def test_scored_search_ties_a_goal_deterministically(pool):
+    """Two seeded runs repeat curve for curve; and the search reads no budget (the limit only cuts
+    the last batch short), so a run given exactly the curves a longer run solved in repeats it, and
+    one given a curve fewer is no later: a record solved within N curves counts as solved at budget N."""
     goals = planner.resolve_goals("1: O 4 +\n2: U 3 +\n3: O 2 +\n4: U 1 +")[1]
     cfg = planner.SearchConfig(search="scored")
     a, b = [planner.tie(goals, "aimed", budget_s=600, seed=5, pool=pool, max_curves=400, cfg=cfg) for _ in range(2)]
     assert a.success and a.stats["search"] == "scored" and a.trajectory["search"] == "scored"
     assert a.curves == b.curves and a.trajectory["steps"] == b.trajectory["steps"] and a.stats["edges"] == b.stats["edges"]
+    c, d = [planner.tie(goals, "aimed", budget_s=600, seed=5, pool=pool, max_curves=n, cfg=cfg)
+            for n in (a.curves, a.curves - 1)]
+    assert c.success and c.curves == a.curves and c.trajectory["steps"] == a.trajectory["steps"]
+    assert d.curves < a.curves and d.trajectory["steps"][:-1] == a.trajectory["steps"][:-1]
 
 
 def test_evidence_search_ties_a_goal_deterministically_and_logs_where_curves_went(pool):

@@ -65,11 +65,13 @@ def arm(curves: list, within: int | None) -> str:
 
 
 def line(arms: dict, within: int | None = None) -> str:
-    """Each column's runs solved, then p for each pair of columns."""
-    counts = {a: (sum(c is not None for c in cs), len(cs)) for a, cs in arms.items()}
+    """Each column's runs solved, then p for each pair of columns; with `within`, p again on the runs
+    solved within that many curves (the same runs at a smaller budget)."""
+    def pairs(budget):
+        counts = {a: (sum(c is not None and c <= budget for c in cs), len(cs)) for a, cs in arms.items()}
+        return ", ".join(f"{a} vs {b} p={_p(fisher_p(*counts[a], *counts[b]))}" for a, b in combinations(counts, 2))
     cols = ", ".join(f"{a} {arm(cs, within)}" for a, cs in arms.items())
-    pairs = ", ".join(f"{a} vs {b} p={_p(fisher_p(*counts[a], *counts[b]))}" for a, b in combinations(counts, 2))
-    return f"{cols}; {pairs}"
+    return f"{cols}; {pairs(float('inf'))}" + (f"; within {within:,}: {pairs(within)}" if within else "")
 
 
 def column(executor: str, search: str) -> str:
