@@ -122,3 +122,22 @@ def test_configurations_replays_a_solved_run_as_committed(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "3-hard/nobody" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.json").exists()
+
+
+def test_searches_plots_the_same_runs_that_fisher_counts(tmp_path):
+    """experiments.searches reads the records on its own; its pooled counts over the runs every search
+    has equal fisher.py's on the test split, and it writes its PNG; a bad set is one line and exit 2."""
+    spec = importlib.util.spec_from_file_location("searches", ROOT / "experiments" / "searches.py")
+    searches = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(searches)
+    runs = searches.common_runs(["3-medium", "3-hard"], ["reference", "scored"], [7])
+    pooled = {se: [c for e in runs for c in runs[e][se]] for se in ("reference", "scored")}
+    assert {se: (sum(c is not None for c in cs), len(cs)) for se, cs in pooled.items()} == \
+        {"reference": (26, 60), "scored": (41, 60)}  # fisher.py --searches reference,scored, pinned above
+    out = tmp_path / "s.png"
+    _run("-m", "experiments.searches", "--sets", "3-medium,3-hard", "--out", str(out))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = subprocess.run([PY, "-m", "experiments.searches", "--sets", "3-nothing", "--out", str(tmp_path / "x.png")],
+                       cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 2 and "3-nothing" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.png").exists()
