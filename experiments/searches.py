@@ -47,8 +47,9 @@ def panel(ax, title: str, arms: dict) -> None:
         ok = sorted(c for c in cs if c is not None)
         n = len(cs)
         color, ls = STYLES.get(se, ("tab:green", "-."))
+        label = f"{se} search: {len(ok)}/{n}, {sum(c <= MARKS[0] for c in ok)} within {MARKS[0]:,}"
         ax.step([0] + ok + [MARKS[-1]], [0] + [(i + 1) / n for i in range(len(ok))] + [len(ok) / n], where="post",
-                color=color, ls=ls, label=f"{se} search: {len(ok)}/{n}, {sum(c <= MARKS[0] for c in ok)} within {MARKS[0]:,}")
+                color=color, ls=ls, label=label)
     for m in MARKS:
         ax.axvline(m, color="grey", lw=0.8, ls=":")
     ax.set_title(f"{title} ({len(next(iter(arms.values())))} runs)", fontsize=10)
