@@ -30,15 +30,11 @@ def _fisher():
 
 def common_runs(sets: list, searches: list, seeds: list) -> dict:
     """{executor: {search: [curves or None, one per run every search has]}}."""
-    res, f = {}, _fisher()
-    for e in EXECUTORS:
-        recs = {se: {} for se in searches}
-        for s in sets:
-            for se in searches:
-                recs[se].update({(s, *k): c for k, c in f.records(s, f.column(e, se), seeds).items()})
-        keys = sorted(set.intersection(*(set(r) for r in recs.values())))
-        res[e] = {se: [recs[se][k] for k in keys] for se in searches}
-    return res
+    return {e: {se: [c for s in sets for c in FISHER.searches_solved(s, searches, seeds, (e,))[se]] for se in searches}
+            for e in EXECUTORS}
+
+
+FISHER = _fisher()
 
 
 def panel(ax, title: str, arms: dict) -> None:
@@ -74,7 +70,7 @@ def main(argv=None) -> int:
         return 2
     sets, searches = a.sets.split(","), a.searches.split(",")
     for s in sets:
-        if not (_fisher().RUNS / s).is_dir():
+        if not (FISHER.RUNS / s).is_dir():
             print(f"error: --sets: no records of {s!r} in Table I's records", file=sys.stderr)
             return 2
     runs = common_runs(sets, searches, seeds)

@@ -125,7 +125,7 @@ def test_configurations_replays_a_solved_run_as_committed(tmp_path):
 
 
 def test_searches_plots_the_same_runs_that_fisher_counts(tmp_path):
-    """experiments.searches reads the records on its own; its pooled counts over the runs every search
+    """experiments.searches reads the records through fisher.py's functions; its pooled counts over the runs every search
     has equal fisher.py's on the test split, and it writes its PNG; a bad set is one line and exit 2."""
     spec = importlib.util.spec_from_file_location("searches", ROOT / "experiments" / "searches.py")
     searches = importlib.util.module_from_spec(spec)

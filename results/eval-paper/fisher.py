@@ -80,11 +80,11 @@ def column(executor: str, search: str) -> str:
     return executor if search == "reference" else f"{executor}+{search}"
 
 
-def searches_solved(set_name: str, searches: tuple, seeds: list[int]) -> dict:
-    """{search: curves of each run (None if unsolved)}, the paper's three pooled, over the runs every
-    search has."""
-    recs = {(e, s): records(set_name, column(e, s), seeds) for e in COLUMNS for s in searches}
-    return {s: [recs[e, s][run] for e in COLUMNS
+def searches_solved(set_name: str, searches: tuple, seeds: list[int], executors=COLUMNS) -> dict:
+    """{search: curves of each run (None if unsolved)}, the executors (the paper's three) pooled, over
+    the runs every search has."""
+    recs = {(e, s): records(set_name, column(e, s), seeds) for e in executors for s in searches}
+    return {s: [recs[e, s][run] for e in executors
                 for run in sorted(set.intersection(*(set(recs[e, t]) for t in searches)))] for s in searches}
 
 
