@@ -110,6 +110,15 @@ def test_fisher_pools_the_paper_three_by_search_as_results_md_says():
                                          "within 2,500: reference vs scored p=1.3e-03")
 
 
+def test_fisher_pools_the_test_sets_at_both_seeds_as_readme_says():
+    """The README's pooled claim over 3-eval and 4-eval at seeds 0 and 7, all of it test."""
+    r = _run("results/eval-paper/fisher.py", "--seeds", "0,7", "--sets", "3-eval,4-eval", "--searches",
+             "reference,scored", "--curves", "2500")
+    assert r.stdout.splitlines()[-1] == ("pooled: reference 111/240 (median 2,980 curves, 47 within 2,500), scored 158/240 "
+                                         "(median 1,320 curves, 118 within 2,500); reference vs scored p=2.2e-05; "
+                                         "within 2,500: reference vs scored p=1.0e-11")
+
+
 def test_configurations_replays_a_solved_run_as_committed(tmp_path):
     """The cheapest solved record of the committed last-move configuration study, replayed curve for
     curve: the same configurations, features and winner; a missing column is one line and exit 2."""
