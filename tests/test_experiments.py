@@ -111,12 +111,15 @@ def test_fisher_pools_the_paper_three_by_search_as_results_md_says():
 
 
 def test_fisher_pools_the_test_sets_at_both_seeds_as_readme_says():
-    """The README's pooled claim over 3-eval and 4-eval at seeds 0 and 7, all of it test."""
+    """The README's pooled claims at seeds 0 and 7: 3-eval and 4-eval (all of it test), and the four harder sets."""
     r = _run("results/eval-paper/fisher.py", "--seeds", "0,7", "--sets", "3-eval,4-eval", "--searches",
              "reference,scored", "--curves", "2500")
     assert r.stdout.splitlines()[-1] == ("pooled: reference 111/240 (median 2,980 curves, 47 within 2,500), scored 158/240 "
                                          "(median 1,320 curves, 118 within 2,500); reference vs scored p=2.2e-05; "
                                          "within 2,500: reference vs scored p=1.0e-11")
+    r = _run("results/eval-paper/fisher.py", "--seeds", "0,7", "--sets", "3-medium,3-hard,3-eval,4-eval", "--searches",
+             "reference,scored")
+    assert r.stdout.splitlines()[-1] == "pooled: reference 156/360, scored 241/360; reference vs scored p=2.5e-10"
 
 
 def test_configurations_replays_a_solved_run_as_committed(tmp_path):
